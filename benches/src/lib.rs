@@ -1,0 +1,1 @@
+//! Criterion benches of the kinred hot path live in benches/.

@@ -1,0 +1,99 @@
+//! Whole-signal runs of a codec: sender and loss-free receiver in lock step, giving the
+//! transmit flags and what the receiver displays (the reconstruction).
+
+use crate::deadband::{check_samples, DeadbandConfig, DeadbandDecoder, DeadbandEncoder};
+use crate::recovery::PositionRecovery;
+use crate::Result;
+
+/// Flags and reconstruction of a whole signal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CodecRun {
+    /// One flag per sample: true when the sample was transmitted.
+    pub flags: Vec<bool>,
+    /// Row-major N × dof: what the receiver outputs at each tick.
+    pub reconstruction: Vec<f64>,
+}
+
+impl CodecRun {
+    pub fn transmitted(&self) -> usize {
+        self.flags.iter().filter(|&&f| f).count()
+    }
+}
+
+/// Runs a PD codec over `samples` (row-major N × cfg.dof): encoder and decoder in lock step.
+pub fn run_deadband(cfg: &DeadbandConfig, samples: &[f64]) -> Result<CodecRun> {
+    let mut enc = DeadbandEncoder::new(*cfg)?;
+    let mut dec = DeadbandDecoder::new(cfg.predictor, cfg.dof)?;
+    let n = check_samples(samples, cfg.dof, "samples")?;
+    let mut flags = Vec::with_capacity(n);
+    let mut reconstruction = Vec::with_capacity(n * cfg.dof);
+    for x in samples.chunks_exact(cfg.dof) {
+        let sent = enc.push_unchecked(x);
+        flags.push(sent);
+        reconstruction.extend_from_slice(dec.decode_unchecked(if sent { Some(x) } else { None }));
+    }
+    Ok(CodecRun { flags, reconstruction })
+}
+
+/// Position and velocity sent together, the PD codec on velocity deciding when (the OP→TOP
+/// stream of Fig. 2.6); the receiver recovers position by eq. 2.7 and holds velocity.
+/// `ts` is the sampling interval in seconds. Returns the flags and the recovered position.
+pub fn run_position_velocity(cfg: &DeadbandConfig, position: &[f64], velocity: &[f64], ts: f64) -> Result<CodecRun> {
+    let n = check_samples(position, cfg.dof, "position")?;
+    let nv = check_samples(velocity, cfg.dof, "velocity")?;
+    if n != nv {
+        return Err(crate::Error::Shape(format!("position has {n} rows, velocity {nv}")));
+    }
+    let mut enc = DeadbandEncoder::new(*cfg)?;
+    let mut rec = PositionRecovery::new(cfg.dof, ts)?;
+    let mut flags = Vec::with_capacity(n);
+    let mut reconstruction = Vec::with_capacity(n * cfg.dof);
+    for (x, v) in position.chunks_exact(cfg.dof).zip(velocity.chunks_exact(cfg.dof)) {
+        let sent = enc.push_unchecked(v);
+        flags.push(sent);
+        let out = if sent { rec.decode_unchecked(Some((x, v))) } else { rec.decode_unchecked(None) };
+        reconstruction.extend_from_slice(out.0);
+    }
+    Ok(CodecRun { flags, reconstruction })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::predict::PredictorKind;
+
+    #[test]
+    fn whole_array_equals_pushes() {
+        let x: Vec<f64> = (0..900).map(|i| ((i / 3) as f64 * 0.01).sin() * (1.0 + (i % 3) as f64)).collect();
+        for p in [PredictorKind::Zoh, PredictorKind::Folp] {
+            let cfg = DeadbandConfig { predictor: p, ..DeadbandConfig::new(0.1, 3) };
+            let run = run_deadband(&cfg, &x).unwrap();
+            let mut enc = DeadbandEncoder::new(cfg).unwrap();
+            let flags: Vec<bool> = x.chunks(3).map(|s| enc.push(s).unwrap()).collect();
+            assert_eq!(run.flags, flags);
+            for (i, s) in x.chunks(3).enumerate() {
+                if run.flags[i] {
+                    assert_eq!(&run.reconstruction[i * 3..i * 3 + 3], s);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn zoh_reconstruction_holds_last_sent() {
+        let x = [1.0, 1.05, 1.2, 1.21, 0.5];
+        let run = run_deadband(&DeadbandConfig::new(0.1, 1), &x).unwrap();
+        assert_eq!(run.flags, vec![true, false, true, false, true]);
+        assert_eq!(run.reconstruction, vec![1.0, 1.0, 1.2, 1.2, 0.5]);
+    }
+
+    #[test]
+    fn folp_reconstruction_extrapolates() {
+        // 0, 1 sent; then the line predicts 2, 3 exactly: nothing more is sent
+        let x = [1.0, 2.0, 3.0, 4.0, 5.0];
+        let cfg = DeadbandConfig { predictor: PredictorKind::Folp, ..DeadbandConfig::new(0.1, 1) };
+        let run = run_deadband(&cfg, &x).unwrap();
+        assert_eq!(run.flags, vec![true, true, false, false, false]);
+        assert_eq!(run.reconstruction, x.to_vec());
+    }
+}

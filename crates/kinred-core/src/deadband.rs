@@ -1,0 +1,409 @@
+//! Perceptual-deadband (PD) codec, eq. 2.1–2.2, with the predictive form of eq. 2.3–2.6.
+//!
+//! A sample x is sent iff it leaves the deadband around the receiver's prediction x̂:
+//! ‖x − x̂‖ > k‖m‖, where m is x̂ (reference magnitude, the default) or x (current magnitude,
+//! eq. 2.17 and Table 2.2). With ZOH, x̂ is the last sent sample and this is the classic PD
+//! codec of eq. 2.2; with FOLP, x̂ is the line through the last two sent samples. The first
+//! sample is always sent. Both sides run the same [`Predictor`], so the receiver's output is
+//! the prediction between packets and the received sample on a packet.
+
+use std::str::FromStr;
+
+use crate::norm::outside_deadband;
+use crate::predict::{Predictor, PredictorKind};
+use crate::{Error, Result};
+
+/// The largest number of degrees of freedom a codec accepts.
+pub const MAX_DOF: usize = 7;
+
+/// Whose magnitude scales the deadband radius.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Magnitude {
+    /// k‖x̂‖: the last sent sample, or its prediction (eq. 2.2).
+    #[default]
+    Reference,
+    /// k‖x‖: the sample being decided (eq. 2.17, Table 2.2's labels).
+    Current,
+}
+
+impl Magnitude {
+    pub fn name(self) -> &'static str {
+        match self {
+            Magnitude::Reference => "reference",
+            Magnitude::Current => "current",
+        }
+    }
+}
+
+impl FromStr for Magnitude {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "reference" => Ok(Magnitude::Reference),
+            "current" => Ok(Magnitude::Current),
+            _ => Err(Error::config("magnitude", format!("unknown magnitude {s:?} (expected reference or current)"))),
+        }
+    }
+}
+
+/// How the distance is compared with the radius.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Comparison {
+    /// Send iff ‖x − x̂‖ > radius; the first sample is always sent (the thesis).
+    #[default]
+    Strict,
+    /// As the TUM haptic communication library: send iff ‖x − x̂‖ ≥ radius + 1e-5, with the
+    /// reference initialised to (10, …, 10) instead of "always send the first sample".
+    Tum,
+}
+
+impl Comparison {
+    pub fn name(self) -> &'static str {
+        match self {
+            Comparison::Strict => "strict",
+            Comparison::Tum => "tum",
+        }
+    }
+}
+
+impl FromStr for Comparison {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "strict" => Ok(Comparison::Strict),
+            "tum" => Ok(Comparison::Tum),
+            _ => Err(Error::config("comparison", format!("unknown comparison {s:?} (expected strict or tum)"))),
+        }
+    }
+}
+
+/// The guard the TUM-compatible comparison adds to the radius.
+pub const TUM_GUARD: f64 = 1e-5;
+/// The TUM-compatible initial reference value of every component.
+pub const TUM_INITIAL: f64 = 10.0;
+
+/// Configuration of a PD codec, validated by [`DeadbandConfig::validate`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DeadbandConfig {
+    /// Deadband parameter k (Weber fraction), ≥ 0. Force ≈ 0.10, velocity 0.08–0.12 (Table 2.1).
+    pub k: f64,
+    /// Degrees of freedom, 1..=7.
+    pub dof: usize,
+    pub magnitude: Magnitude,
+    pub comparison: Comparison,
+    /// Absolute lower bound on the radius, in the signal's unit (≥ 0; 0 = none). Without it a
+    /// signal resting near zero sends on every bit of noise, since k·‖x̂‖ → 0.
+    pub floor: f64,
+    pub predictor: PredictorKind,
+}
+
+impl DeadbandConfig {
+    pub fn new(k: f64, dof: usize) -> Self {
+        DeadbandConfig {
+            k,
+            dof,
+            magnitude: Magnitude::Reference,
+            comparison: Comparison::Strict,
+            floor: 0.0,
+            predictor: PredictorKind::Zoh,
+        }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        if !(self.k.is_finite() && self.k >= 0.0) {
+            return Err(Error::config("k", format!("deadband parameter must be finite and >= 0, got {}", self.k)));
+        }
+        if self.dof == 0 || self.dof > MAX_DOF {
+            return Err(Error::config("dof", format!("must be 1..={MAX_DOF}, got {}", self.dof)));
+        }
+        if !(self.floor.is_finite() && self.floor >= 0.0) {
+            return Err(Error::config("floor", format!("must be finite and >= 0, got {}", self.floor)));
+        }
+        Ok(())
+    }
+
+    fn guard(&self) -> f64 {
+        match self.comparison {
+            Comparison::Strict => 0.0,
+            Comparison::Tum => TUM_GUARD,
+        }
+    }
+
+    fn initial(&self) -> Vec<f64> {
+        match self.comparison {
+            Comparison::Strict => vec![0.0; self.dof],
+            Comparison::Tum => vec![TUM_INITIAL; self.dof],
+        }
+    }
+}
+
+/// Checks that `sample` has `dof` finite components.
+#[inline]
+pub(crate) fn check_sample(sample: &[f64], dof: usize, index: usize) -> Result<()> {
+    if sample.len() != dof {
+        return Err(Error::Shape(format!("sample has {} values, codec has {dof} DoF", sample.len())));
+    }
+    if sample.iter().any(|v| !v.is_finite()) {
+        return Err(Error::NonFinite { what: "sample", index });
+    }
+    Ok(())
+}
+
+/// Checks a row-major N × dof array; returns N.
+pub(crate) fn check_samples(samples: &[f64], dof: usize, what: &'static str) -> Result<usize> {
+    if dof == 0 || samples.len() % dof != 0 {
+        return Err(Error::Shape(format!("{what}: {} values do not form rows of {dof}", samples.len())));
+    }
+    if let Some(i) = samples.iter().position(|v| !v.is_finite()) {
+        return Err(Error::NonFinite { what, index: i / dof });
+    }
+    Ok(samples.len() / dof)
+}
+
+/// The sending side of a PD codec: one decision per 1 kHz tick.
+#[derive(Debug, Clone)]
+pub struct DeadbandEncoder {
+    cfg: DeadbandConfig,
+    guard: f64,
+    strict: bool,
+    initial: Vec<f64>,
+    predictor: Predictor,
+    prediction: Vec<f64>,
+    tick: u64,
+    sent: u64,
+}
+
+impl DeadbandEncoder {
+    /// Validates the configuration once; the hot path trusts it.
+    pub fn new(cfg: DeadbandConfig) -> Result<Self> {
+        cfg.validate()?;
+        Ok(DeadbandEncoder {
+            guard: cfg.guard(),
+            strict: cfg.comparison == Comparison::Strict,
+            initial: cfg.initial(),
+            predictor: Predictor::new(cfg.predictor, cfg.dof),
+            prediction: vec![0.0; cfg.dof],
+            tick: 0,
+            sent: 0,
+            cfg,
+        })
+    }
+
+    pub fn config(&self) -> &DeadbandConfig {
+        &self.cfg
+    }
+
+    /// One tick with a checked sample (length `dof`, all finite).
+    pub fn push(&mut self, sample: &[f64]) -> Result<bool> {
+        check_sample(sample, self.cfg.dof, self.tick as usize)?;
+        Ok(self.push_unchecked(sample))
+    }
+
+    /// One tick: true when `sample` leaves the deadband of the prediction (eq. 2.2) and is sent.
+    /// The caller guarantees `sample.len() == dof` and finite values.
+    #[inline]
+    pub fn push_unchecked(&mut self, sample: &[f64]) -> bool {
+        let send = if self.predictor.received() == 0 && self.strict {
+            true
+        } else {
+            self.predictor.predict_into(self.tick, &self.initial, &mut self.prediction);
+            let m = match self.cfg.magnitude {
+                Magnitude::Reference => &self.prediction[..],
+                Magnitude::Current => sample,
+            };
+            outside_deadband(sample, &self.prediction, m, self.cfg.k, self.guard, self.cfg.floor, self.strict)
+        };
+        if send {
+            self.predictor.update(sample, self.tick);
+            self.sent += 1;
+        }
+        self.tick += 1;
+        send
+    }
+
+    /// Whole signal at once (row-major N × dof): the same decisions as N pushes.
+    pub fn encode_into(&mut self, samples: &[f64], flags: &mut Vec<bool>) -> Result<()> {
+        let n = check_samples(samples, self.cfg.dof, "samples")?;
+        flags.reserve(n);
+        for x in samples.chunks_exact(self.cfg.dof) {
+            flags.push(self.push_unchecked(x));
+        }
+        Ok(())
+    }
+
+    /// Ticks pushed and samples sent since construction or the last reset.
+    pub fn seen(&self) -> u64 {
+        self.tick
+    }
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    /// Back to a fresh encoder, keeping allocations.
+    pub fn reset(&mut self) {
+        self.predictor.reset();
+        self.tick = 0;
+        self.sent = 0;
+    }
+}
+
+/// The receiving side: one output sample per tick, whether a packet arrived or not.
+#[derive(Debug, Clone)]
+pub struct DeadbandDecoder {
+    dof: usize,
+    initial: Vec<f64>,
+    predictor: Predictor,
+    out: Vec<f64>,
+    tick: u64,
+}
+
+impl DeadbandDecoder {
+    /// Before the first packet the decoder outputs zeros.
+    pub fn new(predictor: PredictorKind, dof: usize) -> Result<Self> {
+        if dof == 0 || dof > MAX_DOF {
+            return Err(Error::config("dof", format!("must be 1..={MAX_DOF}, got {dof}")));
+        }
+        Ok(DeadbandDecoder {
+            dof,
+            initial: vec![0.0; dof],
+            predictor: Predictor::new(predictor, dof),
+            out: vec![0.0; dof],
+            tick: 0,
+        })
+    }
+
+    pub fn dof(&self) -> usize {
+        self.dof
+    }
+
+    /// One tick, checked: `received` is the sample of a packet that arrived for this tick.
+    pub fn decode(&mut self, received: Option<&[f64]>) -> Result<&[f64]> {
+        if let Some(x) = received {
+            check_sample(x, self.dof, self.tick as usize)?;
+        }
+        Ok(self.decode_unchecked(received))
+    }
+
+    /// One tick: the received sample, or the prediction when nothing arrived.
+    #[inline]
+    pub fn decode_unchecked(&mut self, received: Option<&[f64]>) -> &[f64] {
+        match received {
+            Some(x) => {
+                self.predictor.update(x, self.tick);
+                self.out.copy_from_slice(x);
+            }
+            None => self.predictor.predict_into(self.tick, &self.initial, &mut self.out),
+        }
+        self.tick += 1;
+        &self.out
+    }
+
+    pub fn reset(&mut self) {
+        self.predictor.reset();
+        self.out.fill(0.0);
+        self.tick = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive_pd(x: &[f64], k: f64) -> Vec<bool> {
+        let mut r = x[0];
+        let mut f = vec![true];
+        for &v in &x[1..] {
+            let s = (v - r).abs() > k * r.abs();
+            if s {
+                r = v;
+            }
+            f.push(s);
+        }
+        f
+    }
+
+    #[test]
+    fn matches_scalar_pd() {
+        let x: Vec<f64> = (0..500).map(|i| (i as f64 * 0.05).sin() + 0.1 * (i as f64 * 0.7).cos()).collect();
+        let mut enc = DeadbandEncoder::new(DeadbandConfig::new(0.1, 1)).unwrap();
+        let mut flags = Vec::new();
+        enc.encode_into(&x, &mut flags).unwrap();
+        assert_eq!(flags, naive_pd(&x, 0.1));
+        assert!(flags[0]);
+    }
+
+    #[test]
+    fn reset_equals_fresh() {
+        let x: Vec<f64> = (0..300).map(|i| (i as f64 * 0.03).sin()).collect();
+        let cfg = DeadbandConfig { predictor: PredictorKind::Folp, ..DeadbandConfig::new(0.05, 1) };
+        let mut a = DeadbandEncoder::new(cfg).unwrap();
+        let mut f1 = Vec::new();
+        a.encode_into(&x, &mut f1).unwrap();
+        a.reset();
+        let mut f2 = Vec::new();
+        a.encode_into(&x, &mut f2).unwrap();
+        assert_eq!(f1, f2);
+    }
+
+    #[test]
+    fn resting_at_zero_is_not_resent() {
+        let x = vec![0.0; 30];
+        let mut enc = DeadbandEncoder::new(DeadbandConfig::new(0.1, 3)).unwrap();
+        let mut flags = Vec::new();
+        enc.encode_into(&x, &mut flags).unwrap();
+        assert_eq!(flags.iter().filter(|&&f| f).count(), 1);
+    }
+
+    #[test]
+    fn floor_stops_noise_around_zero() {
+        let x: Vec<f64> = (0..1000).map(|i| 1e-4 * ((i * 7919 % 13) as f64 - 6.0)).collect();
+        let run = |floor| {
+            let mut enc = DeadbandEncoder::new(DeadbandConfig { floor, ..DeadbandConfig::new(0.1, 1) }).unwrap();
+            let mut f = Vec::new();
+            enc.encode_into(&x, &mut f).unwrap();
+            f.iter().filter(|&&s| s).count()
+        };
+        assert!(run(0.0) > 500);
+        assert_eq!(run(0.01), 1);
+    }
+
+    #[test]
+    fn tum_starts_from_tens() {
+        let cfg = DeadbandConfig { comparison: Comparison::Tum, ..DeadbandConfig::new(0.1, 3) };
+        let mut enc = DeadbandEncoder::new(cfg).unwrap();
+        // within 10 % of (10,10,10): not sent even as the first sample
+        assert!(!enc.push(&[10.5, 10.0, 10.0]).unwrap());
+        assert!(enc.push(&[0.0, 0.0, 0.0]).unwrap());
+        // resting exactly on the reference: the guard keeps ">=" from firing
+        assert!(!enc.push(&[0.0, 0.0, 0.0]).unwrap());
+    }
+
+    #[test]
+    fn decoder_mirrors_encoder_prediction() {
+        let x: Vec<f64> = (0..400).map(|i| (i as f64 * 0.02).sin() * 2.0 + 0.5).collect();
+        for p in [PredictorKind::Zoh, PredictorKind::Folp] {
+            let cfg = DeadbandConfig { predictor: p, ..DeadbandConfig::new(0.05, 1) };
+            let mut enc = DeadbandEncoder::new(cfg).unwrap();
+            let mut dec = DeadbandDecoder::new(p, 1).unwrap();
+            for v in &x {
+                let sent = enc.push(std::slice::from_ref(v)).unwrap();
+                let y = dec.decode(if sent { Some(std::slice::from_ref(v)) } else { None }).unwrap()[0];
+                // loss-free: every output is the sample or a prediction whose deadband holds it
+                assert!((v - y).abs() <= 0.05 * y.abs() + 1e-12, "{v} {y}");
+            }
+        }
+    }
+
+    #[test]
+    fn rejects_bad_config_and_samples() {
+        assert!(matches!(DeadbandEncoder::new(DeadbandConfig::new(-0.1, 3)), Err(Error::Config { field: "k", .. })));
+        assert!(matches!(DeadbandEncoder::new(DeadbandConfig::new(f64::NAN, 3)), Err(Error::Config { field: "k", .. })));
+        assert!(matches!(DeadbandEncoder::new(DeadbandConfig::new(0.1, 0)), Err(Error::Config { field: "dof", .. })));
+        assert!(matches!(DeadbandEncoder::new(DeadbandConfig::new(0.1, 8)), Err(Error::Config { field: "dof", .. })));
+        let mut enc = DeadbandEncoder::new(DeadbandConfig::new(0.1, 3)).unwrap();
+        assert!(matches!(enc.push(&[1.0, 2.0]), Err(Error::Shape(_))));
+        assert!(matches!(enc.push(&[1.0, f64::NAN, 2.0]), Err(Error::NonFinite { .. })));
+        let mut f = Vec::new();
+        assert!(matches!(enc.encode_into(&[1.0, 2.0], &mut f), Err(Error::Shape(_))));
+    }
+}

@@ -1,0 +1,19 @@
+//! kinred-core: kinesthetic data reduction for bilateral teleoperation (Deng 2023), in pure Rust.
+//!
+//! Every algorithm that runs per sample lives here: the perceptual-deadband codecs (eq. 2.1–2.2)
+//! with ZOH / FOLP prediction (eq. 2.3–2.6), velocity-assisted position recovery (eq. 2.7),
+//! HPW-PSNR and the rate/bits metrics (eq. 3.2–3.5, 4.11), the recording formats and the
+//! probe-on-material simulator. The Python binding (`kinred-py`) is a thin shell over this crate.
+#![forbid(unsafe_code)]
+
+pub mod codec;
+pub mod deadband;
+pub mod error;
+pub mod metrics;
+pub mod norm;
+pub mod predict;
+pub mod recording;
+pub mod recovery;
+pub mod sim;
+
+pub use error::{Error, Result};

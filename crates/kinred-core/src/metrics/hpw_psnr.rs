@@ -1,0 +1,227 @@
+//! Haptic perceptually weighted PSNR, eq. 3.2–3.4.
+//!
+//! Over a window of N samples of the reference x and the reconstruction y:
+//! MSE = (1/N) Σ ‖x_i − y_i‖² (eq. 3.2); the peak P = ‖x_a − x_b‖ where a and b are the
+//! reference samples of largest and smallest norm; the weight (eq. 3.3)
+//! w_i = 1 if ‖x_i − y_i‖ ≤ t‖x_i‖, else c·(‖x_i − y_i‖ − t‖x_i‖) + 1; and the per-sample value
+//! (eq. 3.4) 10·log10(P² / (MSE·w_i)). The first argument is always the reference.
+//!
+//! Edge cases, never NaN: MSE = 0 (a perfect reconstruction) gives +∞; a constant reference
+//! (P = 0) with any error gives −∞. Values near the f64 limits are rescaled by a power of two
+//! before squaring, which leaves P²/MSE unchanged.
+
+use crate::deadband::check_samples;
+use crate::{Error, Result};
+
+/// Parameters of eq. 3.3: the JND fraction `t` (α in the thesis, 0.1) and the penalty `c` (k).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HpwParams {
+    pub t: f64,
+    pub c: f64,
+    /// Samples per window; `None` = the whole signal is one window (as the thesis's N = 500
+    /// windows are whole excerpts).
+    pub window: Option<usize>,
+}
+
+impl Default for HpwParams {
+    fn default() -> Self {
+        HpwParams { t: 0.1, c: 1.0, window: None }
+    }
+}
+
+impl HpwParams {
+    pub fn validate(&self) -> Result<()> {
+        if !(self.t.is_finite() && self.t >= 0.0) {
+            return Err(Error::config("t", format!("must be finite and >= 0, got {}", self.t)));
+        }
+        if !(self.c.is_finite() && self.c >= 0.0) {
+            return Err(Error::config("c", format!("must be finite and >= 0, got {}", self.c)));
+        }
+        if self.window == Some(0) {
+            return Err(Error::config("window", "must be >= 1"));
+        }
+        Ok(())
+    }
+}
+
+/// Scale factor (a power of two, so exact) that brings the largest magnitude near 1 when it is
+/// far from 1; otherwise 1.
+fn scale_for(max_abs: f64) -> f64 {
+    if max_abs == 0.0 || (1e-150..=1e150).contains(&max_abs) {
+        1.0
+    } else {
+        2f64.powi(max_abs.log2().floor() as i32)
+    }
+}
+
+fn norm_scaled(x: &[f64], s: f64) -> f64 {
+    x.iter().map(|v| (v / s) * (v / s)).sum::<f64>().sqrt()
+}
+
+fn dist_scaled(x: &[f64], y: &[f64], s: f64) -> f64 {
+    x.iter().zip(y).map(|(a, b)| (a / s - b / s) * (a / s - b / s)).sum::<f64>().sqrt()
+}
+
+fn window_into(x: &[f64], y: &[f64], dof: usize, p: &HpwParams, out: &mut Vec<f64>) {
+    let n = x.len() / dof;
+    let max_abs = x.iter().chain(y).fold(0.0_f64, |m, v| m.max(v.abs()));
+    let s = scale_for(max_abs);
+    let (mut imax, mut imin) = (0, 0);
+    let (mut nmax, mut nmin) = (f64::NEG_INFINITY, f64::INFINITY);
+    let mut sse = 0.0;
+    for i in 0..n {
+        let xi = &x[i * dof..(i + 1) * dof];
+        let nx = norm_scaled(xi, s);
+        if nx > nmax {
+            nmax = nx;
+            imax = i;
+        }
+        if nx < nmin {
+            nmin = nx;
+            imin = i;
+        }
+        let e = dist_scaled(xi, &y[i * dof..(i + 1) * dof], s);
+        sse += e * e;
+    }
+    let mse = sse / n as f64;
+    let peak = dist_scaled(&x[imax * dof..(imax + 1) * dof], &x[imin * dof..(imin + 1) * dof], s);
+    // 10·log10(P²/MSE) in the scaled domain; s cancels.
+    let base = if mse == 0.0 {
+        f64::INFINITY
+    } else if peak == 0.0 {
+        f64::NEG_INFINITY
+    } else {
+        20.0 * peak.log10() - 10.0 * mse.log10()
+    };
+    for i in 0..n {
+        if !base.is_finite() {
+            out.push(base);
+            continue;
+        }
+        let xi = &x[i * dof..(i + 1) * dof];
+        let e = dist_scaled(xi, &y[i * dof..(i + 1) * dof], s);
+        let slack = p.t * norm_scaled(xi, s);
+        let log_w = if e <= slack {
+            0.0
+        } else {
+            // w = c·s·(e − slack) + 1, evaluated in logs when it would overflow
+            let excess = p.c * s * (e - slack);
+            if excess.is_finite() {
+                (excess + 1.0).log10()
+            } else {
+                p.c.log10() + s.log10() + (e - slack).log10()
+            }
+        };
+        out.push(base - 10.0 * log_w);
+    }
+}
+
+/// Per-sample HPW-PSNR series in dB (one value per row). `reference` and `reconstruction` are
+/// row-major N × dof, finite, N ≥ 1.
+pub fn hpw_psnr(reference: &[f64], reconstruction: &[f64], dof: usize, p: &HpwParams) -> Result<Vec<f64>> {
+    p.validate()?;
+    let n = check_samples(reference, dof, "reference")?;
+    let m = check_samples(reconstruction, dof, "reconstruction")?;
+    if n != m {
+        return Err(Error::Shape(format!("reference has {n} samples, reconstruction {m}")));
+    }
+    if n == 0 {
+        return Err(Error::Shape("HPW-PSNR of an empty signal".into()));
+    }
+    let w = p.window.unwrap_or(n) * dof;
+    let mut out = Vec::with_capacity(n);
+    for (xw, yw) in reference.chunks(w).zip(reconstruction.chunks(w)) {
+        window_into(xw, yw, dof, p, &mut out);
+    }
+    Ok(out)
+}
+
+/// The mean of a per-sample series in dB: −∞ if any window had a constant reference with an
+/// error (the worst dominates); +∞ if a perfect window is present and none is −∞; otherwise
+/// the arithmetic mean. Never NaN.
+pub fn hpw_psnr_mean(series: &[f64]) -> f64 {
+    if series.is_empty() {
+        return f64::NEG_INFINITY;
+    }
+    if series.iter().any(|v| *v == f64::NEG_INFINITY) {
+        return f64::NEG_INFINITY;
+    }
+    series.iter().sum::<f64>() / series.len() as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(x: &[[f64; 2]], y: &[[f64; 2]], t: f64, c: f64) -> Vec<f64> {
+        let nrm = |a: [f64; 2]| (a[0] * a[0] + a[1] * a[1]).sqrt();
+        let sub = |a: [f64; 2], b: [f64; 2]| [a[0] - b[0], a[1] - b[1]];
+        let n = x.len() as f64;
+        let mse: f64 = x.iter().zip(y).map(|(a, b)| nrm(sub(*a, *b)).powi(2)).sum::<f64>() / n;
+        let a = (0..x.len()).max_by(|&i, &j| nrm(x[i]).partial_cmp(&nrm(x[j])).unwrap()).unwrap();
+        let b = (0..x.len()).min_by(|&i, &j| nrm(x[i]).partial_cmp(&nrm(x[j])).unwrap()).unwrap();
+        let p = nrm(sub(x[a], x[b]));
+        x.iter()
+            .zip(y)
+            .map(|(xi, yi)| {
+                let e = nrm(sub(*xi, *yi));
+                let w = if e <= t * nrm(*xi) { 1.0 } else { c * (e - t * nrm(*xi)) + 1.0 };
+                10.0 * (p * p / (mse * w)).log10()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn matches_the_equations() {
+        let x: Vec<[f64; 2]> = (0..50).map(|i| [(i as f64 * 0.2).sin(), (i as f64 * 0.1).cos() * 3.0]).collect();
+        let y: Vec<[f64; 2]> = x.iter().enumerate().map(|(i, v)| [v[0] + 0.05 * (i % 5) as f64, v[1] * 0.9]).collect();
+        let xs: Vec<f64> = x.iter().flatten().copied().collect();
+        let ys: Vec<f64> = y.iter().flatten().copied().collect();
+        let got = hpw_psnr(&xs, &ys, 2, &HpwParams { t: 0.1, c: 0.7, window: None }).unwrap();
+        let want = naive(&x, &y, 0.1, 0.7);
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() < 1e-9, "{g} {w}");
+        }
+    }
+
+    #[test]
+    fn perfect_and_constant() {
+        let x = [1.0, 2.0, 3.0];
+        let s = hpw_psnr(&x, &x, 1, &HpwParams::default()).unwrap();
+        assert!(s.iter().all(|v| *v == f64::INFINITY));
+        assert_eq!(hpw_psnr_mean(&s), f64::INFINITY);
+        let c = [2.0, 2.0, 2.0];
+        let s = hpw_psnr(&c, &[2.0, 2.1, 2.0], 1, &HpwParams::default()).unwrap();
+        assert!(s.iter().all(|v| *v == f64::NEG_INFINITY));
+        let z = [0.0; 6];
+        let s = hpw_psnr(&z, &z, 3, &HpwParams::default()).unwrap();
+        assert!(s.iter().all(|v| *v == f64::INFINITY));
+    }
+
+    #[test]
+    fn scale_invariant_near_limits() {
+        let x = [1.0, 2.0, 3.0, -1.0];
+        let y = [1.1, 1.9, 3.0, -1.2];
+        let p = HpwParams { t: 0.1, c: 0.0, window: None }; // c = 0: weights are 1, PSNR scale-free
+        let a = hpw_psnr(&x, &y, 1, &p).unwrap();
+        let big: Vec<f64> = x.iter().map(|v| v * 1e300).collect();
+        let bigy: Vec<f64> = y.iter().map(|v| v * 1e300).collect();
+        let b = hpw_psnr(&big, &bigy, 1, &p).unwrap();
+        for (u, v) in a.iter().zip(&b) {
+            assert!((u - v).abs() < 1e-9);
+        }
+        let p1 = HpwParams::default();
+        let c = hpw_psnr(&big, &bigy, 1, &p1).unwrap();
+        assert!(c.iter().all(|v| !v.is_nan()));
+    }
+
+    #[test]
+    fn windows_are_independent() {
+        let x: Vec<f64> = (0..20).map(|i| (i as f64).sin() + 2.0).collect();
+        let y: Vec<f64> = x.iter().map(|v| v * 1.05).collect();
+        let p = HpwParams { window: Some(10), ..HpwParams::default() };
+        let s = hpw_psnr(&x, &y, 1, &p).unwrap();
+        let first = hpw_psnr(&x[..10], &y[..10], 1, &HpwParams::default()).unwrap();
+        assert_eq!(&s[..10], &first[..]);
+    }
+}

@@ -1,0 +1,8 @@
+//! Quality and cost measures of a codec: HPW-PSNR (eq. 3.2–3.4), transmission rate (eq. 3.5)
+//! and bits (eq. 4.11).
+
+pub mod hpw_psnr;
+pub mod rate;
+
+pub use hpw_psnr::{hpw_psnr, hpw_psnr_mean, HpwParams};
+pub use rate::{bits, transmission_rate};
