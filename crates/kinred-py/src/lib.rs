@@ -1,1 +1,32 @@
+//! The thin pyo3 binding of kinred-core: the module `kinred_rs._kinred_rs`.
+//! Each function converts its arguments, makes one core call and converts the result.
 
+mod arrays;
+mod deadband;
+mod errors;
+mod metrics;
+mod recording;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    errors::register(m)?;
+    m.add_class::<deadband::DeadbandEncoder>()?;
+    m.add_class::<deadband::DeadbandDecoder>()?;
+    m.add_class::<deadband::PositionRecovery>()?;
+    m.add_function(wrap_pyfunction!(deadband::deadband_codec, m)?)?;
+    m.add_function(wrap_pyfunction!(deadband::position_velocity_codec, m)?)?;
+    m.add_function(wrap_pyfunction!(metrics::hpw_psnr, m)?)?;
+    m.add_function(wrap_pyfunction!(metrics::hpw_psnr_mean, m)?)?;
+    m.add_function(wrap_pyfunction!(metrics::transmission_rate, m)?)?;
+    m.add_function(wrap_pyfunction!(metrics::bits, m)?)?;
+    m.add_function(wrap_pyfunction!(recording::read_recording_raw, m)?)?;
+    m.add_function(wrap_pyfunction!(recording::parse_recording_raw, m)?)?;
+    m.add_function(wrap_pyfunction!(recording::write_recording_raw, m)?)?;
+    m.add_function(wrap_pyfunction!(recording::simulate_raw, m)?)?;
+    m.add_function(wrap_pyfunction!(recording::materials, m)?)?;
+    m.add_function(wrap_pyfunction!(recording::motions, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

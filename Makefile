@@ -1,0 +1,60 @@
+# kinred — every target creates what it needs. `make help` lists them.
+SHELL := /bin/bash
+PYTHON ?= python3
+REQS := requirements/dev.txt
+ENV_KEY := $(shell cat $(REQS) | sha256sum | cut -c1-12)
+# The environment lives outside the clone, keyed by the pinned requirements, so a fresh
+# clone reuses it; delete ~/.cache/kinred to start from nothing.
+VENV ?= $(HOME)/.cache/kinred/venv-$(ENV_KEY)
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+OUT ?= out/report
+export PYTHONDONTWRITEBYTECODE := 1
+export MPLBACKEND := Agg
+
+.PHONY: help env build demo test test-rust test-python lint bench wheel clean
+
+help: ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
+
+$(STAMP): $(REQS)
+	@echo "== creating $(VENV)"
+	rm -rf $(VENV)
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -r $(REQS)
+	touch $(STAMP)
+
+env: $(STAMP) ## create the pinned Python environment (outside the clone)
+
+build: env ## build the Rust core and install kinred_rs into the environment
+	VIRTUAL_ENV=$(VENV) PATH=$(BIN):$$PATH $(BIN)/maturin develop --release -q
+
+demo: build ## run the main job (kinred reproduce) on the embedded simulated data
+	@start=$$(date +%s); \
+	$(BIN)/kinred reproduce --out $(OUT) && \
+	echo "demo took $$(( $$(date +%s) - start )) s; report: $(abspath $(OUT))/report.md"
+
+test-rust: ## cargo test, clippy with warnings as errors, rustfmt check
+	cargo test --workspace --exclude kinred-py
+	cargo clippy --workspace --all-targets -- -D warnings
+	cargo fmt --all -- --check
+
+test-python: build ## pytest, the stub check and ruff
+	$(BIN)/pytest -q
+	$(BIN)/python -m mypy.stubtest kinred_rs._kinred_rs
+	$(BIN)/ruff check python tests training benches
+
+test: test-rust test-python ## everything CI runs
+
+bench: build ## criterion benches and pytest-benchmark with the peers; prints the table
+	cargo bench -p kinred-benches --bench hot_path -- --noplot
+	$(BIN)/pytest -q benches --benchmark-only --benchmark-json=target/pybench.json -p no:cacheprovider
+	$(BIN)/python benches/table.py target/criterion target/pybench.json
+
+wheel: env ## build an abi3 wheel and check it in a clean virtual environment
+	rm -rf dist && $(BIN)/maturin build --release -q -o dist
+	bash scripts/check_wheel.sh $(PYTHON) dist
+
+clean: ## remove build outputs (not the environment)
+	cargo clean; rm -rf dist out

@@ -1,0 +1,226 @@
+//! Binding of the PD codec (core `deadband`, `codec`, `recovery`): streaming objects and
+//! whole-array calls.
+
+use kinred_core::codec::{run_deadband, run_position_velocity};
+use kinred_core::deadband::{self as core, Comparison, DeadbandConfig, Magnitude};
+use kinred_core::predict::PredictorKind;
+use kinred_core::recovery;
+use numpy::{PyArray1, PyArray2, PyReadonlyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::arrays::{matrix, sample_into, to_matrix, MAX_DOF};
+use crate::errors::IntoPy;
+
+fn config(
+    k: f64,
+    dof: usize,
+    magnitude: &str,
+    comparison: &str,
+    floor: f64,
+    predictor: &str,
+) -> PyResult<DeadbandConfig> {
+    let cfg = DeadbandConfig {
+        k,
+        dof,
+        magnitude: magnitude.parse::<Magnitude>().py_err()?,
+        comparison: comparison.parse::<Comparison>().py_err()?,
+        floor,
+        predictor: predictor.parse::<PredictorKind>().py_err()?,
+    };
+    cfg.validate().py_err()?;
+    Ok(cfg)
+}
+
+#[pyclass(module = "kinred_rs._kinred_rs")]
+pub struct DeadbandEncoder {
+    inner: core::DeadbandEncoder,
+}
+
+#[pymethods]
+impl DeadbandEncoder {
+    #[new]
+    #[pyo3(signature = (k, dof, *, magnitude="reference", comparison="strict", floor=0.0, predictor="zoh"))]
+    fn new(k: f64, dof: usize, magnitude: &str, comparison: &str, floor: f64, predictor: &str) -> PyResult<Self> {
+        let cfg = config(k, dof, magnitude, comparison, floor, predictor)?;
+        Ok(DeadbandEncoder { inner: core::DeadbandEncoder::new(cfg).py_err()? })
+    }
+
+    /// One tick: True when the sample is transmitted.
+    fn push(&mut self, sample: &Bound<'_, PyAny>) -> PyResult<bool> {
+        let mut buf = [0.0; MAX_DOF];
+        let n = sample_into(sample, &mut buf)?;
+        self.inner.push(&buf[..n]).py_err()
+    }
+
+    /// Many ticks at once: an (N, dof) array in, N transmit flags out.
+    fn encode<'py>(&mut self, py: Python<'py>, samples: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        let (s, _, _) = matrix(&samples, "samples")?;
+        let mut flags = Vec::new();
+        py.detach(|| self.inner.encode_into(s, &mut flags)).py_err()?;
+        Ok(PyArray1::from_vec(py, flags))
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    fn get_config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        config_dict(py, self.inner.config())
+    }
+
+    #[getter]
+    fn k(&self) -> f64 {
+        self.inner.config().k
+    }
+    #[getter]
+    fn dof(&self) -> usize {
+        self.inner.config().dof
+    }
+    #[getter]
+    fn seen(&self) -> u64 {
+        self.inner.seen()
+    }
+    #[getter]
+    fn sent(&self) -> u64 {
+        self.inner.sent()
+    }
+}
+
+fn config_dict<'py>(py: Python<'py>, c: &DeadbandConfig) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("k", c.k)?;
+    d.set_item("dof", c.dof)?;
+    d.set_item("magnitude", c.magnitude.name())?;
+    d.set_item("comparison", c.comparison.name())?;
+    d.set_item("floor", c.floor)?;
+    d.set_item("predictor", c.predictor.name())?;
+    Ok(d)
+}
+
+#[pyclass(module = "kinred_rs._kinred_rs")]
+pub struct DeadbandDecoder {
+    inner: core::DeadbandDecoder,
+    predictor: PredictorKind,
+}
+
+#[pymethods]
+impl DeadbandDecoder {
+    #[new]
+    #[pyo3(signature = (dof, *, predictor="zoh"))]
+    fn new(dof: usize, predictor: &str) -> PyResult<Self> {
+        let p = predictor.parse::<PredictorKind>().py_err()?;
+        Ok(DeadbandDecoder { inner: core::DeadbandDecoder::new(p, dof).py_err()?, predictor: p })
+    }
+
+    /// One tick: pass the received sample, or None when no packet arrived; returns the output.
+    #[pyo3(signature = (received=None))]
+    fn decode<'py>(&mut self, py: Python<'py>, received: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let out = match received {
+            Some(obj) => {
+                let mut buf = [0.0; MAX_DOF];
+                let n = sample_into(obj, &mut buf)?;
+                self.inner.decode(Some(&buf[..n])).py_err()?
+            }
+            None => self.inner.decode(None).py_err()?,
+        };
+        Ok(PyArray1::from_slice(py, out))
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    #[getter]
+    fn dof(&self) -> usize {
+        self.inner.dof()
+    }
+    #[getter]
+    fn predictor(&self) -> &'static str {
+        self.predictor.name()
+    }
+}
+
+#[pyclass(module = "kinred_rs._kinred_rs")]
+pub struct PositionRecovery {
+    inner: recovery::PositionRecovery,
+}
+
+#[pymethods]
+impl PositionRecovery {
+    #[new]
+    #[pyo3(signature = (dof, ts=0.001))]
+    fn new(dof: usize, ts: f64) -> PyResult<Self> {
+        Ok(PositionRecovery { inner: recovery::PositionRecovery::new(dof, ts).py_err()? })
+    }
+
+    /// One tick of eq. 2.7: pass (position, velocity) of a received packet, or nothing.
+    #[pyo3(signature = (position=None, velocity=None))]
+    fn decode<'py>(
+        &mut self,
+        py: Python<'py>,
+        position: Option<&Bound<'py, PyAny>>,
+        velocity: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let (x, v) = match (position, velocity) {
+            (Some(p), Some(v)) => {
+                let (mut bp, mut bv) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);
+                let n = sample_into(p, &mut bp)?;
+                let m = sample_into(v, &mut bv)?;
+                self.inner.decode(Some((&bp[..n], &bv[..m]))).py_err()?
+            }
+            (None, None) => self.inner.decode(None).py_err()?,
+            _ => return Err(crate::errors::InputError::new_err("pass both position and velocity, or neither")),
+        };
+        Ok((PyArray1::from_slice(py, x), PyArray1::from_slice(py, v)))
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+}
+
+/// Whole signal: (flags, reconstruction) of the PD codec with a loss-free receiver.
+#[pyfunction]
+#[pyo3(signature = (samples, k, *, magnitude="reference", comparison="strict", floor=0.0, predictor="zoh"))]
+#[allow(clippy::type_complexity)]
+pub fn deadband_codec<'py>(
+    py: Python<'py>,
+    samples: PyReadonlyArray2<'py, f64>,
+    k: f64,
+    magnitude: &str,
+    comparison: &str,
+    floor: f64,
+    predictor: &str,
+) -> PyResult<(Bound<'py, PyArray1<bool>>, Bound<'py, PyArray2<f64>>)> {
+    let (s, n, d) = matrix(&samples, "samples")?;
+    let cfg = config(k, d, magnitude, comparison, floor, predictor)?;
+    let run = py.detach(|| run_deadband(&cfg, s)).py_err()?;
+    Ok((PyArray1::from_vec(py, run.flags), to_matrix(py, run.reconstruction, n, d)?))
+}
+
+/// Whole signal: position and velocity sent together when velocity leaves its deadband;
+/// position recovered by eq. 2.7. Returns (flags, recovered position).
+#[pyfunction]
+#[pyo3(signature = (position, velocity, k, ts=0.001, *, magnitude="reference", comparison="strict", floor=0.0, predictor="zoh"))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+pub fn position_velocity_codec<'py>(
+    py: Python<'py>,
+    position: PyReadonlyArray2<'py, f64>,
+    velocity: PyReadonlyArray2<'py, f64>,
+    k: f64,
+    ts: f64,
+    magnitude: &str,
+    comparison: &str,
+    floor: f64,
+    predictor: &str,
+) -> PyResult<(Bound<'py, PyArray1<bool>>, Bound<'py, PyArray2<f64>>)> {
+    let (p, n, d) = matrix(&position, "position")?;
+    let (v, _, dv) = matrix(&velocity, "velocity")?;
+    if d != dv {
+        return Err(crate::errors::InputError::new_err(format!("position has {d} DoF, velocity {dv}")));
+    }
+    let cfg = config(k, d, magnitude, comparison, floor, predictor)?;
+    let run = py.detach(|| run_position_velocity(&cfg, p, v, ts)).py_err()?;
+    Ok((PyArray1::from_vec(py, run.flags), to_matrix(py, run.reconstruction, n, d)?))
+}

@@ -1,0 +1,73 @@
+"""kinred_rs — kinesthetic data reduction for bilateral teleoperation, with a Rust core.
+
+Streaming codecs (:class:`DeadbandEncoder`, :class:`DeadbandDecoder`,
+:class:`PositionRecovery`), whole-signal runs (:func:`deadband_codec`, :func:`encode`),
+metrics (:func:`hpw_psnr`, :func:`transmission_rate`, :func:`bits`), recordings
+(:func:`read_recording`, :func:`write_recording`, :func:`simulate`).
+
+Errors: every error of kinred is a :class:`KinredError` (a ``ValueError``):
+:class:`ConfigError` (bad parameter), :class:`InputError` (bad array shape, NaN or Inf),
+:class:`RecordingError` (malformed file: names file, line and problem). Missing files raise
+``FileNotFoundError``, other OS failures ``OSError``.
+"""
+
+from ._kinred_rs import (
+    ConfigError,
+    DeadbandDecoder,
+    DeadbandEncoder,
+    InputError,
+    KinredError,
+    PositionRecovery,
+    RecordingError,
+    __version__,
+    bits,
+    deadband_codec,
+    hpw_psnr,
+    hpw_psnr_mean,
+    position_velocity_codec,
+    transmission_rate,
+)
+from .codecs import CODECS, CodecResult, encode, evaluate
+from .recording import (
+    LEVER_LOGS,
+    MATERIALS,
+    MOTIONS,
+    Recording,
+    lever_log_path,
+    parse_recording,
+    read_lever_log,
+    read_recording,
+    simulate,
+    write_recording,
+)
+
+__all__ = [
+    "CODECS",
+    "LEVER_LOGS",
+    "MATERIALS",
+    "MOTIONS",
+    "CodecResult",
+    "ConfigError",
+    "DeadbandDecoder",
+    "DeadbandEncoder",
+    "InputError",
+    "KinredError",
+    "PositionRecovery",
+    "Recording",
+    "RecordingError",
+    "__version__",
+    "bits",
+    "deadband_codec",
+    "encode",
+    "evaluate",
+    "hpw_psnr",
+    "hpw_psnr_mean",
+    "lever_log_path",
+    "parse_recording",
+    "position_velocity_codec",
+    "read_lever_log",
+    "read_recording",
+    "simulate",
+    "transmission_rate",
+    "write_recording",
+]

@@ -1,0 +1,156 @@
+"""Typed stubs of the Rust extension ``kinred_rs._kinred_rs`` (kept honest by mypy.stubtest)."""
+
+from os import PathLike
+from typing import Any, Optional, Sequence, Union, final
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+_Sample = Union[npt.NDArray[np.float64], Sequence[float]]
+_Matrix = npt.NDArray[np.float64]
+_Flags = npt.NDArray[np.bool_]
+
+class KinredError(ValueError):
+    """Base class of kinred's errors (a ValueError)."""
+
+class ConfigError(KinredError):
+    """A configuration value is out of range."""
+
+class InputError(KinredError):
+    """An input array has the wrong shape or a non-finite value."""
+
+class RecordingError(KinredError):
+    """A recording file is malformed; the message names file, line and problem."""
+
+@final
+class DeadbandEncoder:
+    """Sending side of the perceptual-deadband codec (eq. 2.2), optionally predictive (ZOH/FOLP).
+
+    ``magnitude``: "reference" (k·‖x̂‖, default) or "current" (k·‖x‖); ``comparison``: "strict"
+    (``>``, first sample sent) or "tum" (``>=`` with a 1e-5 guard, reference starting at 10s);
+    ``floor``: absolute minimum radius; ``predictor``: "zoh" or "folp".
+    """
+
+    def __init__(
+        self,
+        k: float,
+        dof: int,
+        *,
+        magnitude: str = "reference",
+        comparison: str = "strict",
+        floor: float = 0.0,
+        predictor: str = "zoh",
+    ) -> None: ...
+    def push(self, sample: _Sample) -> bool:
+        """One tick: True when the sample is transmitted."""
+    def encode(self, samples: _Matrix) -> _Flags:
+        """Many ticks: (N, dof) float64 in, N flags out; same decisions as N pushes."""
+    def reset(self) -> None:
+        """Back to a fresh encoder."""
+    def get_config(self) -> dict[str, Any]: ...
+    @property
+    def k(self) -> float: ...
+    @property
+    def dof(self) -> int: ...
+    @property
+    def seen(self) -> int: ...
+    @property
+    def sent(self) -> int: ...
+
+@final
+class DeadbandDecoder:
+    """Receiving side: one output sample per tick (the received sample, else the prediction)."""
+
+    def __init__(self, dof: int, *, predictor: str = "zoh") -> None: ...
+    def decode(self, received: Optional[_Sample] = None) -> npt.NDArray[np.float64]:
+        """One tick; pass the received sample or None."""
+    def reset(self) -> None: ...
+    @property
+    def dof(self) -> int: ...
+    @property
+    def predictor(self) -> str: ...
+
+@final
+class PositionRecovery:
+    """Velocity-assisted position recovery (eq. 2.7); ``ts`` is the sampling interval in s."""
+
+    def __init__(self, dof: int, ts: float = 0.001) -> None: ...
+    def decode(
+        self, position: Optional[_Sample] = None, velocity: Optional[_Sample] = None
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """One tick; pass both of a received packet, or neither. Returns (position, velocity)."""
+    def reset(self) -> None: ...
+
+def deadband_codec(
+    samples: _Matrix,
+    k: float,
+    *,
+    magnitude: str = "reference",
+    comparison: str = "strict",
+    floor: float = 0.0,
+    predictor: str = "zoh",
+) -> tuple[_Flags, _Matrix]:
+    """Whole signal: (flags, reconstruction) of the PD codec with a loss-free receiver."""
+
+def position_velocity_codec(
+    position: _Matrix,
+    velocity: _Matrix,
+    k: float,
+    ts: float = 0.001,
+    *,
+    magnitude: str = "reference",
+    comparison: str = "strict",
+    floor: float = 0.0,
+    predictor: str = "zoh",
+) -> tuple[_Flags, _Matrix]:
+    """Velocity deadband decides; position recovered by eq. 2.7. Returns (flags, position)."""
+
+def hpw_psnr(
+    reference: _Matrix, reconstruction: _Matrix, t: float = 0.1, c: float = 1.0, window: Optional[int] = None
+) -> npt.NDArray[np.float64]:
+    """Per-sample HPW-PSNR (dB) of ``reconstruction`` against ``reference`` (eq. 3.2–3.4).
+    +inf for a perfect window, -inf for a constant reference with an error; never NaN."""
+
+def hpw_psnr_mean(series: npt.NDArray[np.float64]) -> float:
+    """Mean of a per-sample series: -inf if any -inf, +inf if any +inf, else the mean."""
+
+def transmission_rate(flags: _Flags) -> float:
+    """Fraction of samples transmitted (eq. 3.5)."""
+
+def bits(transmitted: int, dof: int, bits_per_value: int = 8) -> int:
+    """Bits by eq. 4.11."""
+
+def read_recording_raw(
+    path: Union[str, PathLike[str]],
+    *,
+    format: str = "auto",
+    columns: Optional[dict[str, Any]] = None,
+    time_unit: Optional[str] = None,
+    derive_velocity: bool = True,
+) -> dict[str, Any]: ...
+def parse_recording_raw(
+    data: bytes,
+    name: str = "<bytes>",
+    *,
+    format: str = "auto",
+    columns: Optional[dict[str, Any]] = None,
+    time_unit: Optional[str] = None,
+    derive_velocity: bool = True,
+) -> dict[str, Any]: ...
+def write_recording_raw(
+    path: Union[str, PathLike[str]],
+    time: npt.NDArray[np.float64],
+    force: Optional[_Matrix] = None,
+    velocity: Optional[_Matrix] = None,
+    position: Optional[_Matrix] = None,
+    header: list[str] = ...,
+    velocity_derived: bool = False,
+    format: str = "thesis",
+) -> None: ...
+def simulate_raw(
+    material: str, motion: str, seconds: float, seed: int = 0, rate_hz: float = 1000.0
+) -> dict[str, Any]: ...
+def materials() -> list[str]: ...
+def motions() -> list[str]: ...

@@ -1,0 +1,156 @@
+"""The ``kinred`` command: each subcommand is argument parsing plus one library call.
+
+Errors print one line on stderr (``kinred: error: ...``) and exit with status 2; never a
+traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from . import _kinred_rs as _rs
+from .codecs import CODECS, RECOVERIES, encode
+from .recording import MATERIALS, MOTIONS, Recording, read_recording, simulate, write_recording
+
+
+def _columns(spec: Optional[str]) -> Optional[dict[str, Any]]:
+    """``--columns "time=time_s,force=F_e_Nm,position=pos_slave_rad"``; several columns of one
+    signal are joined with ``+`` (``force=fx+fy+fz``)."""
+    if not spec:
+        return None
+    out: dict[str, Any] = {}
+    for part in spec.split(","):
+        if "=" not in part:
+            raise _rs.ConfigError(f"--columns: expected SIGNAL=COLUMN[+COLUMN...], got {part!r}")
+        key, _, val = part.partition("=")
+        key = key.strip()
+        cols = [c.strip() for c in val.split("+") if c.strip()]
+        if not cols:
+            raise _rs.ConfigError(f"--columns: no column named for {key!r}")
+        out[key] = cols[0] if key == "time" else cols
+    return out
+
+
+def _read(args: argparse.Namespace) -> Recording:
+    return read_recording(args.file, format=args.format, columns=_columns(args.columns), time_unit=args.time_unit)
+
+
+def _add_input(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", type=Path, help="recording: thesis whitespace format or headered CSV")
+    p.add_argument("--signal", choices=["force", "velocity", "position"], default="force")
+    p.add_argument("--codec", choices=sorted(CODECS), default="pd")
+    p.add_argument("--k", type=float, default=0.1, help="deadband parameter (Weber fraction), default 0.1")
+    p.add_argument("--magnitude", choices=["reference", "current"], default="reference",
+                   help="deadband radius scales with the reference (default) or the current sample")
+    p.add_argument("--comparison", choices=["strict", "tum"], default="strict",
+                   help="strict '>' with the first sample sent (default), or TUM-library compatible")
+    p.add_argument("--floor", type=float, default=0.0, help="absolute lower bound on the deadband radius")
+    p.add_argument("--recovery", choices=list(RECOVERIES), default="hold",
+                   help="position only: 'velocity' recovers position by eq. 2.7")
+    p.add_argument("--columns", help='CSV column mapping, e.g. "time=time_s,force=F_e_Nm,position=pos_slave_rad"')
+    p.add_argument("--format", choices=["auto", "thesis", "csv"], default="auto")
+    p.add_argument("--time-unit", choices=["s", "ms"], default=None)
+    p.add_argument("--t", type=float, default=0.1, help="HPW-PSNR JND fraction (eq. 3.3), default 0.1")
+    p.add_argument("--c", type=float, default=1.0, help="HPW-PSNR penalty factor (eq. 3.3), default 1")
+
+
+def _run_codec(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    rec = _read(args)
+    return encode(rec, signal=args.signal, codec=args.codec, k=args.k, magnitude=args.magnitude,
+                  comparison=args.comparison, floor=args.floor, recovery=args.recovery, t=args.t, c=args.c)
+
+
+def cmd_encode(args: argparse.Namespace) -> int:
+    res = _run_codec(args)
+    out = Path(args.output)
+    np.savez(out, flags=res.flags, reconstruction=res.reconstruction, reference=res.reference, hpw_psnr=res.hpw)
+    if not args.quiet:
+        print(f"{res.transmitted}/{res.n} samples sent (rate {res.rate:.4f}); wrote {out}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    d = _run_codec(args).to_dict()
+    if args.json:
+        print(json.dumps(d))
+    else:
+        for key, val in d.items():
+            print(f"{key:>14}: {val}")
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    rec = simulate(args.material, args.motion, args.seconds, args.seed)
+    write_recording(rec, args.output, format=args.format)
+    if not args.quiet:
+        print(f"wrote {len(rec)} samples ({args.material}, {args.motion}, seed {args.seed}) to {args.output}")
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .report import reproduce
+
+    path = reproduce(Path(args.out), seconds=args.seconds, seed=args.seed, quiet=args.quiet)
+    print(f"report: {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="kinred", description="Kinesthetic data reduction for bilateral teleoperation.")
+    p.add_argument("--version", action="version", version=f"kinred {_rs.__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    e = sub.add_parser("encode", help="run a codec over a recording; write flags and reconstruction (.npz)")
+    _add_input(e)
+    e.add_argument("-o", "--output", required=True, help="output .npz (flags, reconstruction, reference, hpw_psnr)")
+    e.add_argument("--quiet", action="store_true")
+    e.set_defaults(func=cmd_encode)
+
+    v = sub.add_parser("evaluate", help="run a codec over a recording; print rate, bits and HPW-PSNR")
+    _add_input(v)
+    v.add_argument("--json", action="store_true", help="print one JSON object")
+    v.set_defaults(func=cmd_evaluate)
+
+    s = sub.add_parser("simulate", help="simulate a probe on a material; write a recording")
+    s.add_argument("--material", choices=list(MATERIALS), required=True)
+    s.add_argument("--motion", choices=list(MOTIONS), required=True)
+    s.add_argument("--seconds", type=float, default=10.0)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--format", choices=["thesis", "csv"], default="thesis")
+    s.add_argument("-o", "--output", required=True, type=Path)
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_simulate)
+
+    r = sub.add_parser("reproduce", help="the main job: simulate the 8 datasets, run every codec, write the report")
+    r.add_argument("--out", default="out/report", help="report directory (default out/report)")
+    r.add_argument("--seconds", type=float, default=60.0, help="seconds simulated per dataset (default 60)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(func=cmd_reproduce)
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (_rs.KinredError, ValueError, OSError) as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        if isinstance(e, FileNotFoundError) and e.filename and str(e.filename) not in msg:
+            msg = f"{e.filename}: {msg}"
+        print(f"kinred: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("kinred: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

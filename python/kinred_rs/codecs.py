@@ -1,0 +1,144 @@
+"""Whole-signal codec runs and their measures: the library calls behind ``kinred encode`` and
+``kinred evaluate``.
+
+Every computation is one call into the Rust core; this module only picks the signal, runs the
+codec and gathers rate (eq. 3.5), bits (eq. 4.11) and HPW-PSNR (eq. 3.2–3.4).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Optional, Union
+
+import numpy as np
+
+from . import _kinred_rs as _rs
+from .recording import Recording
+
+#: Codec name -> the predictor both sides run between packets.
+CODECS = {"pd": "zoh", "pd-folp": "folp"}
+RECOVERIES = ("hold", "velocity")
+
+
+@dataclass
+class CodecResult:
+    """What a codec did to one signal: the flags, what the receiver showed, and the measures."""
+
+    signal: str
+    codec: str
+    k: float
+    reference: np.ndarray
+    flags: np.ndarray
+    reconstruction: np.ndarray
+    hpw: np.ndarray
+    bits_per_value: int = 8
+    values_per_packet: Optional[int] = None
+
+    @property
+    def n(self) -> int:
+        return int(self.flags.shape[0])
+
+    @property
+    def dof(self) -> int:
+        return int(self.reference.shape[1])
+
+    @property
+    def transmitted(self) -> int:
+        return int(np.count_nonzero(self.flags))
+
+    @property
+    def rate(self) -> float:
+        return _rs.transmission_rate(self.flags)
+
+    @property
+    def bits(self) -> int:
+        vals = self.values_per_packet or self.dof
+        return _rs.bits(self.transmitted, vals, self.bits_per_value)
+
+    @property
+    def hpw_psnr_mean(self) -> float:
+        return _rs.hpw_psnr_mean(self.hpw)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready summary; infinite dB values become the strings "inf" / "-inf"."""
+        return {
+            "signal": self.signal,
+            "codec": self.codec,
+            "k": self.k,
+            "dof": self.dof,
+            "n": self.n,
+            "transmitted": self.transmitted,
+            "rate": self.rate,
+            "bits": self.bits,
+            "hpw_psnr_mean": _json_float(self.hpw_psnr_mean),
+            "hpw_psnr_min": _json_float(float(np.min(self.hpw))) if self.n else None,
+        }
+
+
+def _json_float(v: float) -> Union[float, str]:
+    if math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return v
+
+
+def _as_matrix(a: np.ndarray, name: str) -> np.ndarray:
+    a = np.asarray(a)
+    if a.dtype != np.float64:
+        a = a.astype(np.float64)
+    if a.ndim == 1:
+        a = a.reshape(-1, 1)
+    if a.ndim != 2:
+        raise _rs.InputError(f"{name} must be (N, D), got shape {a.shape}")
+    return np.ascontiguousarray(a)
+
+
+def encode(
+    source: Union[Recording, np.ndarray],
+    *,
+    signal: str = "force",
+    codec: str = "pd",
+    k: float = 0.1,
+    magnitude: str = "reference",
+    comparison: str = "strict",
+    floor: float = 0.0,
+    recovery: str = "hold",
+    t: float = 0.1,
+    c: float = 1.0,
+    window: Optional[int] = None,
+    bits_per_value: int = 8,
+) -> CodecResult:
+    """Run ``codec`` over one signal of ``source`` (a Recording or an ``(N, D)`` array).
+
+    ``recovery="velocity"`` (position only) sends position and velocity together when the
+    velocity leaves its deadband and recovers position between packets by eq. 2.7.
+    HPW-PSNR uses the original signal as the reference, with ``t``, ``c`` and ``window``.
+    """
+    if codec not in CODECS:
+        raise _rs.ConfigError(f"unknown codec {codec!r} (expected one of {', '.join(CODECS)})")
+    if recovery not in RECOVERIES:
+        raise _rs.ConfigError(f"unknown recovery {recovery!r} (expected hold or velocity)")
+    opts = dict(magnitude=magnitude, comparison=comparison, floor=floor, predictor=CODECS[codec])
+    per_packet = None
+    if isinstance(source, Recording):
+        x = _as_matrix(source.signal(signal), signal)
+    else:
+        x = _as_matrix(source, "samples")
+    if len(x) == 0:
+        raise _rs.InputError("the signal is empty")
+    if recovery == "velocity":
+        if signal != "position" or not isinstance(source, Recording):
+            raise _rs.ConfigError("recovery='velocity' needs a Recording and signal='position'")
+        v = _as_matrix(source.signal("velocity"), "velocity")
+        flags, recon = _rs.position_velocity_codec(x, v, k, source.sample_interval, **opts)
+        per_packet = 2 * x.shape[1]
+    else:
+        flags, recon = _rs.deadband_codec(x, k, **opts)
+    hpw = _rs.hpw_psnr(x, recon, t, c, window)
+    name = codec if recovery == "hold" else f"{codec}+velocity-recovery"
+    return CodecResult(signal, name, float(k), x, flags, recon, hpw, bits_per_value, per_packet)
+
+
+def evaluate(source: Union[Recording, np.ndarray], **kwargs: Any) -> dict[str, Any]:
+    """:func:`encode` and return only the JSON-ready summary."""
+    return encode(source, **kwargs).to_dict()

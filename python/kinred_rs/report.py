@@ -1,0 +1,267 @@
+"""``kinred reproduce``: regenerate the thesis's chapter-3 figures and tables for the codecs
+that exist, on the simulated datasets and the shipped real lever logs, with the thesis's claims
+beside ours. Writes ``report.md``, ``results.json``, ``figures/*.png`` and ``data/*.txt``."""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import time
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from . import __version__
+from .claims import CLAIMS
+from .codecs import encode
+from .experiments import (
+    CODEC_NAMES,
+    K_SWEEP,
+    Dataset,
+    busiest_window,
+    lever_datasets,
+    pick,
+    position_rows,
+    simulated_datasets,
+    sweep,
+)
+from .recording import write_recording
+
+UNITS = {"force": "N", "velocity": "m/s", "position": "m"}
+CODEC_LABEL = {"pd": "PD + ZOH", "pd-folp": "PD + FOLP"}
+#: k of the pinned lever-log rates (issue 2): reference magnitude, strict '>', first sample sent.
+LEVER_EXPECTED = {"lever_foam": 0.150, "lever_rigid": 0.168, "lever_spring": 0.048, "lever_free_motion": 0.087}
+
+
+def _plt():  # type: ignore[no-untyped-def]
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as e:  # pragma: no cover - exercised only without the plot extra
+        raise RuntimeError("kinred reproduce needs matplotlib: pip install 'kinred-rs[plot]'") from e
+    return plt
+
+
+def _db(v: Any) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, str):
+        return "+∞" if v == "inf" else "−∞"
+    return f"{v:.1f}"
+
+
+def _pct(v: Optional[float]) -> str:
+    return "—" if v is None else f"{100 * v:.1f} %"
+
+
+def fig_transmitted(ds: Dataset, signal: str, k: float, path: Path, length: int = 500) -> None:
+    """Real against transmitted signal per axis, transmitted samples marked (Fig. 3.5/3.7)."""
+    plt = _plt()
+    r = encode(ds.recording, signal=signal, codec="pd", k=k)
+    start = busiest_window(r.reference, length)
+    sl = slice(start, start + length)
+    t_ms = 1e3 * (ds.recording.time[sl] - ds.recording.time[start])
+    dof = r.dof
+    fig, axes = plt.subplots(dof, 1, figsize=(9, 2.3 * dof), sharex=True, squeeze=False)
+    sent = r.flags[sl]
+    for j in range(dof):
+        ax = axes[j][0]
+        ax.plot(t_ms, r.reference[sl, j], color="0.35", lw=1.0, label="real")
+        ax.step(t_ms, r.reconstruction[sl, j], where="post", color="tab:blue", lw=1.0, label="received (ZOH)")
+        ax.plot(t_ms[sent], r.reference[sl, j][sent], "o", ms=2.5, color="tab:purple", label="transmitted")
+        ax.set_ylabel(f"{signal} {'xyz'[j] if dof == 3 else j} [{UNITS[signal]}]")
+    axes[0][0].legend(loc="upper right", fontsize=8, ncol=3)
+    axes[-1][0].set_xlabel("time in excerpt [ms]")
+    rate = float(np.mean(sent))
+    fig.suptitle(f"{ds.name}: {signal}, PD k = {k}, {length} ms excerpt, {100 * rate:.1f} % sent")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_sweep(rows: Sequence[dict[str, Any]], dataset: str, signal: str, path: Path) -> None:
+    """Rate and HPW-PSNR against k for each codec (Fig. 3.8/3.9)."""
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for codec in CODEC_NAMES:
+        rs = pick(rows, dataset=dataset, signal=signal, codec=codec)
+        ks = [r["k"] for r in rs]
+        a.plot(ks, [100 * r["rate"] for r in rs], "o-", ms=3, label=CODEC_LABEL[codec])
+        b.plot(ks, [_finite(r["hpw_psnr_mean"]) for r in rs], "o-", ms=3, label=CODEC_LABEL[codec])
+    a.set_xlabel("deadband parameter k")
+    a.set_ylabel("transmission rate [%]")
+    b.set_xlabel("deadband parameter k")
+    b.set_ylabel("HPW-PSNR [dB]")
+    a.legend()
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{dataset}: {signal}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_datasets(rows: Sequence[dict[str, Any]], signal: str, names: Sequence[str], path: Path) -> None:
+    """PD rate and HPW-PSNR against k on every dataset."""
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+    for name in names:
+        rs = pick(rows, dataset=name, signal=signal, codec="pd")
+        if not rs:
+            continue
+        style = "--" if name.endswith("drag") else "-"
+        a.plot([r["k"] for r in rs], [100 * r["rate"] for r in rs], style, label=name)
+        b.plot([r["k"] for r in rs], [_finite(r["hpw_psnr_mean"]) for r in rs], style, label=name)
+    a.set_xlabel("k")
+    a.set_ylabel("rate [%]")
+    b.set_xlabel("k")
+    b.set_ylabel("HPW-PSNR [dB]")
+    a.legend(fontsize=7, ncol=2)
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"PD + ZOH on every dataset: {signal}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _finite(v: Any) -> float:
+    if isinstance(v, str):
+        return math.nan  # ±inf is not drawn; the tables say it
+    return float(v)
+
+
+def _row(rows: Sequence[dict[str, Any]], **where: Any) -> Optional[dict[str, Any]]:
+    rs = pick(rows, **where)
+    return rs[0] if rs else None
+
+
+def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = False) -> Path:
+    """Run everything and write the report; returns the path of ``report.md``."""
+    t0 = time.monotonic()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "figures").mkdir(exist_ok=True)
+    (out / "data").mkdir(exist_ok=True)
+
+    sim = simulated_datasets(seconds, seed)
+    for d in sim:
+        write_recording(d.recording, out / "data" / f"{d.name}.txt")
+    real = lever_datasets()
+    rows = sweep(sim, quiet=quiet, label="simulated sweep")
+    rows += sweep(real, signals=("force",), quiet=quiet, label="lever-log sweep")
+    pos = position_rows(sim)
+
+    figs: list[tuple[str, str]] = []
+    foam_tap = next(d for d in sim if d.name == "foam_tap")
+    foam_drag = next(d for d in sim if d.name == "foam_drag")
+    for ds, sig, fig in ((foam_tap, "velocity", "3.5"), (foam_tap, "force", "3.7"),
+                         (foam_drag, "velocity", "3.10"), (foam_drag, "force", "3.11")):
+        name = f"transmitted_{ds.name}_{sig}.png"
+        fig_transmitted(ds, sig, 0.1, out / "figures" / name)
+        figs.append((name, f"Real against transmitted {sig}, {ds.name} (cf. thesis Fig. {fig})"))
+    for sig, fig in (("velocity", "3.8"), ("force", "3.9")):
+        name = f"sweep_foam_tap_{sig}.png"
+        fig_sweep(rows, "foam_tap", sig, out / "figures" / name)
+        figs.append((name, f"Rate and HPW-PSNR against k, {sig}, foam tapping (cf. thesis Fig. {fig})"))
+        name = f"sweep_all_{sig}.png"
+        fig_datasets(rows, sig, [d.name for d in sim], out / "figures" / name)
+        figs.append((name, f"PD on all eight simulated datasets, {sig}"))
+    fig_datasets(rows, "force", [d.name for d in real], out / "figures" / "sweep_lever_force.png")
+    figs.append(("sweep_lever_force.png", "PD on the real 1-DoF lever logs (force = F_e_Nm)"))
+    fig_transmitted(real[0], "force", 0.1, out / "figures" / "transmitted_lever_foam_force.png", length=2000)
+    figs.append(("transmitted_lever_foam_force.png", "Real lever log (foam), PD k = 0.1, 1 s excerpt at 2 kHz"))
+
+    elapsed = time.monotonic() - t0
+    results = {"version": __version__, "seconds": seconds, "seed": seed, "rows": rows, "position": pos,
+               "elapsed_s": elapsed}
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    md = _markdown(rows, pos, sim, real, figs, seconds, seed, elapsed)
+    path = out / "report.md"
+    path.write_text(md)
+    return path
+
+
+def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], sim: list[Dataset], real: list[Dataset],
+              figs: list[tuple[str, str]], seconds: float, seed: int, elapsed: float) -> str:
+    L: list[str] = []
+    L.append("# kinred reproduce — report\n")
+    L.append(f"kinred {__version__}, Python {platform.python_version()}, {platform.machine()}; "
+             f"{len(sim)} simulated datasets of {seconds:g} s at 1 kHz (seed {seed}, dataset i uses seed + i), "
+             f"{len(real)} real lever logs at 2 kHz; {elapsed:.1f} s to compute.\n")
+    L.append("HPW-PSNR is eq. 3.2–3.4 with t = 0.1, c = 1, the original signal as the reference and the "
+             "whole recording as one window; the mean of the per-sample series is reported. Rate is eq. 3.5; "
+             "bits eq. 4.11 (8 bits per transmitted value). PD = perceptual deadband (eq. 2.2) with "
+             "reference magnitude, strict `>`, first sample sent; ZOH / FOLP are the receiver's predictors "
+             "(eq. 2.3–2.6), run on both sides.\n")
+
+    L.append("## Our numbers beside the thesis's claims (k = 0.1)\n")
+    L.append("| claim | thesis: codec | thesis rate | thesis HPW-PSNR | ours: PD+ZOH rate | PD+ZOH HPW-PSNR | "
+             "PD+FOLP rate | PD+FOLP HPW-PSNR | source |")
+    L.append("|---|---|---|---|---|---|---|---|---|")
+    for c in CLAIMS:
+        z = _row(rows, dataset=c.dataset, signal=c.signal, codec="pd", k=c.k)
+        f = _row(rows, dataset=c.dataset, signal=c.signal, codec="pd-folp", k=c.k)
+        L.append(f"| {c.what} | {c.codec} | {_pct(c.rate)} | {_db(c.hpw_psnr_db)} | "
+                 f"{_pct(z['rate']) if z else '—'} | {_db(z['hpw_psnr_mean']) if z else '—'} | "
+                 f"{_pct(f['rate']) if f else '—'} | {_db(f['hpw_psnr_mean']) if f else '—'} | "
+                 f"{c.source}{'; ' + c.note if c.note else ''} |")
+    L.append("")
+    L.append("How to read it: the thesis's datasets are its own CHAI3D recordings, which are not public; ours "
+             "are simulated (docs/simulator.md), so only the shape of the results can agree, not the digits. "
+             "Rows marked `lstm` are the thesis's LSTM codec, which arrives in a later issue; until then they "
+             "stand beside PD so the reader sees what PD is being compared with. The thesis's own analysis "
+             "scripts add constant dB offsets to some HPW-PSNR curves and apply ZOH one sample late "
+             "(DESIGN.md); nothing here does either.\n")
+
+    L.append("## Tapping against dragging (§3.6), PD + ZOH at k = 0.1\n")
+    L.append("| material | velocity rate tap | drag | velocity HPW-PSNR tap | drag | force rate tap | drag | "
+             "force HPW-PSNR tap | drag |")
+    L.append("|---|---|---|---|---|---|---|---|---|")
+    for m in sorted({d.material for d in sim}):
+        cells = []
+        for sig in ("velocity", "force"):
+            vals = [_row(rows, dataset=f"{m}_{mo}", signal=sig, codec="pd", k=0.1) for mo in ("tap", "drag")]
+            cells += [_pct(v["rate"]) if v else "—" for v in vals]
+            cells += [_db(v["hpw_psnr_mean"]) if v else "—" for v in vals]
+        L.append(f"| {m} | " + " | ".join(cells) + " |")
+    L.append("")
+
+    L.append("## Every dataset at k = 0.1\n")
+    L.append("| dataset | signal | codec | n | sent | rate | bits | HPW-PSNR mean | HPW-PSNR min |")
+    L.append("|---|---|---|---|---|---|---|---|---|")
+    for r in pick(rows, k=0.1):
+        L.append(f"| {r['dataset']} | {r['signal']} | {CODEC_LABEL[r['codec']]} | {r['n']} | {r['transmitted']} | "
+                 f"{_pct(r['rate'])} | {r['bits']} | {_db(r['hpw_psnr_mean'])} | {_db(r['hpw_psnr_min'])} |")
+    L.append("")
+
+    L.append("## Real lever logs: PD at k = 0.1 on F_e_Nm\n")
+    L.append("| log | samples | rate (ours) | pinned in tests | HPW-PSNR |")
+    L.append("|---|---|---|---|---|")
+    for name, want in LEVER_EXPECTED.items():
+        r = _row(rows, dataset=name, signal="force", codec="pd", k=0.1)
+        if r:
+            L.append(f"| {name} | {r['n']} | {r['rate']:.4f} | {want:.3f} | {_db(r['hpw_psnr_mean'])} |")
+    L.append("")
+
+    L.append("## Position: own deadband against velocity-assisted recovery (eq. 2.7), k = 0.1\n")
+    L.append("`pd` sends position when it leaves its own deadband and holds it; `pd+velocity-recovery` sends "
+             "position and velocity together when the velocity leaves its deadband and moves the position "
+             "along the held velocity between packets. The bits count 3 values per packet for `pd` and 6 for "
+             "the recovery.\n")
+    L.append("| dataset | codec | rate | bits | RMS error [mm] | max error [mm] |")
+    L.append("|---|---|---|---|---|---|")
+    for r in pos:
+        L.append(f"| {r['dataset']} | {r['codec']} | {_pct(r['rate'])} | {r['bits']} | {r['rms_error_mm']:.3f} | "
+                 f"{r['max_error_mm']:.3f} |")
+    L.append("")
+
+    L.append("## Figures\n")
+    for name, caption in figs:
+        L.append(f"### {caption}\n\n![{caption}](figures/{name})\n")
+    L.append(f"Sweeps cover k = {K_SWEEP[0]} … {K_SWEEP[-1]} in steps of 0.01; every number is in "
+             "`results.json`; the simulated recordings are in `data/` (thesis format).\n")
+    return "\n".join(L)

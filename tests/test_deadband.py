@@ -1,0 +1,174 @@
+"""The PD codec with ZOH and FOLP against an independent numpy computation, and its
+streaming properties."""
+
+import numpy as np
+import pytest
+from reference import pd_flags_and_zoh, pd_folp
+
+import kinred_rs as kr
+
+
+@pytest.mark.parametrize("signal", ["force", "velocity"])
+@pytest.mark.parametrize("k", [0.02, 0.1, 0.2])
+def test_pd_zoh_matches_numpy_on_simulated(foam_tap, signal, k):
+    x = foam_tap.signal(signal)
+    flags, recon = kr.deadband_codec(x, k)
+    want_f, want_r = pd_flags_and_zoh(x, k)
+    np.testing.assert_array_equal(flags, want_f)
+    np.testing.assert_array_equal(recon, want_r)
+
+
+def test_pd_current_magnitude_matches_numpy(marble_drag):
+    x = marble_drag.velocity
+    flags, _ = kr.deadband_codec(x, 0.1, magnitude="current")
+    want, _ = pd_flags_and_zoh(x, 0.1, current=True)
+    np.testing.assert_array_equal(flags, want)
+
+
+@pytest.mark.parametrize("k", [0.05, 0.1])
+def test_pd_folp_matches_numpy(marble_drag, k):
+    x = marble_drag.velocity[:4000]
+    flags, recon = kr.deadband_codec(x, k, predictor="folp")
+    want_f, want_r = pd_folp(x, k)
+    np.testing.assert_array_equal(flags, want_f)
+    np.testing.assert_allclose(recon, want_r, rtol=1e-12, atol=1e-15)
+
+
+def test_pd_on_real_lever_log():
+    rec = kr.read_lever_log("rigid")
+    flags, recon = kr.deadband_codec(rec.force, 0.1)
+    want_f, want_r = pd_flags_and_zoh(rec.force, 0.1)
+    np.testing.assert_array_equal(flags, want_f)
+    np.testing.assert_array_equal(recon, want_r)
+
+
+@pytest.mark.parametrize("predictor", ["zoh", "folp"])
+def test_push_equals_whole_array(foam_tap, predictor):
+    x = foam_tap.force[:3000]
+    enc = kr.DeadbandEncoder(0.1, 3, predictor=predictor)
+    pushed = np.array([enc.push(s) for s in x])
+    flags, _ = kr.deadband_codec(x, 0.1, predictor=predictor)
+    np.testing.assert_array_equal(pushed, flags)
+    # lists and tuples are accepted like arrays
+    enc2 = kr.DeadbandEncoder(0.1, 3, predictor=predictor)
+    np.testing.assert_array_equal([enc2.push(list(s)) for s in x[:200]], flags[:200])
+    # chunking never changes the output
+    enc3 = kr.DeadbandEncoder(0.1, 3, predictor=predictor)
+    parts = np.concatenate([enc3.encode(x[:1000]), enc3.encode(x[1000:1001]), enc3.encode(x[1001:])])
+    np.testing.assert_array_equal(parts, flags)
+    assert enc3.seen == 3000 and enc3.sent == int(flags.sum())
+
+
+@pytest.mark.parametrize("predictor", ["zoh", "folp"])
+def test_decoder_reproduces_reconstruction(foam_tap, predictor):
+    x = foam_tap.velocity[:2000]
+    flags, recon = kr.deadband_codec(x, 0.1, predictor=predictor)
+    dec = kr.DeadbandDecoder(3, predictor=predictor)
+    out = np.array([dec.decode(s if f else None) for s, f in zip(x, flags)])
+    np.testing.assert_array_equal(out, recon)
+
+
+def test_loss_free_zoh_stays_inside_deadband(foam_tap):
+    x = foam_tap.force
+    _, recon = kr.deadband_codec(x, 0.1)
+    err = np.linalg.norm(x - recon, axis=1)
+    assert np.all(err <= 0.1 * np.linalg.norm(recon, axis=1) + 1e-12)
+
+
+def test_reset_equals_fresh(foam_tap):
+    x = foam_tap.force[:1500]
+    enc = kr.DeadbandEncoder(0.08, 3, predictor="folp")
+    a = enc.encode(x)
+    enc.reset()
+    assert enc.seen == 0 and enc.sent == 0
+    b = enc.encode(x)
+    np.testing.assert_array_equal(a, b)
+    dec = kr.DeadbandDecoder(3)
+    first = [dec.decode(s if f else None).copy() for s, f in zip(x, a)]
+    dec.reset()
+    second = [dec.decode(s if f else None).copy() for s, f in zip(x, a)]
+    np.testing.assert_array_equal(first, second)
+
+
+@pytest.mark.parametrize("dof", [1, 2, 5, 7])
+def test_any_dof_from_1_to_7(dof, rng):
+    x = np.cumsum(rng.normal(size=(500, dof)), axis=0)
+    flags, recon = kr.deadband_codec(x, 0.1)
+    want_f, want_r = pd_flags_and_zoh(x, 0.1)
+    np.testing.assert_array_equal(flags, want_f)
+    np.testing.assert_array_equal(recon, want_r)
+
+
+def test_resting_at_zero_is_documented_behaviour():
+    """Force in free air: exactly zero after the first sample is sent once, then held."""
+    x = np.zeros((100, 3))
+    x[50:] = [0.0, 0.0, 1.0]
+    flags, recon = kr.deadband_codec(x, 0.1)
+    assert flags.sum() == 2 and flags[0] and flags[50]
+    assert np.all(np.isfinite(recon))
+    # noise around zero sends on every tick without a floor, and not with one
+    noise = np.random.default_rng(1).normal(scale=1e-4, size=(1000, 3))
+    assert kr.deadband_codec(noise, 0.1)[0].mean() > 0.9
+    assert kr.deadband_codec(noise, 0.1, floor=0.01)[0].sum() == 1
+
+
+def test_tum_compatible_mode():
+    enc = kr.DeadbandEncoder(0.1, 3, comparison="tum")
+    assert not enc.push([10.5, 10.0, 10.0])  # inside the deadband of the initial (10, 10, 10)
+    assert enc.push([0.0, 0.0, 0.0])
+    assert not enc.push([0.0, 0.0, 0.0])  # the 1e-5 guard keeps ">=" from firing on equality
+    assert enc.get_config()["comparison"] == "tum"
+
+
+def test_values_near_the_float_limit():
+    x = np.array([[1e300, 1e300, 1e300], [1.05e300, 1e300, 1e300], [1.5e300, 1e300, 1e300]])
+    flags, recon = kr.deadband_codec(x, 0.1)
+    assert flags.tolist() == [True, False, True]
+    assert np.all(np.isfinite(recon))
+
+
+def test_get_config_round_trips():
+    enc = kr.DeadbandEncoder(0.12, 2, magnitude="current", floor=0.5, predictor="folp")
+    cfg = enc.get_config()
+    assert cfg == {"k": 0.12, "dof": 2, "magnitude": "current", "comparison": "strict", "floor": 0.5,
+                   "predictor": "folp"}
+    again = kr.DeadbandEncoder(**cfg)
+    assert again.get_config() == cfg
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(k=-0.1, dof=3), "invalid k"),
+        (dict(k=float("nan"), dof=3), "invalid k"),
+        (dict(k=0.1, dof=0), "invalid dof"),
+        (dict(k=0.1, dof=8), "invalid dof"),
+        (dict(k=0.1, dof=3, magnitude="both"), "invalid magnitude"),
+        (dict(k=0.1, dof=3, predictor="cubic"), "invalid predictor"),
+        (dict(k=0.1, dof=3, floor=-1.0), "invalid floor"),
+    ],
+)
+def test_bad_configuration(kwargs, match):
+    with pytest.raises(kr.ConfigError, match=match):
+        kr.DeadbandEncoder(**kwargs)
+
+
+def test_bad_samples():
+    enc = kr.DeadbandEncoder(0.1, 3)
+    with pytest.raises(kr.InputError, match="2 values"):
+        enc.push([1.0, 2.0])
+    with pytest.raises(kr.InputError, match="non-finite"):
+        enc.push([1.0, float("nan"), 2.0])
+    with pytest.raises(kr.InputError, match="non-finite"):
+        enc.push(np.array([1.0, np.inf, 2.0]))
+    with pytest.raises(TypeError, match="float64"):
+        enc.push(np.array([1, 2, 3], dtype=np.int64))
+    with pytest.raises(TypeError):
+        enc.push("abc")
+    x = np.ones((10, 3))
+    x[4, 1] = np.nan
+    with pytest.raises(kr.InputError, match="sample 4"):
+        kr.deadband_codec(x, 0.1)
+    with pytest.raises(TypeError, match="C-contiguous"):
+        kr.deadband_codec(np.ones((10, 6))[:, ::2], 0.1)
+    assert isinstance(kr.InputError("x"), ValueError)
