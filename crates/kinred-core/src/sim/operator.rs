@@ -63,8 +63,13 @@ const WORKSPACE_Y: f64 = 0.04;
 const HOVER: (f64, f64) = (0.002, 0.005);
 /// Force the operator aims for when tapping / dragging, N. Below the 3.3 N peak so that
 /// saturation is the exception; dragging presses less because friction adds to |F|.
-const TAP_FORCE: (f64, f64) = (0.8, 2.6);
-const DRAG_FORCE: (f64, f64) = (0.8, 2.2);
+const TAP_FORCE: (f64, f64) = (0.8, 2.8);
+const DRAG_FORCE: (f64, f64) = (0.8, 2.4);
+/// Deepest the operator sinks the probe while dragging, m: on a soft material they press more
+/// lightly rather than plough through it. Only foam is affected (its forces scale by
+/// 200 N/m · 6 mm / 2.4 N = 0.5), which matches the thesis's "friction is normally under 1 N"
+/// when dragging on foam (§3.6).
+const DRAG_MAX_DEPTH: f64 = 0.006;
 
 /// Tremor: centre frequency range and bandwidth, Hz, and per-axis RMS amplitude range, m.
 const TREMOR_FREQ: (f64, f64) = (8.5, 11.5);
@@ -256,12 +261,14 @@ fn plan_tap(stiffness: f64, seconds: f64, rng: &mut Rng) -> Plan {
 /// stop), the pressing force drifting from stroke to stroke; after 6–14 s lift off briefly and
 /// touch down again. The thesis "tried to maximize the lateral displacement range of dragging".
 fn plan_drag(stiffness: f64, seconds: f64, rng: &mut Rng) -> Plan {
+    let scale = (stiffness * DRAG_MAX_DEPTH / DRAG_FORCE.1).min(1.0);
+    let depth = |rng: &mut Rng| scale * draw(rng, DRAG_FORCE) / stiffness;
     let origin = [rng.range(-0.6, 0.6) * WORKSPACE_X, rng.range(-0.6, 0.6) * WORKSPACE_Y, draw(rng, HOVER)];
     let mut p = Planner::new(origin);
     let mut t = rng.range(0.05, 0.3);
     while t < seconds {
         let down = rng.range(0.2, 0.35);
-        p.vertical(t, down, -draw(rng, DRAG_FORCE) / stiffness);
+        p.vertical(t, down, -depth(rng));
         t += down;
         let mut z_free = t;
         let mut xy_free = t;
@@ -286,7 +293,7 @@ fn plan_drag(stiffness: f64, seconds: f64, rng: &mut Rng) -> Plan {
             if t >= z_free && rng.chance(0.7) {
                 let at = t + rng.range(0.0, 0.3) * duration;
                 let dur = rng.range(0.4, 0.8) * duration;
-                p.vertical(at, dur, -draw(rng, DRAG_FORCE) / stiffness);
+                p.vertical(at, dur, -depth(rng));
                 z_free = at + dur;
             }
             t = if rng.chance(0.2) {
@@ -411,7 +418,7 @@ mod tests {
             // Stays in the workspace (with the small overshoot blending can produce).
             for r in pos.chunks_exact(3) {
                 assert!(r[0].abs() <= 1.2 * WORKSPACE_X && r[1].abs() <= 1.2 * WORKSPACE_Y, "{r:?}");
-                assert!(r[2] > -2.6 * 1.3 / k - 1e-12 && r[2] < HOVER.1 + 1e-12, "{r:?}");
+                assert!(r[2] > -2.8 * 1.3 / k - 1e-12 && r[2] < HOVER.1 + 1e-12, "{r:?}");
             }
         }
     }

@@ -10,6 +10,24 @@
 
 use std::f64::consts::{LN_2, SQRT_2};
 
+/// 1/(2k + 1), k = 0..12: the atanh series' coefficients. Evaluated at compile time, where f64
+/// division is the same IEEE operation as at run time; a table instead of twelve divisions per
+/// call, since `ln` runs for every normal deviate.
+const ATANH_COEFFS: [f64; 12] = [
+    1.0,
+    1.0 / 3.0,
+    1.0 / 5.0,
+    1.0 / 7.0,
+    1.0 / 9.0,
+    1.0 / 11.0,
+    1.0 / 13.0,
+    1.0 / 15.0,
+    1.0 / 17.0,
+    1.0 / 19.0,
+    1.0 / 21.0,
+    1.0 / 23.0,
+];
+
 /// Natural logarithm of a positive finite `x` (the caller guarantees the domain).
 pub(crate) fn ln(x: f64) -> f64 {
     debug_assert!(x > 0.0 && x.is_finite());
@@ -32,8 +50,8 @@ pub(crate) fn ln(x: f64) -> f64 {
     let z = (m - 1.0) / (m + 1.0);
     let z2 = z * z;
     let mut series = 0.0;
-    for k in (0..12).rev() {
-        series = series * z2 + 1.0 / (2 * k + 1) as f64;
+    for &c in ATANH_COEFFS.iter().rev() {
+        series = series * z2 + c;
     }
     e as f64 * LN_2 + 2.0 * z * series
 }

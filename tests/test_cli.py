@@ -1,0 +1,139 @@
+"""The kinred command: each subcommand runs, outputs what it says, and fails with one line."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from reference import pd_flags_and_zoh
+
+import kinred_rs as kr
+
+KINRED = [sys.executable, "-m", "kinred_rs.cli"]
+LEVER = str(kr.lever_log_path("foam"))
+LEVER_COLS = "time=time_s,force=F_e_Nm,position=pos_slave_rad"
+
+
+def run(*args, check=True):
+    p = subprocess.run([*KINRED, *map(str, args)], capture_output=True, text=True, timeout=300)
+    if check:
+        assert p.returncode == 0, p.stderr
+    return p
+
+
+def test_console_script_is_installed():
+    exe = Path(sys.executable).parent / "kinred"
+    assert exe.exists()
+    p = subprocess.run([str(exe), "--version"], capture_output=True, text=True)
+    assert p.returncode == 0 and p.stdout.startswith("kinred ")
+
+
+def test_simulate_is_byte_identical_for_a_seed(tmp_path):
+    a, b, c = tmp_path / "a.txt", tmp_path / "b.txt", tmp_path / "c.txt"
+    run("simulate", "--material", "wood", "--motion", "drag", "--seconds", "2", "--seed", "7", "-o", a)
+    run("simulate", "--material", "wood", "--motion", "drag", "--seconds", "2", "--seed", "7", "-o", b)
+    run("simulate", "--material", "wood", "--motion", "drag", "--seconds", "2", "--seed", "8", "-o", c)
+    assert a.read_bytes() == b.read_bytes()
+    assert a.read_bytes() != c.read_bytes()
+    rec = kr.read_recording(a)
+    assert len(rec) == 2000 and rec.force.shape == (2000, 3)
+
+
+def test_encode_writes_flags_and_reconstruction(tmp_path):
+    src = tmp_path / "s.txt"
+    run("simulate", "--material", "foam", "--motion", "tap", "--seconds", "3", "--seed", "1", "-o", src)
+    out = tmp_path / "o.npz"
+    run("encode", src, "--signal", "force", "--codec", "pd", "--k", "0.1", "-o", out)
+    z = np.load(out)
+    assert z["flags"].dtype == bool and z["flags"].shape == (3000,)
+    assert z["reconstruction"].dtype == np.float64 and z["reconstruction"].shape == (3000, 3)
+    rec = kr.read_recording(src)
+    want_f, want_r = pd_flags_and_zoh(rec.force, 0.1)
+    np.testing.assert_array_equal(z["flags"], want_f)
+    np.testing.assert_array_equal(z["reconstruction"], want_r)
+
+
+@pytest.mark.parametrize("codec", ["pd", "pd-folp"])
+def test_evaluate_json_on_the_lever_log(codec):
+    p = run("evaluate", LEVER, "--columns", LEVER_COLS, "--signal", "force", "--codec", codec, "--k", "0.1", "--json")
+    d = json.loads(p.stdout)
+    for key in ("n", "transmitted", "rate", "bits", "hpw_psnr_mean"):
+        assert key in d
+    assert d["n"] == 9816 and d["dof"] == 1
+    assert d["bits"] == 8 * d["transmitted"]
+    if codec == "pd":
+        assert round(d["rate"], 3) == 0.150
+
+
+def test_evaluate_position_with_velocity_recovery():
+    p = run("evaluate", LEVER, "--columns", LEVER_COLS, "--signal", "position", "--recovery", "velocity", "--json")
+    d = json.loads(p.stdout)
+    assert d["codec"] == "pd+velocity-recovery" and d["bits"] == 16 * d["transmitted"]
+
+
+def test_reproduce_writes_a_report(tmp_path):
+    p = run("reproduce", "--out", tmp_path / "r", "--seconds", "3", "--quiet")
+    report = tmp_path / "r" / "report.md"
+    assert str(report) in p.stdout
+    text = report.read_text()
+    assert "beside the thesis's claims" in text and "lever_foam" in text
+    figs = list((tmp_path / "r" / "figures").glob("*.png"))
+    assert len(figs) >= 8 and all(f.stat().st_size > 5000 for f in figs)
+    res = json.loads((tmp_path / "r" / "results.json").read_text())
+    assert len(res["rows"]) == 8 * 2 * 2 * 19 + 4 * 2 * 19
+    assert len(list((tmp_path / "r" / "data").glob("*.txt"))) == 8
+
+
+@pytest.mark.parametrize(
+    "content, needle",
+    [
+        (b"", "file is empty"),
+        (b"time SF_x MV_x MP_x\n", "header only"),
+        (b"0 1 2 3\n1 nan 2 3\n", ":2:"),
+        (b"0 1 2 3\n1 2 3\n", ":2:"),
+        (b"0 1 2 3\n1 x 2 3\n", ":2:"),
+        (b"0 1 2 3\n0 1 2 3\n", ":2:"),
+        (b"\x00\x01\xff\xfe garbage", "binary"),
+    ],
+)
+def test_bad_recording_gives_one_line_and_exit_2(tmp_path, content, needle):
+    f = tmp_path / "bad.txt"
+    f.write_bytes(content)
+    p = run("evaluate", f, "--json", check=False)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1, p.stderr
+    assert lines[0].startswith("kinred: error: ") and needle in lines[0] and "bad.txt" in lines[0]
+    assert "Traceback" not in p.stderr and p.stdout == ""
+
+
+def test_missing_file_and_bad_option_exit_nonzero(tmp_path):
+    p = run("evaluate", tmp_path / "nope.txt", check=False)
+    assert p.returncode == 2 and "nope.txt" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    p = run("evaluate", LEVER, "--columns", "force=NoSuchColumn", check=False)
+    assert p.returncode == 2 and "NoSuchColumn" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    p = run("evaluate", LEVER, "--columns", LEVER_COLS, "--k", "-1", check=False)
+    assert p.returncode == 2 and "invalid k" in p.stderr
+    p = run("simulate", "--material", "steel", "--motion", "tap", "-o", tmp_path / "x", check=False)
+    assert p.returncode == 2  # argparse's own usage error
+
+
+def test_cli_main_in_process(tmp_path, capsys):
+    from kinred_rs.cli import main
+
+    assert main(["evaluate", LEVER, "--columns", LEVER_COLS, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n"] == 9816
+    assert main(["evaluate", str(tmp_path / "missing.txt")]) == 2
+    assert "missing.txt" in capsys.readouterr().err
+
+
+def test_environment_has_no_torch_dependency():
+    # the runtime of kinred_rs needs numpy only
+    import importlib.metadata as md
+
+    reqs = md.requires("kinred-rs") or []
+    runtime = [r for r in reqs if "extra ==" not in r]
+    assert [r.split(">")[0].split("=")[0].strip() for r in runtime] == ["numpy"]
