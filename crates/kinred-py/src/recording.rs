@@ -152,13 +152,7 @@ pub fn write_recording_raw(
     r.validate().py_err()?;
     match format {
         "thesis" => py.detach(|| rec::write_thesis_file(&r, &path)).py_err(),
-        "csv" => py
-            .detach(|| {
-                let f = std::fs::File::create(&path)
-                    .map_err(|e| kinred_core::Error::Io { path: path.display().to_string(), source: e })?;
-                rec::write_csv(&r, std::io::BufWriter::new(f))
-            })
-            .py_err(),
+        "csv" => py.detach(|| rec::write_csv_file(&r, &path)).py_err(),
         _ => Err(ConfigError::new_err(format!("unknown format {format:?} (expected thesis or csv)"))),
     }
 }

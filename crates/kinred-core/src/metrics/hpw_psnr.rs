@@ -143,7 +143,7 @@ pub fn hpw_psnr_mean(series: &[f64]) -> f64 {
     if series.is_empty() {
         return f64::NEG_INFINITY;
     }
-    if series.iter().any(|v| *v == f64::NEG_INFINITY) {
+    if series.contains(&f64::NEG_INFINITY) {
         return f64::NEG_INFINITY;
     }
     series.iter().sum::<f64>() / series.len() as f64

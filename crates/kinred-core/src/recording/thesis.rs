@@ -45,12 +45,11 @@ pub(super) fn read(text: &str, path: &str, opts: &ReadOptions) -> Result<Parsed>
 
 /// True when `line` is a names line of this format: `time`, then only `SF_*`, `MV_*`, `MP_*`.
 pub(super) fn is_header(line: &str) -> bool {
-    let mut tokens = line.split_ascii_whitespace();
-    tokens
+    let mut tokens = line.split_ascii_whitespace().peekable();
+    let starts_with_time = tokens
         .next()
-        .is_some_and(|t| t.eq_ignore_ascii_case("time"))
-        && tokens.all(|t| scan::thesis_name(t).is_some())
-        && line.split_ascii_whitespace().nth(1).is_some()
+        .is_some_and(|t| t.eq_ignore_ascii_case("time"));
+    starts_with_time && tokens.peek().is_some() && tokens.all(|t| scan::thesis_name(t).is_some())
 }
 
 /// The axis suffix of a column name: `x`, `y`, `z` (any case) or a number.
@@ -331,6 +330,15 @@ time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z
             }
         }
         assert_eq!(derived.row(0), &[0.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn names_lines_are_recognised() {
+        assert!(is_header("time SF_x MV_x MP_x"));
+        assert!(is_header("TIME\tmp_0"));
+        assert!(!is_header("time"));
+        assert!(!is_header("time SF_x pos"));
+        assert!(!is_header("t SF_x"));
     }
 
     #[test]

@@ -95,10 +95,28 @@ mod tests {
 
     #[test]
     fn ln_matches_std_within_a_few_ulp() {
-        let xs = [1e-300, 5e-324, 2.0f64.powi(-53), 1e-5, 0.3, 0.5, 0.70710678, 1.0, 1.5, 2.0, 10.0, 1e300];
+        let xs = [
+            1e-300,
+            5e-324,
+            2.0f64.powi(-53),
+            1e-5,
+            0.3,
+            0.5,
+            std::f64::consts::FRAC_1_SQRT_2,
+            SQRT_2,
+            0.7,
+            1.0,
+            1.5,
+            2.0,
+            10.0,
+            1e300,
+        ];
         for &x in &xs {
             let (a, b) = (ln(x), x.ln());
-            assert!(close(a, b, 4.0 * f64::EPSILON) || (a - b).abs() < 1e-15, "ln({x}) = {a}, std {b}");
+            assert!(
+                close(a, b, 4.0 * f64::EPSILON) || (a - b).abs() < 1e-15,
+                "ln({x}) = {a}, std {b}"
+            );
         }
         assert_eq!(ln(1.0), 0.0);
     }

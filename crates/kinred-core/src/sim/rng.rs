@@ -32,8 +32,16 @@ impl Rng {
         // stream − 1) do not share a state.
         let mut st = stream;
         let mut sm = seed ^ splitmix64(&mut st);
-        let s = [splitmix64(&mut sm), splitmix64(&mut sm), splitmix64(&mut sm), splitmix64(&mut sm)];
-        Rng { s, spare_normal: None }
+        let s = [
+            splitmix64(&mut sm),
+            splitmix64(&mut sm),
+            splitmix64(&mut sm),
+            splitmix64(&mut sm),
+        ];
+        Rng {
+            s,
+            spare_normal: None,
+        }
     }
 
     pub(crate) fn next_u64(&mut self) -> u64 {
@@ -91,24 +99,46 @@ mod tests {
         // First outputs of the reference C implementation seeded with 1234567.
         let mut s = 1_234_567u64;
         let got: Vec<u64> = (0..3).map(|_| splitmix64(&mut s)).collect();
-        assert_eq!(got, vec![6_457_827_717_110_365_317, 3_203_168_211_198_807_973, 9_817_491_932_198_370_423]);
+        assert_eq!(
+            got,
+            vec![
+                6_457_827_717_110_365_317,
+                3_203_168_211_198_807_973,
+                9_817_491_932_198_370_423
+            ]
+        );
     }
 
     #[test]
     fn xoshiro256starstar_matches_the_reference_step() {
         // State 1, 2, 3, 4: the reference implementation's first output is
         // rotl(2 * 5, 7) * 9 = 11520 and the state becomes [7, 0, 262146, 211106232532992].
-        let mut r = Rng { s: [1, 2, 3, 4], spare_normal: None };
+        let mut r = Rng {
+            s: [1, 2, 3, 4],
+            spare_normal: None,
+        };
         assert_eq!(r.next_u64(), 11_520);
         assert_eq!(r.s, [7, 0, 262_146, 211_106_232_532_992]);
     }
 
     #[test]
     fn streams_are_reproducible_and_distinct() {
-        let a: Vec<u64> = { let mut r = Rng::stream(7, 1); (0..4).map(|_| r.next_u64()).collect() };
-        let b: Vec<u64> = { let mut r = Rng::stream(7, 1); (0..4).map(|_| r.next_u64()).collect() };
-        let c: Vec<u64> = { let mut r = Rng::stream(7, 2); (0..4).map(|_| r.next_u64()).collect() };
-        let d: Vec<u64> = { let mut r = Rng::stream(8, 1); (0..4).map(|_| r.next_u64()).collect() };
+        let a: Vec<u64> = {
+            let mut r = Rng::stream(7, 1);
+            (0..4).map(|_| r.next_u64()).collect()
+        };
+        let b: Vec<u64> = {
+            let mut r = Rng::stream(7, 1);
+            (0..4).map(|_| r.next_u64()).collect()
+        };
+        let c: Vec<u64> = {
+            let mut r = Rng::stream(7, 2);
+            (0..4).map(|_| r.next_u64()).collect()
+        };
+        let d: Vec<u64> = {
+            let mut r = Rng::stream(8, 1);
+            (0..4).map(|_| r.next_u64()).collect()
+        };
         assert_eq!(a, b);
         assert_ne!(a, c);
         assert_ne!(a, d);
