@@ -1,16 +1,16 @@
 """The kinred command: each subcommand runs, outputs what it says, and fails with one line."""
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from reference import pd_flags_and_zoh
 
 import kinred_rs as kr
+
+from reference import pd_flags_and_zoh
 
 KINRED = [sys.executable, "-m", "kinred_rs.cli"]
 LEVER = str(kr.lever_log_path("foam"))

@@ -3,9 +3,10 @@ streaming properties."""
 
 import numpy as np
 import pytest
-from reference import pd_flags_and_zoh, pd_folp
 
 import kinred_rs as kr
+
+from reference import pd_flags_and_zoh, pd_folp
 
 
 @pytest.mark.parametrize("signal", ["force", "velocity"])

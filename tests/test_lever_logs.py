@@ -2,9 +2,10 @@
 
 import numpy as np
 import pytest
-from conftest import SHARED
 
 import kinred_rs as kr
+
+from conftest import SHARED
 
 # PD at k = 0.1 on F_e_Nm: reference magnitude, strict '>', first sample sent (issue 2).
 PINNED = {"foam": 0.150, "rigid": 0.168, "spring": 0.048, "free_motion": 0.087}

@@ -2,9 +2,10 @@
 
 import numpy as np
 import pytest
-from reference import hpw_psnr as hpw_ref
 
 import kinred_rs as kr
+
+from reference import hpw_psnr as hpw_ref
 
 
 @pytest.mark.parametrize("signal", ["force", "velocity"])

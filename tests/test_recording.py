@@ -3,9 +3,10 @@ input gets one clear RecordingError (a ValueError) naming the file, the line and
 
 import numpy as np
 import pytest
-from conftest import SHARED
 
 import kinred_rs as kr
+
+from conftest import SHARED
 
 # Three rows of the thesis's own Fig. 3.3 (time in ms, SF, MV, MP).
 FIG_3_3 = b"""time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z

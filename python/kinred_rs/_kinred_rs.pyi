@@ -6,6 +6,29 @@ from typing import Any, Optional, Sequence, Union, final
 import numpy as np
 import numpy.typing as npt
 
+__all__ = [
+    "ConfigError",
+    "DeadbandDecoder",
+    "DeadbandEncoder",
+    "InputError",
+    "KinredError",
+    "PositionRecovery",
+    "RecordingError",
+    "__version__",
+    "bits",
+    "deadband_codec",
+    "hpw_psnr",
+    "hpw_psnr_mean",
+    "materials",
+    "motions",
+    "parse_recording_raw",
+    "position_velocity_codec",
+    "read_recording_raw",
+    "simulate_raw",
+    "transmission_rate",
+    "write_recording_raw",
+]
+
 __version__: str
 
 _Sample = Union[npt.NDArray[np.float64], Sequence[float]]
@@ -33,8 +56,8 @@ class DeadbandEncoder:
     ``floor``: absolute minimum radius; ``predictor``: "zoh" or "folp".
     """
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         k: float,
         dof: int,
         *,
@@ -42,7 +65,7 @@ class DeadbandEncoder:
         comparison: str = "strict",
         floor: float = 0.0,
         predictor: str = "zoh",
-    ) -> None: ...
+    ) -> DeadbandEncoder: ...
     def push(self, sample: _Sample) -> bool:
         """One tick: True when the sample is transmitted."""
     def encode(self, samples: _Matrix) -> _Flags:
@@ -63,7 +86,7 @@ class DeadbandEncoder:
 class DeadbandDecoder:
     """Receiving side: one output sample per tick (the received sample, else the prediction)."""
 
-    def __init__(self, dof: int, *, predictor: str = "zoh") -> None: ...
+    def __new__(cls, dof: int, *, predictor: str = "zoh") -> DeadbandDecoder: ...
     def decode(self, received: Optional[_Sample] = None) -> npt.NDArray[np.float64]:
         """One tick; pass the received sample or None."""
     def reset(self) -> None: ...
@@ -76,7 +99,7 @@ class DeadbandDecoder:
 class PositionRecovery:
     """Velocity-assisted position recovery (eq. 2.7); ``ts`` is the sampling interval in s."""
 
-    def __init__(self, dof: int, ts: float = 0.001) -> None: ...
+    def __new__(cls, dof: int, ts: float = 0.001) -> PositionRecovery: ...
     def decode(
         self, position: Optional[_Sample] = None, velocity: Optional[_Sample] = None
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:

@@ -27,7 +27,8 @@ class Claim:
 
 CLAIMS: tuple[Claim, ...] = (
     Claim("pd-velocity-foam-tap", "PD velocity, tapping on foam", "pd", "foam_tap", "velocity", 0.10,
-          None, 39.0, "§5.4 (Fig. 5.5): k-means, hierarchical and PD about 39 dB; §3.7: LSTM's 42.5 dB is higher than PD",
+          None, 39.0,
+          "§5.4 (Fig. 5.5): k-means, hierarchical and PD about 39 dB; §3.7: LSTM's 42.5 dB is higher than PD",
           "rate only as 'higher than the LSTM's 42.8 %' (§3.5, Fig. 3.8a)"),
     Claim("pd-force-foam-tap", "PD force, tapping on foam", "pd", "foam_tap", "force", 0.10,
           None, 24.0, "§5.4 (Fig. 5.6): k-means' 30 dB is '6 dB greater than PD'; §3.5: PD minimum 21 dB",

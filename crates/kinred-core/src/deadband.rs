@@ -397,7 +397,10 @@ mod tests {
     #[test]
     fn rejects_bad_config_and_samples() {
         assert!(matches!(DeadbandEncoder::new(DeadbandConfig::new(-0.1, 3)), Err(Error::Config { field: "k", .. })));
-        assert!(matches!(DeadbandEncoder::new(DeadbandConfig::new(f64::NAN, 3)), Err(Error::Config { field: "k", .. })));
+        assert!(matches!(
+            DeadbandEncoder::new(DeadbandConfig::new(f64::NAN, 3)),
+            Err(Error::Config { field: "k", .. })
+        ));
         assert!(matches!(DeadbandEncoder::new(DeadbandConfig::new(0.1, 0)), Err(Error::Config { field: "dof", .. })));
         assert!(matches!(DeadbandEncoder::new(DeadbandConfig::new(0.1, 8)), Err(Error::Config { field: "dof", .. })));
         let mut enc = DeadbandEncoder::new(DeadbandConfig::new(0.1, 3)).unwrap();

@@ -62,15 +62,7 @@ pub fn dist(a: &[f64], b: &[f64]) -> f64 {
 /// `c` is the centre of the deadband (last sent sample or its prediction) and `m` the vector
 /// whose magnitude scales it (the centre itself, or the current sample).
 #[inline]
-pub fn outside_deadband(
-    x: &[f64],
-    c: &[f64],
-    m: &[f64],
-    k: f64,
-    guard: f64,
-    floor: f64,
-    strict: bool,
-) -> bool {
+pub fn outside_deadband(x: &[f64], c: &[f64], m: &[f64], k: f64, guard: f64, floor: f64, strict: bool) -> bool {
     let d2 = sum_sq_diff(x, c);
     let n2 = sum_sq(m);
     // d2 == 0 with a trusted n2 means x == c exactly: a difference can only underflow when

@@ -14,9 +14,9 @@ pub const MAX_DOF: usize = kinred_core::deadband::MAX_DOF;
 pub fn matrix<'a>(a: &'a PyReadonlyArray2<'_, f64>, what: &str) -> PyResult<(&'a [f64], usize, usize)> {
     let shape = a.shape();
     let (n, d) = (shape[0], shape[1]);
-    let s = a
-        .as_slice()
-        .map_err(|_| PyTypeError::new_err(format!("{what} must be a C-contiguous float64 array (use np.ascontiguousarray)")))?;
+    let s = a.as_slice().map_err(|_| {
+        PyTypeError::new_err(format!("{what} must be a C-contiguous float64 array (use np.ascontiguousarray)"))
+    })?;
     Ok((s, n, d))
 }
 
@@ -64,5 +64,5 @@ fn seq_into<'py>(
 }
 
 pub fn to_matrix<'py>(py: Python<'py>, data: Vec<f64>, n: usize, d: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    Ok(PyArray1::from_vec(py, data).reshape([n, d])?)
+    PyArray1::from_vec(py, data).reshape([n, d])
 }

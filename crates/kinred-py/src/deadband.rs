@@ -54,7 +54,11 @@ impl DeadbandEncoder {
     }
 
     /// Many ticks at once: an (N, dof) array in, N transmit flags out.
-    fn encode<'py>(&mut self, py: Python<'py>, samples: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+    fn encode<'py>(
+        &mut self,
+        py: Python<'py>,
+        samples: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray1<bool>>> {
         let (s, _, _) = matrix(&samples, "samples")?;
         let mut flags = Vec::new();
         py.detach(|| self.inner.encode_into(s, &mut flags)).py_err()?;
@@ -115,7 +119,11 @@ impl DeadbandDecoder {
 
     /// One tick: pass the received sample, or None when no packet arrived; returns the output.
     #[pyo3(signature = (received=None))]
-    fn decode<'py>(&mut self, py: Python<'py>, received: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn decode<'py>(
+        &mut self,
+        py: Python<'py>,
+        received: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let out = match received {
             Some(obj) => {
                 let mut buf = [0.0; MAX_DOF];
@@ -141,6 +149,9 @@ impl DeadbandDecoder {
     }
 }
 
+/// (position, velocity) shown to the receiver for one tick.
+type PosVel<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+
 #[pyclass(module = "kinred_rs._kinred_rs")]
 pub struct PositionRecovery {
     inner: recovery::PositionRecovery,
@@ -161,7 +172,7 @@ impl PositionRecovery {
         py: Python<'py>,
         position: Option<&Bound<'py, PyAny>>,
         velocity: Option<&Bound<'py, PyAny>>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    ) -> PyResult<PosVel<'py>> {
         let (x, v) = match (position, velocity) {
             (Some(p), Some(v)) => {
                 let (mut bp, mut bv) = ([0.0; MAX_DOF], [0.0; MAX_DOF]);

@@ -9,7 +9,12 @@ use pyo3::prelude::*;
 create_exception!(_kinred_rs, KinredError, PyValueError, "Base class of kinred's errors (a ValueError).");
 create_exception!(_kinred_rs, ConfigError, KinredError, "A configuration value is out of range.");
 create_exception!(_kinred_rs, InputError, KinredError, "An input array has the wrong shape or a non-finite value.");
-create_exception!(_kinred_rs, RecordingError, KinredError, "A recording file is malformed; the message names file, line and problem.");
+create_exception!(
+    _kinred_rs,
+    RecordingError,
+    KinredError,
+    "A recording file is malformed; the message names file, line and problem."
+);
 
 pub fn to_py(e: Error) -> PyErr {
     let msg = e.to_string();

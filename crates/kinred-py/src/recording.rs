@@ -41,14 +41,20 @@ fn names(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<String>> {
             if let Ok(s) = v.extract::<String>() {
                 Ok(vec![s])
             } else {
-                v.extract::<Vec<String>>()
-                    .map_err(|_| ConfigError::new_err(format!("columns[{key:?}] must be a column name or a list of names")))
+                v.extract::<Vec<String>>().map_err(|_| {
+                    ConfigError::new_err(format!("columns[{key:?}] must be a column name or a list of names"))
+                })
             }
         }
     }
 }
 
-fn options(format: &str, columns: Option<&Bound<'_, PyDict>>, time_unit: Option<&str>, derive_velocity: bool) -> PyResult<ReadOptions> {
+fn options(
+    format: &str,
+    columns: Option<&Bound<'_, PyDict>>,
+    time_unit: Option<&str>,
+    derive_velocity: bool,
+) -> PyResult<ReadOptions> {
     let format = match format {
         "auto" => Format::Auto,
         "thesis" => Format::Thesis,

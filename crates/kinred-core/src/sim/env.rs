@@ -36,12 +36,7 @@ pub struct Contact {
 }
 
 impl Contact {
-    const FREE_AIR: Contact = Contact {
-        force: [0.0; 3],
-        depth: 0.0,
-        sliding: false,
-        saturated: false,
-    };
+    const FREE_AIR: Contact = Contact { force: [0.0; 3], depth: 0.0, sliding: false, saturated: false };
 
     /// The probe is below the surface.
     pub fn in_contact(&self) -> bool {
@@ -99,14 +94,8 @@ impl Surface {
             self.proxy = [probe[0], probe[1]];
             self.touching = true;
         }
-        let MaterialParams {
-            stiffness: k,
-            viscosity,
-            friction,
-            static_friction,
-            ..
-        } = self.params;
-        let normal = (k * depth + viscosity * depth_rate);
+        let MaterialParams { stiffness: k, viscosity, friction, static_friction, .. } = self.params;
+        let normal = (k * depth + viscosity * depth_rate).max(0.0);
 
         let dx = self.proxy[0] - probe[0];
         let dy = self.proxy[1] - probe[1];
@@ -118,18 +107,9 @@ impl Surface {
             let scale = friction * normal / (k * offset);
             self.proxy = [probe[0] + dx * scale, probe[1] + dy * scale];
         }
-        let mut force = [
-            k * (self.proxy[0] - probe[0]),
-            k * (self.proxy[1] - probe[1]),
-            normal,
-        ];
+        let mut force = [k * (self.proxy[0] - probe[0]), k * (self.proxy[1] - probe[1]), normal];
         let saturated = saturate(&mut force, self.max_force);
-        Contact {
-            force,
-            depth,
-            sliding,
-            saturated,
-        }
+        Contact { force, depth, sliding, saturated }
     }
 
     /// Back to a probe that has never touched the surface.
@@ -187,10 +167,7 @@ mod tests {
         // d = 2 mm reached in one tick: ḋ = 2 m/s.
         assert!((c1.force[2] - (p.stiffness * 0.002 + p.viscosity * 2.0)).abs() < 1e-12);
         let c2 = s.render([0.0, 0.0, -0.002]);
-        assert!(
-            (c2.force[2] - p.stiffness * 0.002).abs() < 1e-12,
-            "at rest only the spring"
-        );
+        assert!((c2.force[2] - p.stiffness * 0.002).abs() < 1e-12, "at rest only the spring");
         assert_eq!(&c2.force[..2], &[0.0, 0.0]);
     }
 
@@ -216,20 +193,13 @@ mod tests {
         // Sticking: a small lateral offset is a linear spring.
         let c = s.render([0.001, 0.0, -depth]);
         assert!(!c.sliding);
-        assert!(
-            (c.force[0] + p.stiffness * 0.001).abs() < 1e-12,
-            "{:?}",
-            c.force
-        );
+        assert!((c.force[0] + p.stiffness * 0.001).abs() < 1e-12, "{:?}", c.force);
         // Push until the static cone breaks: then friction is exactly μ·F_n against the motion.
         let mut slid = false;
         for i in 2..40 {
             let c = s.render([0.001 * i as f64, 0.0, -depth]);
             let ft = lateral(&c.force);
-            assert!(
-                ft <= p.static_friction * c.force[2] + 1e-12,
-                "cone violated at {i}"
-            );
+            assert!(ft <= p.static_friction * c.force[2] + 1e-12, "cone violated at {i}");
             if c.sliding {
                 slid = true;
                 assert!((ft - p.friction * normal).abs() < 1e-12);
@@ -265,16 +235,9 @@ mod tests {
         s.render([0.0005, 0.0, -0.002]);
         s.render([0.0005, 0.0, 0.001]);
         let c = s.render([0.0005, 0.0, -0.002]);
-        assert_eq!(
-            &c.force[..2],
-            &[0.0, 0.0],
-            "a new touch starts without friction"
-        );
+        assert_eq!(&c.force[..2], &[0.0, 0.0], "a new touch starts without friction");
         let mut fresh = Surface::new(p, RATE);
         s.reset();
-        assert_eq!(
-            s.render([0.0, 0.0, -0.001]),
-            fresh.render([0.0, 0.0, -0.001])
-        );
+        assert_eq!(s.render([0.0, 0.0, -0.001]), fresh.render([0.0, 0.0, -0.001]));
     }
 }

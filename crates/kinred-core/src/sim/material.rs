@@ -50,12 +50,7 @@ pub enum Material {
 
 impl Material {
     /// All four, in the thesis's order.
-    pub const ALL: [Material; 4] = [
-        Material::Marble,
-        Material::Wood,
-        Material::Ceramic,
-        Material::Foam,
-    ];
+    pub const ALL: [Material; 4] = [Material::Marble, Material::Wood, Material::Ceramic, Material::Foam];
 
     /// The lower-case name [`FromStr`] accepts.
     pub fn name(&self) -> &'static str {
@@ -77,13 +72,7 @@ impl Material {
             Material::Ceramic => (850.0, 0.3, 0.85, 0.95, false),
             Material::Foam => (200.0, 0.9, 0.8, 0.9, true),
         };
-        MaterialParams {
-            stiffness,
-            viscosity,
-            friction,
-            static_friction,
-            from_thesis,
-        }
+        MaterialParams { stiffness, viscosity, friction, static_friction, from_thesis }
     }
 }
 
@@ -96,15 +85,9 @@ impl fmt::Display for Material {
 impl FromStr for Material {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        Material::ALL
-            .into_iter()
-            .find(|m| m.name() == s)
-            .ok_or_else(|| {
-                Error::config(
-                    "material",
-                    format!("unknown material {s:?} (expected marble, wood, ceramic or foam)"),
-                )
-            })
+        Material::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
+            Error::config("material", format!("unknown material {s:?} (expected marble, wood, ceramic or foam)"))
+        })
     }
 }
 
@@ -125,10 +108,7 @@ mod tests {
             }
             other => panic!("expected a config error, got {other:?}"),
         }
-        assert!(
-            "Marble".parse::<Material>().is_err(),
-            "names are lower case"
-        );
+        assert!("Marble".parse::<Material>().is_err(), "names are lower case");
     }
 
     #[test]
@@ -139,22 +119,13 @@ mod tests {
         assert_eq!((foam.friction, foam.viscosity), (0.8, 0.9));
         for m in Material::ALL {
             let p = m.params();
-            assert!(
-                p.static_friction > p.friction,
-                "{m}: the proxy must be able to stick"
-            );
+            assert!(p.static_friction > p.friction, "{m}: the proxy must be able to stick");
             // Renderable by a Phantom Omni; foam is the softest, marble the hardest.
             assert!((100.0..=1500.0).contains(&p.stiffness), "{m}");
-            assert!(
-                p.stiffness >= foam.stiffness && p.stiffness <= marble.stiffness,
-                "{m}"
-            );
+            assert!(p.stiffness >= foam.stiffness && p.stiffness <= marble.stiffness, "{m}");
             // The thesis: foam has the least friction of the four.
             assert!(p.friction >= foam.friction, "{m}");
-            assert_eq!(
-                p.from_thesis,
-                matches!(m, Material::Marble | Material::Foam)
-            );
+            assert_eq!(p.from_thesis, matches!(m, Material::Marble | Material::Foam));
         }
         assert!(foam.stiffness <= 300.0);
     }

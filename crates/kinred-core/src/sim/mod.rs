@@ -4,15 +4,15 @@
 //! The thesis's CHAI3D recordings are not public, so the eight datasets (4 materials × 2
 //! motions) are regenerated here:
 //!
-//! 1. [`operator`] plans the hand's path (minimum-jerk submovements) and adds 8–12 Hz tremor;
+//! 1. [`operator`](mod@operator) plans the hand's path (minimum-jerk submovements) and adds 8–12 Hz tremor;
 //! 2. the device measures that position with noise and a 10 µm encoder resolution;
-//! 3. [`env`] renders the surface's penalty force from the *measured* position, as CHAI3D
+//! 3. [`env`](mod@env) renders the surface's penalty force from the *measured* position, as CHAI3D
 //!    does from the device's reading; the device reports that force with a little noise,
 //!    1 mN resolution and 3.3 N saturation, and exactly 0 in free air;
 //! 4. velocity is the backward difference of the measured position (eq. 3.1).
 //!
-//! A (config, seed) pair names one output forever: the PRNG is our own ([`rng`]), the few
-//! transcendental functions are computed from IEEE-exact arithmetic ([`portable`]), and
+//! A (config, seed) pair names one output forever: the PRNG is our own (`sim/rng.rs`), the few
+//! transcendental functions are computed from IEEE-exact arithmetic (`sim/portable.rs`), and
 //! nothing iterates a hash map or runs on a thread. The operator's plan depends only on the
 //! seed, the motion and the material's stiffness (the depth to press to), so the same seed on
 //! two materials is the same operator doing the same thing on each — a controlled comparison.
@@ -74,46 +74,28 @@ pub struct SimConfig {
 impl SimConfig {
     /// A 1 kHz simulation, the thesis's rate.
     pub fn new(material: Material, motion: Motion, seconds: f64, seed: u64) -> Self {
-        SimConfig {
-            material,
-            motion,
-            seconds,
-            seed,
-            rate_hz: 1000.0,
-        }
+        SimConfig { material, motion, seconds, seed, rate_hz: 1000.0 }
     }
 
     /// Checks the ranges and returns the number of samples N = round(seconds · rate_hz).
     pub fn samples(&self) -> Result<usize> {
         if !(self.seconds.is_finite() && self.seconds > 0.0) {
-            return Err(Error::config(
-                "seconds",
-                format!("must be finite and > 0, got {}", self.seconds),
-            ));
+            return Err(Error::config("seconds", format!("must be finite and > 0, got {}", self.seconds)));
         }
         if self.seconds > MAX_SECONDS {
-            return Err(Error::config(
-                "seconds",
-                format!("at most {MAX_SECONDS} s, got {}", self.seconds),
-            ));
+            return Err(Error::config("seconds", format!("at most {MAX_SECONDS} s, got {}", self.seconds)));
         }
         if !(MIN_RATE_HZ..=MAX_RATE_HZ).contains(&self.rate_hz) {
             return Err(Error::config(
                 "rate_hz",
-                format!(
-                    "must be in [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz, got {}",
-                    self.rate_hz
-                ),
+                format!("must be in [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz, got {}", self.rate_hz),
             ));
         }
         let n = (self.seconds * self.rate_hz).round();
         if n < 1.0 {
             return Err(Error::config(
                 "seconds",
-                format!(
-                    "{} s is less than one sample at {} Hz",
-                    self.seconds, self.rate_hz
-                ),
+                format!("{} s is less than one sample at {} Hz", self.seconds, self.rate_hz),
             ));
         }
         if n > MAX_SAMPLES as f64 {
@@ -162,32 +144,25 @@ pub fn simulate(cfg: &SimConfig) -> Result<SimOutput> {
     let rate = cfg.rate_hz;
     let params = cfg.material.params();
 
-    let plan = Plan::new(
-        cfg.motion,
-        params.stiffness,
-        cfg.seconds,
-        &mut Rng::stream(cfg.seed, STREAM_PLAN),
-    );
+    let plan = Plan::new(cfg.motion, params.stiffness, cfg.seconds, &mut Rng::stream(cfg.seed, STREAM_PLAN));
     let mut probe = plan.render(rate, n);
     operator::add_tremor(&mut probe, rate, &mut Rng::stream(cfg.seed, STREAM_TREMOR));
 
     // Measured position in encoder counts: noise, then the encoder's resolution.
     let mut noise = Rng::stream(cfg.seed, STREAM_POSITION_NOISE);
-    let counts: Vec<f64> = probe
-        .iter()
-        .map(|&p| ((p + POSITION_NOISE * noise.normal()) * POSITION_COUNTS).round())
-        .collect();
+    let counts: Vec<f64> =
+        probe.iter().map(|&p| ((p + POSITION_NOISE * noise.normal()) * POSITION_COUNTS).round()).collect();
     drop(probe);
     // count / COUNTS is the double nearest the decimal position, so files print it exactly.
     let position: Vec<f64> = counts.iter().map(|&c| c / POSITION_COUNTS).collect();
 
-    // Eq. 3.1: v_0 = 0, v_i = (x_i − x_{i−1}) / Ts. Taken on the integer counts, so the only
-    // rounding is the final division: v_i is the double nearest the exact difference quotient.
+    // Eq. 3.1: v_0 = 0, v_i = (x_i − x_{i−1}) / Ts. Taken on the integer counts, so for an
+    // integer rate_hz the only rounding is the final division: v_i is the double nearest the
+    // exact difference quotient of the printed positions.
     let mut velocity = vec![0.0; 3 * n];
     for i in 1..n {
         for a in 0..3 {
-            velocity[3 * i + a] =
-                (counts[3 * i + a] - counts[3 * (i - 1) + a]) * rate / POSITION_COUNTS;
+            velocity[3 * i + a] = (counts[3 * i + a] - counts[3 * (i - 1) + a]) * rate / POSITION_COUNTS;
         }
     }
     drop(counts);
@@ -210,18 +185,12 @@ pub fn simulate(cfg: &SimConfig) -> Result<SimOutput> {
     }
 
     let time = (0..n).map(|i| i as f64 / rate).collect();
-    Ok(SimOutput {
-        time,
-        force,
-        velocity,
-        position,
-        header: header(cfg, n),
-    })
+    Ok(SimOutput { time, force, velocity, position, header: header(cfg, n) })
 }
 
 /// Saturates to the device's peak and quantises to 1 mN without leaving the saturation ball:
-/// rounding can push the norm an ulp above 3.3 N, so the largest component then steps one count
-/// towards zero until it is inside.
+/// rounding each component can push the norm just above 3.3 N, so then the largest component
+/// steps one count towards zero until the vector is inside.
 fn quantise_force(mut f: [f64; 3]) -> [f64; 3] {
     saturate(&mut f, PHANTOM_OMNI_MAX_FORCE);
     let mut counts = f.map(|v| (v * FORCE_COUNTS).round());
@@ -242,15 +211,9 @@ fn quantise_force(mut f: [f64; 3]) -> [f64; 3] {
 
 fn header(cfg: &SimConfig, n: usize) -> Vec<String> {
     let p = cfg.material.params();
-    let source = if p.from_thesis {
-        "mu and delta from the thesis"
-    } else {
-        "chosen, see docs/simulator.md"
-    };
+    let source = if p.from_thesis { "mu and delta from the thesis" } else { "chosen, see docs/simulator.md" };
     let motion = match cfg.motion {
-        Motion::Tap => {
-            "tap: presses perpendicular to the surface to a chosen force, minimal lateral motion"
-        }
+        Motion::Tap => "tap: presses perpendicular to the surface to a chosen force, minimal lateral motion",
         Motion::Drag => "drag: lateral strokes across the surface while pressing into it",
     };
     vec![
@@ -331,10 +294,7 @@ mod tests {
                 h = (h ^ byte as u64).wrapping_mul(0x100_0000_01b3);
             }
         }
-        assert_eq!(
-            h, FINGERPRINT_MARBLE_TAP_2S_SEED0,
-            "simulator output changed: got {h:#x}"
-        );
+        assert_eq!(h, FINGERPRINT_MARBLE_TAP_2S_SEED0, "simulator output changed: got {h:#x}");
     }
 
     const FINGERPRINT_MARBLE_TAP_2S_SEED0: u64 = 0x7541_0a6a_f40f_25d4;
@@ -352,16 +312,9 @@ mod tests {
 
     #[test]
     fn shapes_time_axis_and_finiteness() {
-        for (seconds, rate, n) in [
-            (2.5, 1000.0, 2500),
-            (0.0104, 500.0, 5),
-            (1.0, 100.0, 100),
-            (0.01, 100_000.0, 1000),
-        ] {
-            let cfg = SimConfig {
-                rate_hz: rate,
-                ..SimConfig::new(Material::Foam, Motion::Drag, seconds, 3)
-            };
+        for (seconds, rate, n) in [(2.5, 1000.0, 2500), (0.0104, 500.0, 5), (1.0, 100.0, 100), (0.01, 100_000.0, 1000)]
+        {
+            let cfg = SimConfig { rate_hz: rate, ..SimConfig::new(Material::Foam, Motion::Drag, seconds, 3) };
             let out = simulate(&cfg).unwrap();
             assert_eq!(out.len(), n);
             assert!(!out.is_empty());
@@ -394,10 +347,7 @@ mod tests {
         ] {
             assert!(text.contains(needle), "header lacks {needle:?}:\n{text}");
         }
-        assert!(out
-            .header
-            .iter()
-            .all(|l| !l.starts_with('#') && !l.contains('\n')));
+        assert!(out.header.iter().all(|l| !l.starts_with('#') && !l.contains('\n')));
     }
 
     #[test]
@@ -410,10 +360,7 @@ mod tests {
                 for a in 0..3 {
                     let expect = (out.position[3 * i + a] - out.position[3 * (i - 1) + a]) * rate;
                     let got = out.velocity[3 * i + a];
-                    assert!(
-                        (got - expect).abs() <= 1e-12,
-                        "sample {i} axis {a}: {got} vs {expect}"
-                    );
+                    assert!((got - expect).abs() <= 1e-12, "sample {i} axis {a}: {got} vs {expect}");
                 }
             }
         }
@@ -438,19 +385,13 @@ mod tests {
                 let out = run(material, motion, 20.0, 2);
                 for f in rows(&out.force) {
                     let norm = norm3(&f);
-                    assert!(
-                        norm <= PHANTOM_OMNI_MAX_FORCE,
-                        "{material} {motion}: |F| = {norm}"
-                    );
+                    assert!(norm <= PHANTOM_OMNI_MAX_FORCE, "{material} {motion}: |F| = {norm}");
                     assert!(f[2] >= 0.0);
                     saturated += (norm > PHANTOM_OMNI_MAX_FORCE - 0.01) as usize;
                 }
             }
         }
-        assert!(
-            saturated > 0,
-            "no dataset ever reaches the saturation, so this test checks nothing"
-        );
+        assert!(saturated > 0, "no dataset ever reaches the saturation, so this test checks nothing");
     }
 
     #[test]
@@ -460,30 +401,19 @@ mod tests {
         let mut rng = Rng::stream(1, 99);
         let mut rounded_outside = 0;
         for _ in 0..20_000 {
-            let f = [
-                rng.range(-1.0, 1.0),
-                rng.range(-1.0, 1.0),
-                rng.range(0.0, 1.0),
-            ]
-            .map(|v| 10.0 * v);
+            let f = [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(0.0, 1.0)].map(|v| 10.0 * v);
             let mut s = f;
             saturate(&mut s, PHANTOM_OMNI_MAX_FORCE);
-            rounded_outside += (norm3(&s.map(|v| (v * FORCE_COUNTS).round() / FORCE_COUNTS))
-                > PHANTOM_OMNI_MAX_FORCE) as usize;
+            rounded_outside +=
+                (norm3(&s.map(|v| (v * FORCE_COUNTS).round() / FORCE_COUNTS)) > PHANTOM_OMNI_MAX_FORCE) as usize;
             let q = quantise_force(f);
             let norm = norm3(&q);
             assert!(norm <= PHANTOM_OMNI_MAX_FORCE, "{f:?} -> {q:?}");
             if norm3(&f) >= PHANTOM_OMNI_MAX_FORCE {
-                assert!(
-                    norm > PHANTOM_OMNI_MAX_FORCE - 2e-3,
-                    "{f:?} -> {q:?}: saturated too far"
-                );
+                assert!(norm > PHANTOM_OMNI_MAX_FORCE - 2e-3, "{f:?} -> {q:?}: saturated too far");
             }
         }
-        assert!(
-            rounded_outside > 0,
-            "the stepping branch was never exercised"
-        );
+        assert!(rounded_outside > 0, "the stepping branch was never exercised");
         assert_eq!(quantise_force([0.1234, -0.0004, 1.0]), [0.123, -0.0, 1.0]);
     }
 
@@ -510,10 +440,7 @@ mod tests {
                 let drag = contact_fraction(&run(material, Motion::Drag, 30.0, seed));
                 assert!(tap >= 0.5, "{material} tap seed {seed}: {tap}");
                 assert!(drag >= 0.8, "{material} drag seed {seed}: {drag}");
-                assert!(
-                    tap < 0.95,
-                    "{material} tap seed {seed}: taps must leave the surface ({tap})"
-                );
+                assert!(tap < 0.95, "{material} tap seed {seed}: taps must leave the surface ({tap})");
             }
         }
     }
@@ -529,17 +456,10 @@ mod tests {
             for (pos, measured) in rows(&out.position).zip(rows(&out.force)) {
                 let c = surface.render(pos);
                 let ft = (c.force[0] * c.force[0] + c.force[1] * c.force[1]).sqrt();
-                assert!(
-                    ft <= p.static_friction * c.force[2] + 1e-12,
-                    "{material}: {:?}",
-                    c.force
-                );
+                assert!(ft <= p.static_friction * c.force[2] + 1e-12, "{material}: {:?}", c.force);
                 if c.sliding {
                     sliding += 1;
-                    assert!(
-                        (ft - p.friction * c.force[2]).abs() <= 1e-9,
-                        "{material}: sliding off the dynamic cone"
-                    );
+                    assert!((ft - p.friction * c.force[2]).abs() <= 1e-9, "{material}: sliding off the dynamic cone");
                 }
                 contact += c.in_contact() as usize;
                 // The reported force is this one plus small noise and rounding.
@@ -549,10 +469,7 @@ mod tests {
             }
             // Sensor noise makes a sliding proxy read as sticking on some ticks (the probe jitters
             // back inside the cone), so only a floor is asserted: the sliding branch is exercised.
-            assert!(
-                sliding as f64 > 0.05 * contact as f64,
-                "{material}: dragging barely slides ({sliding}/{contact})"
-            );
+            assert!(sliding as f64 > 0.05 * contact as f64, "{material}: dragging barely slides ({sliding}/{contact})");
         }
     }
 
@@ -565,18 +482,12 @@ mod tests {
                 .filter(|(f, _)| (1.0..1.5).contains(&f[2]))
                 .map(|(_, p)| -p[2])
                 .collect();
-            assert!(
-                depths.len() > 500,
-                "{material}: too few samples near 1.25 N"
-            );
+            assert!(depths.len() > 500, "{material}: too few samples near 1.25 N");
             depths.iter().sum::<f64>() / depths.len() as f64
         };
         let (foam, marble) = (depth_at(Material::Foam), depth_at(Material::Marble));
         // F = k·d: the ratio of depths is the inverse ratio of stiffnesses (1000/200 = 5).
-        assert!(
-            foam > 4.0 * marble && foam < 6.0 * marble,
-            "foam {foam} m, marble {marble} m"
-        );
+        assert!(foam > 4.0 * marble && foam < 6.0 * marble, "foam {foam} m, marble {marble} m");
     }
 
     #[test]
@@ -598,23 +509,11 @@ mod tests {
                 (ft / n, fz / n, vxy / n, vz / n)
             };
             let (tap_ft, tap_fz, _, _) = stats(Motion::Tap);
-            assert!(
-                tap_ft < 0.15 * tap_fz,
-                "{material} tap: lateral {tap_ft} N vs normal {tap_fz} N"
-            );
-            assert!(
-                tap_fz > 0.5 && tap_fz < 3.0,
-                "{material} tap: mean normal force {tap_fz} N"
-            );
+            assert!(tap_ft < 0.15 * tap_fz, "{material} tap: lateral {tap_ft} N vs normal {tap_fz} N");
+            assert!(tap_fz > 0.5 && tap_fz < 3.0, "{material} tap: mean normal force {tap_fz} N");
             let (drag_ft, drag_fz, drag_vxy, drag_vz) = stats(Motion::Drag);
-            assert!(
-                drag_ft > 0.6 * mu * drag_fz,
-                "{material} drag: friction {drag_ft} N vs normal {drag_fz} N"
-            );
-            assert!(
-                drag_vxy > 0.03 && drag_vxy > 2.0 * drag_vz,
-                "{material} drag: {drag_vxy} vs {drag_vz} m/s"
-            );
+            assert!(drag_ft > 0.6 * mu * drag_fz, "{material} drag: friction {drag_ft} N vs normal {drag_fz} N");
+            assert!(drag_vxy > 0.03 && drag_vxy > 2.0 * drag_vz, "{material} drag: {drag_vxy} vs {drag_vz} m/s");
         }
     }
 
@@ -623,71 +522,16 @@ mod tests {
         let ok = SimConfig::new(Material::Marble, Motion::Tap, 1.0, 0);
         let cases = [
             (SimConfig { seconds: 0.0, ..ok }, "seconds"),
-            (
-                SimConfig {
-                    seconds: -1.0,
-                    ..ok
-                },
-                "seconds",
-            ),
-            (
-                SimConfig {
-                    seconds: f64::NAN,
-                    ..ok
-                },
-                "seconds",
-            ),
-            (
-                SimConfig {
-                    seconds: f64::INFINITY,
-                    ..ok
-                },
-                "seconds",
-            ),
-            (
-                SimConfig {
-                    seconds: 3600.5,
-                    ..ok
-                },
-                "seconds",
-            ),
-            (
-                SimConfig {
-                    seconds: 1e-4,
-                    ..ok
-                },
-                "seconds",
-            ),
-            (
-                SimConfig {
-                    rate_hz: 99.9,
-                    ..ok
-                },
-                "rate_hz",
-            ),
-            (
-                SimConfig {
-                    rate_hz: 100_001.0,
-                    ..ok
-                },
-                "rate_hz",
-            ),
-            (
-                SimConfig {
-                    rate_hz: f64::NAN,
-                    ..ok
-                },
-                "rate_hz",
-            ),
+            (SimConfig { seconds: -1.0, ..ok }, "seconds"),
+            (SimConfig { seconds: f64::NAN, ..ok }, "seconds"),
+            (SimConfig { seconds: f64::INFINITY, ..ok }, "seconds"),
+            (SimConfig { seconds: 3600.5, ..ok }, "seconds"),
+            (SimConfig { seconds: 1e-4, ..ok }, "seconds"),
+            (SimConfig { rate_hz: 99.9, ..ok }, "rate_hz"),
+            (SimConfig { rate_hz: 100_001.0, ..ok }, "rate_hz"),
+            (SimConfig { rate_hz: f64::NAN, ..ok }, "rate_hz"),
             (SimConfig { rate_hz: 0.0, ..ok }, "rate_hz"),
-            (
-                SimConfig {
-                    seconds: 3600.0,
-                    rate_hz: 2000.0,
-                    ..ok
-                },
-                "seconds",
-            ),
+            (SimConfig { seconds: 3600.0, rate_hz: 2000.0, ..ok }, "seconds"),
         ];
         for (cfg, expect) in cases {
             match simulate(&cfg) {
@@ -699,33 +543,8 @@ mod tests {
             }
         }
         // The limits themselves are accepted.
-        assert_eq!(
-            SimConfig {
-                seconds: 3600.0,
-                ..ok
-            }
-            .samples()
-            .unwrap(),
-            3_600_000
-        );
-        assert_eq!(
-            SimConfig {
-                rate_hz: 100.0,
-                ..ok
-            }
-            .samples()
-            .unwrap(),
-            100
-        );
-        assert_eq!(
-            SimConfig {
-                rate_hz: 100_000.0,
-                seconds: 0.5,
-                ..ok
-            }
-            .samples()
-            .unwrap(),
-            50_000
-        );
+        assert_eq!(SimConfig { seconds: 3600.0, ..ok }.samples().unwrap(), 3_600_000);
+        assert_eq!(SimConfig { rate_hz: 100.0, ..ok }.samples().unwrap(), 100);
+        assert_eq!(SimConfig { rate_hz: 100_000.0, seconds: 0.5, ..ok }.samples().unwrap(), 50_000);
     }
 }

@@ -51,12 +51,7 @@ impl FromStr for Motion {
         Motion::ALL
             .into_iter()
             .find(|m| m.name() == s)
-            .ok_or_else(|| {
-                Error::config(
-                    "motion",
-                    format!("unknown motion {s:?} (expected tap or drag)"),
-                )
-            })
+            .ok_or_else(|| Error::config("motion", format!("unknown motion {s:?} (expected tap or drag)")))
     }
 }
 
@@ -164,11 +159,7 @@ struct Planner {
 
 impl Planner {
     fn new(origin: [f64; 3]) -> Self {
-        Planner {
-            origin,
-            end: origin,
-            moves: Vec::new(),
-        }
+        Planner { origin, end: origin, moves: Vec::new() }
     }
 
     /// A lateral submovement to (x, y), leaving z alone.
@@ -176,11 +167,7 @@ impl Planner {
         let delta = [x - self.end[0], y - self.end[1], 0.0];
         self.end[0] = x;
         self.end[1] = y;
-        self.moves.push(Submovement {
-            start,
-            duration,
-            delta,
-        });
+        self.moves.push(Submovement { start, duration, delta });
     }
 
     /// A vertical submovement to height z; returns when it crosses the surface z = 0, if it
@@ -189,19 +176,12 @@ impl Planner {
     fn vertical(&mut self, start: f64, duration: f64, z: f64) -> Option<f64> {
         let from = self.end[2];
         self.end[2] = z;
-        self.moves.push(Submovement {
-            start,
-            duration,
-            delta: [0.0, 0.0, z - from],
-        });
+        self.moves.push(Submovement { start, duration, delta: [0.0, 0.0, z - from] });
         ((from > 0.0) != (z > 0.0)).then(|| start + duration * min_jerk_time_at(from / (from - z)))
     }
 
     fn finish(self) -> Plan {
-        Plan {
-            origin: self.origin,
-            moves: self.moves,
-        }
+        Plan { origin: self.origin, moves: self.moves }
     }
 }
 
@@ -239,11 +219,7 @@ fn reflect(v: f64, half: f64) -> f64 {
 /// press reaches it, so the lateral displacement during a press is the tremor alone (§3.2:
 /// "ensuring minimal lateral displacements").
 fn plan_tap(stiffness: f64, seconds: f64, rng: &mut Rng) -> Plan {
-    let origin = [
-        rng.range(-0.6, 0.6) * WORKSPACE_X,
-        rng.range(-0.6, 0.6) * WORKSPACE_Y,
-        draw(rng, HOVER),
-    ];
+    let origin = [rng.range(-0.6, 0.6) * WORKSPACE_X, rng.range(-0.6, 0.6) * WORKSPACE_Y, draw(rng, HOVER)];
     let mut p = Planner::new(origin);
     let mut t = rng.range(0.05, 0.3);
     while t < seconds {
@@ -287,11 +263,7 @@ fn plan_tap(stiffness: f64, seconds: f64, rng: &mut Rng) -> Plan {
 fn plan_drag(stiffness: f64, seconds: f64, rng: &mut Rng) -> Plan {
     let scale = (stiffness * DRAG_MAX_DEPTH / DRAG_FORCE.1).min(1.0);
     let depth = |rng: &mut Rng| scale * draw(rng, DRAG_FORCE) / stiffness;
-    let origin = [
-        rng.range(-0.6, 0.6) * WORKSPACE_X,
-        rng.range(-0.6, 0.6) * WORKSPACE_Y,
-        draw(rng, HOVER),
-    ];
+    let origin = [rng.range(-0.6, 0.6) * WORKSPACE_X, rng.range(-0.6, 0.6) * WORKSPACE_Y, draw(rng, HOVER)];
     let mut p = Planner::new(origin);
     let mut t = rng.range(0.05, 0.3);
     while t < seconds {
@@ -324,11 +296,7 @@ fn plan_drag(stiffness: f64, seconds: f64, rng: &mut Rng) -> Plan {
                 p.vertical(at, dur, -depth(rng));
                 z_free = at + dur;
             }
-            t = if rng.chance(0.2) {
-                xy_free + rng.range(0.05, 0.3)
-            } else {
-                t + duration * rng.range(0.65, 1.0)
-            };
+            t = if rng.chance(0.2) { xy_free + rng.range(0.05, 0.3) } else { t + duration * rng.range(0.65, 1.0) };
         }
         let lift_at = xy_free.max(z_free) + rng.range(0.0, 0.1);
         let lift = rng.range(0.2, 0.3);
@@ -440,25 +408,13 @@ mod tests {
                 }
             }
             match motion {
-                Motion::Tap => assert!(
-                    lateral_in_contact < 0.05 * vertical,
-                    "{lateral_in_contact} vs {vertical}"
-                ),
-                Motion::Drag => assert!(
-                    lateral_in_contact > 20.0 * vertical,
-                    "{lateral_in_contact} vs {vertical}"
-                ),
+                Motion::Tap => assert!(lateral_in_contact < 0.05 * vertical, "{lateral_in_contact} vs {vertical}"),
+                Motion::Drag => assert!(lateral_in_contact > 20.0 * vertical, "{lateral_in_contact} vs {vertical}"),
             }
             // Stays in the workspace (with the small overshoot blending can produce).
             for r in pos.chunks_exact(3) {
-                assert!(
-                    r[0].abs() <= 1.2 * WORKSPACE_X && r[1].abs() <= 1.2 * WORKSPACE_Y,
-                    "{r:?}"
-                );
-                assert!(
-                    r[2] > -2.8 * 1.3 / k - 1e-12 && r[2] < HOVER.1 + 1e-12,
-                    "{r:?}"
-                );
+                assert!(r[0].abs() <= 1.2 * WORKSPACE_X && r[1].abs() <= 1.2 * WORKSPACE_Y, "{r:?}");
+                assert!(r[2] > -2.8 * 1.3 / k - 1e-12 && r[2] < HOVER.1 + 1e-12, "{r:?}");
             }
         }
     }
@@ -474,10 +430,7 @@ mod tests {
             let rms = (x.iter().map(|v| v * v).sum::<f64>() / n as f64).sqrt();
             assert!(rms > 0.02e-3 && rms < 0.1e-3, "axis {axis}: rms {rms}");
             // Dominant frequency from the zero-crossing rate (two crossings per period).
-            let crossings = x
-                .windows(2)
-                .filter(|w| (w[0] > 0.0) != (w[1] > 0.0))
-                .count();
+            let crossings = x.windows(2).filter(|w| (w[0] > 0.0) != (w[1] > 0.0)).count();
             let f = crossings as f64 / 2.0 / (n as f64 / rate);
             assert!((7.5..=12.5).contains(&f), "axis {axis}: {f} Hz");
         }

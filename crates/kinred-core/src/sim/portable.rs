@@ -113,10 +113,7 @@ mod tests {
         ];
         for &x in &xs {
             let (a, b) = (ln(x), x.ln());
-            assert!(
-                close(a, b, 4.0 * f64::EPSILON) || (a - b).abs() < 1e-15,
-                "ln({x}) = {a}, std {b}"
-            );
+            assert!(close(a, b, 4.0 * f64::EPSILON) || (a - b).abs() < 1e-15, "ln({x}) = {a}, std {b}");
         }
         assert_eq!(ln(1.0), 0.0);
     }

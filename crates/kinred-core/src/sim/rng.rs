@@ -32,16 +32,8 @@ impl Rng {
         // stream − 1) do not share a state.
         let mut st = stream;
         let mut sm = seed ^ splitmix64(&mut st);
-        let s = [
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-        ];
-        Rng {
-            s,
-            spare_normal: None,
-        }
+        let s = [splitmix64(&mut sm), splitmix64(&mut sm), splitmix64(&mut sm), splitmix64(&mut sm)];
+        Rng { s, spare_normal: None }
     }
 
     pub(crate) fn next_u64(&mut self) -> u64 {
@@ -99,24 +91,14 @@ mod tests {
         // First outputs of the reference C implementation seeded with 1234567.
         let mut s = 1_234_567u64;
         let got: Vec<u64> = (0..3).map(|_| splitmix64(&mut s)).collect();
-        assert_eq!(
-            got,
-            vec![
-                6_457_827_717_110_365_317,
-                3_203_168_211_198_807_973,
-                9_817_491_932_198_370_423
-            ]
-        );
+        assert_eq!(got, vec![6_457_827_717_110_365_317, 3_203_168_211_198_807_973, 9_817_491_932_198_370_423]);
     }
 
     #[test]
     fn xoshiro256starstar_matches_the_reference_step() {
         // State 1, 2, 3, 4: the reference implementation's first output is
         // rotl(2 * 5, 7) * 9 = 11520 and the state becomes [7, 0, 262146, 211106232532992].
-        let mut r = Rng {
-            s: [1, 2, 3, 4],
-            spare_normal: None,
-        };
+        let mut r = Rng { s: [1, 2, 3, 4], spare_normal: None };
         assert_eq!(r.next_u64(), 11_520);
         assert_eq!(r.s, [7, 0, 262_146, 211_106_232_532_992]);
     }
