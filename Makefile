@@ -45,7 +45,7 @@ test-python: build ## pytest, the stub check and ruff
 	$(BIN)/python -m mypy.stubtest kinred_rs._kinred_rs
 	$(BIN)/ruff check python tests training benches
 
-test: test-rust test-python ## everything CI runs
+test: test-rust test-python wheel ## everything CI runs (wheel: checks the abi3 wheel in a clean venv)
 
 bench: build ## criterion benches and pytest-benchmark with the peers; prints the table
 	cargo bench -p kinred-benches --bench hot_path -- --noplot
