@@ -96,6 +96,7 @@ def fig_sweep(rows: Sequence[dict[str, Any]], dataset: str, signal: str, path: P
     a.set_ylabel("transmission rate [%]")
     b.set_xlabel("deadband parameter k")
     b.set_ylabel("HPW-PSNR [dB]")
+    _cap_axis(b)
     a.legend()
     for ax in (a, b):
         ax.grid(alpha=0.3)
@@ -120,6 +121,7 @@ def fig_datasets(rows: Sequence[dict[str, Any]], signal: str, names: Sequence[st
     a.set_ylabel("rate [%]")
     b.set_xlabel("k")
     b.set_ylabel("HPW-PSNR [dB]")
+    _cap_axis(b)
     a.legend(fontsize=7, ncol=2)
     for ax in (a, b):
         ax.grid(alpha=0.3)
@@ -129,10 +131,24 @@ def fig_datasets(rows: Sequence[dict[str, Any]], signal: str, names: Sequence[st
     plt.close(fig)
 
 
+#: HPW-PSNR above this is drawn at the top edge as "off scale" (near-perfect reconstructions of
+#: quantised signals reach hundreds of dB, and +inf when exact).
+DB_CAP = 100.0
+
+
 def _finite(v: Any) -> float:
+    """A dB value for plotting: ±inf and values above DB_CAP are drawn at the cap."""
     if isinstance(v, str):
-        return math.nan  # ±inf is not drawn; the tables say it
-    return float(v)
+        return DB_CAP if v == "inf" else math.nan
+    return min(float(v), DB_CAP)
+
+
+def _cap_axis(ax: Any) -> None:
+    lo, hi = ax.get_ylim()
+    if hi >= DB_CAP - 1e-9:
+        ax.set_ylim(lo, DB_CAP + 2)
+        ax.axhline(DB_CAP, color="0.6", lw=0.8, ls=":")
+        ax.text(ax.get_xlim()[0], DB_CAP, " off scale (≥ 100 dB or +∞)", va="bottom", fontsize=7, color="0.4")
 
 
 def _row(rows: Sequence[dict[str, Any]], **where: Any) -> Optional[dict[str, Any]]:
