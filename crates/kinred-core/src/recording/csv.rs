@@ -24,10 +24,7 @@ enum Delimiter {
 
 impl Delimiter {
     fn detect(header: &str) -> Delimiter {
-        [',', ';', '\t']
-            .into_iter()
-            .find(|&c| header.contains(c))
-            .map_or(Delimiter::Whitespace, Delimiter::Char)
+        [',', ';', '\t'].into_iter().find(|&c| header.contains(c)).map_or(Delimiter::Whitespace, Delimiter::Char)
     }
 
     /// Splits `line` into trimmed fields, without the quotes around a quoted field.
@@ -44,10 +41,7 @@ impl Delimiter {
 /// quotes is not supported).
 fn unquote(field: &str) -> &str {
     let field = field.trim();
-    field
-        .strip_prefix('"')
-        .and_then(|f| f.strip_suffix('"'))
-        .unwrap_or(field)
+    field.strip_prefix('"').and_then(|f| f.strip_suffix('"')).unwrap_or(field)
 }
 
 pub(super) fn read(text: &str, path: &str, opts: &ReadOptions) -> Result<Parsed> {
@@ -59,8 +53,7 @@ pub(super) fn read(text: &str, path: &str, opts: &ReadOptions) -> Result<Parsed>
     let mut fields = Vec::new();
     delimiter.split_into(header, &mut fields);
     if fields.iter().all(|f| f.parse::<f64>().is_ok()) {
-        let reason =
-            "first line is data, not a header; CSV input needs a header line naming the columns";
+        let reason = "first line is data, not a header; CSV input needs a header line naming the columns";
         return Err(Error::recording(path, header_line, reason));
     }
     let names: Vec<String> = fields.iter().map(|f| f.to_string()).collect();
@@ -105,10 +98,7 @@ fn plan(names: Vec<String>, opts: &ReadOptions, path: &str, line: usize) -> Resu
             for (c, name) in names.iter().enumerate() {
                 if let Some(kind) = signal_of(name) {
                     if names[..c].contains(name) {
-                        return Err(fail(format!(
-                            "column {} appears more than once in the header",
-                            scan::show(name)
-                        )));
+                        return Err(fail(format!("column {} appears more than once in the header", scan::show(name))));
                     }
                     picks[kind.index()].push(c);
                 }
@@ -123,12 +113,7 @@ fn plan(names: Vec<String>, opts: &ReadOptions, path: &str, line: usize) -> Resu
         }
     };
     let time_unit = opts.time_unit.unwrap_or_else(|| unit_of(&names[time_col]));
-    Ok(Plan {
-        names,
-        time_col,
-        time_unit,
-        picks,
-    })
+    Ok(Plan { names, time_col, time_unit, picks })
 }
 
 /// The columns a mapping names, per signal in [`SignalKind::ALL`] order.
@@ -144,29 +129,16 @@ fn mapped(map: &ColumnMap, names: &[String]) -> std::result::Result<[Vec<usize>;
 
 /// The one column called `name`, exactly.
 fn find(names: &[String], name: &str) -> std::result::Result<usize, String> {
-    let mut found = names
-        .iter()
-        .enumerate()
-        .filter(|(_, n)| *n == name)
-        .map(|(c, _)| c);
+    let mut found = names.iter().enumerate().filter(|(_, n)| *n == name).map(|(c, _)| c);
     match (found.next(), found.next()) {
         (Some(c), None) => Ok(c),
-        (Some(_), Some(_)) => Err(format!(
-            "column {} appears more than once in the header",
-            scan::show(name)
-        )),
-        (None, _) => Err(format!(
-            "unknown column {} (columns: {})",
-            scan::show(name),
-            scan::show_columns(names)
-        )),
+        (Some(_), Some(_)) => Err(format!("column {} appears more than once in the header", scan::show(name))),
+        (None, _) => Err(format!("unknown column {} (columns: {})", scan::show(name), scan::show_columns(names))),
     }
 }
 
 fn find_time(names: &[String]) -> Option<usize> {
-    names
-        .iter()
-        .position(|n| TIME_NAMES.iter().any(|t| n.eq_ignore_ascii_case(t)))
+    names.iter().position(|n| TIME_NAMES.iter().any(|t| n.eq_ignore_ascii_case(t)))
 }
 
 /// The signal a column belongs to by its name alone: `SF_x`-style, or `force`, `force_0`,
@@ -177,11 +149,8 @@ fn signal_of(name: &str) -> Option<SignalKind> {
     }
     SignalKind::ALL.into_iter().find(|kind| {
         let word = kind.name();
-        name.get(..word.len())
-            .is_some_and(|head| head.eq_ignore_ascii_case(word))
-            && name
-                .get(word.len()..)
-                .is_some_and(|rest| rest.is_empty() || rest.starts_with('_'))
+        name.get(..word.len()).is_some_and(|head| head.eq_ignore_ascii_case(word))
+            && name.get(word.len()..).is_some_and(|rest| rest.is_empty() || rest.starts_with('_'))
     })
 }
 
@@ -206,19 +175,13 @@ pub fn write_csv<W: Write>(rec: &Recording, out: W) -> Result<()> {
 /// [`write_csv`] to a new or truncated file.
 pub fn write_csv_file(rec: &Recording, path: &Path) -> Result<()> {
     let name = path.display().to_string();
-    let file = File::create(path).map_err(|source| Error::Io {
-        path: name.clone(),
-        source,
-    })?;
+    let file = File::create(path).map_err(|source| Error::Io { path: name.clone(), source })?;
     write_named(rec, file, &name)
 }
 
 fn write_named<W: Write>(rec: &Recording, out: W, name: &str) -> Result<()> {
     super::check_writable(rec)?;
-    let io = |source| Error::Io {
-        path: name.to_string(),
-        source,
-    };
+    let io = |source| Error::Io { path: name.to_string(), source };
     let mut out = BufWriter::new(out);
     super::write_comments(&mut out, &rec.header).map_err(io)?;
     let mut line = String::from("time_s");
@@ -255,28 +218,18 @@ mod tests {
     }
 
     fn lever_map() -> ColumnMap {
-        ColumnMap {
-            force: vec!["F_e_Nm".into()],
-            position: vec!["pos_slave_rad".into()],
-            ..ColumnMap::default()
-        }
+        ColumnMap { force: vec!["F_e_Nm".into()], position: vec!["pos_slave_rad".into()], ..ColumnMap::default() }
     }
 
     fn with_map(map: ColumnMap) -> ReadOptions {
-        ReadOptions {
-            columns: Some(map),
-            ..ReadOptions::default()
-        }
+        ReadOptions { columns: Some(map), ..ReadOptions::default() }
     }
 
     fn reason(text: &str, opts: &ReadOptions) -> String {
-        parse_recording(text.as_bytes(), "log.csv", opts)
-            .expect_err("expected an error")
-            .to_string()
+        parse_recording(text.as_bytes(), "log.csv", opts).expect_err("expected an error").to_string()
     }
 
-    const LEVER_HEAD: &str =
-        "time_s,pos_master_rad,pos_slave_rad,neg_F_h_Nm,F_e_Nm,neg_tau_rm_Nm,tau_rs_Nm\n";
+    const LEVER_HEAD: &str = "time_s,pos_master_rad,pos_slave_rad,neg_F_h_Nm,F_e_Nm,neg_tau_rm_Nm,tau_rs_Nm\n";
     const LEVER_ROWS: &str = "\
 17.972,0.03237934828,0.03669380219,-0.07542788189,-0.01456015417,-0.04125006136,-0.04096232901
 17.9725,0.03237934828,0.0367356901,-0.07502240414,-0.01534321802,-0.04187154804,-0.04167420948
@@ -284,26 +237,13 @@ mod tests {
 
     #[test]
     fn the_four_lever_logs_load() {
-        for (name, rows) in [
-            ("foam", 9816),
-            ("rigid", 8815),
-            ("spring", 9015),
-            ("free_motion", 10000),
-        ] {
+        for (name, rows) in [("foam", 9816), ("rigid", 8815), ("spring", 9015), ("free_motion", 10000)] {
             let path = lever_dir().join(format!("{name}.csv"));
             let rec = read_recording(&path, &with_map(lever_map())).unwrap();
             assert_eq!(rec.len(), rows, "{name}");
-            assert!(
-                rec.time
-                    .windows(2)
-                    .all(|w| (w[1] - w[0] - 0.0005).abs() < 1e-9),
-                "{name}: Ts is not 0.5 ms"
-            );
+            assert!(rec.time.windows(2).all(|w| (w[1] - w[0] - 0.0005).abs() < 1e-9), "{name}: Ts is not 0.5 ms");
             let (force, position) = (rec.force.as_ref().unwrap(), rec.position.as_ref().unwrap());
-            assert_eq!(
-                (force.dof, force.rows(), position.dof, position.rows()),
-                (1, rows, 1, rows)
-            );
+            assert_eq!((force.dof, force.rows(), position.dof, position.rows()), (1, rows, 1, rows));
             assert!(rec.velocity_derived, "{name}");
             let v = rec.velocity.as_ref().unwrap();
             assert_eq!(v.data[0], 0.0);
@@ -315,20 +255,11 @@ mod tests {
 
     #[test]
     fn lever_rows_by_mapping() {
-        let rec = parse_recording(
-            format!("{LEVER_HEAD}{LEVER_ROWS}").as_bytes(),
-            "log.csv",
-            &with_map(lever_map()),
-        )
-        .unwrap();
+        let rec =
+            parse_recording(format!("{LEVER_HEAD}{LEVER_ROWS}").as_bytes(), "log.csv", &with_map(lever_map())).unwrap();
         assert_eq!(rec.time, vec![17.972, 17.9725]);
-        assert_eq!(
-            rec.force.unwrap().data,
-            vec![-0.01456015417, -0.01534321802]
-        );
-        assert!(
-            (rec.velocity.unwrap().data[1] - (0.0367356901 - 0.03669380219) / 0.0005).abs() < 1e-6
-        );
+        assert_eq!(rec.force.unwrap().data, vec![-0.01456015417, -0.01534321802]);
+        assert!((rec.velocity.unwrap().data[1] - (0.0367356901 - 0.03669380219) / 0.0005).abs() < 1e-6);
         // Several columns per signal, in mapping order, and an explicit time column.
         let map = ColumnMap {
             time: Some("time_s".into()),
@@ -336,40 +267,19 @@ mod tests {
             velocity: vec!["tau_rs_Nm".into()],
             ..ColumnMap::default()
         };
-        let rec = parse_recording(
-            format!("{LEVER_HEAD}{LEVER_ROWS}").as_bytes(),
-            "log.csv",
-            &with_map(map),
-        )
-        .unwrap();
-        assert_eq!(
-            rec.position.unwrap().row(0),
-            &[0.03669380219, 0.03237934828]
-        );
+        let rec = parse_recording(format!("{LEVER_HEAD}{LEVER_ROWS}").as_bytes(), "log.csv", &with_map(map)).unwrap();
+        assert_eq!(rec.position.unwrap().row(0), &[0.03669380219, 0.03237934828]);
         assert!(!rec.velocity_derived && rec.force.is_none());
     }
 
     #[test]
     fn mapping_errors_list_the_columns() {
         let text = format!("{LEVER_HEAD}{LEVER_ROWS}");
-        let columns =
-            "time_s, pos_master_rad, pos_slave_rad, neg_F_h_Nm, F_e_Nm, neg_tau_rm_Nm, tau_rs_Nm";
-        let map = ColumnMap {
-            force: vec!["F_x".into()],
-            ..ColumnMap::default()
-        };
-        assert_eq!(
-            reason(&text, &with_map(map)),
-            format!("log.csv:1: unknown column \"F_x\" (columns: {columns})")
-        );
-        let map = ColumnMap {
-            time: Some("time".into()),
-            ..lever_map()
-        };
-        assert_eq!(
-            reason(&text, &with_map(map)),
-            format!("log.csv:1: unknown column \"time\" (columns: {columns})")
-        );
+        let columns = "time_s, pos_master_rad, pos_slave_rad, neg_F_h_Nm, F_e_Nm, neg_tau_rm_Nm, tau_rs_Nm";
+        let map = ColumnMap { force: vec!["F_x".into()], ..ColumnMap::default() };
+        assert_eq!(reason(&text, &with_map(map)), format!("log.csv:1: unknown column \"F_x\" (columns: {columns})"));
+        let map = ColumnMap { time: Some("time".into()), ..lever_map() };
+        assert_eq!(reason(&text, &with_map(map)), format!("log.csv:1: unknown column \"time\" (columns: {columns})"));
         assert_eq!(
             reason(&text, &with_map(ColumnMap::default())),
             "invalid columns: the column mapping names no force, velocity or position column"
@@ -388,16 +298,12 @@ mod tests {
         );
         assert_eq!(
             reason(&renamed, &ReadOptions::default()),
-            format!("log.csv:1: no time column (time, time_s, time_ms or t); pass a column mapping (columns: {columns})")
+            format!(
+                "log.csv:1: no time column (time, time_s, time_ms or t); pass a column mapping (columns: {columns})"
+            )
         );
         assert_eq!(
-            reason(
-                "t,a,a\n1,2,3\n",
-                &with_map(ColumnMap {
-                    force: vec!["a".into()],
-                    ..ColumnMap::default()
-                })
-            ),
+            reason("t,a,a\n1,2,3\n", &with_map(ColumnMap { force: vec!["a".into()], ..ColumnMap::default() })),
             "log.csv:1: column \"a\" appears more than once in the header"
         );
         assert_eq!(
@@ -414,39 +320,15 @@ mod tests {
         let opts = with_map(lever_map());
         let head = format!("{LEVER_HEAD}{LEVER_ROWS}");
         let cases = [
-            (
-                "17.973,1,2,3,4,5\n",
-                "log.csv:4: expected 7 columns, found 6",
-            ),
-            (
-                "17.973,1,2,3,4,5,6,7\n",
-                "log.csv:4: expected 7 columns, found 8",
-            ),
-            (
-                "17.973,1,2,3,abc,5,6\n",
-                "log.csv:4: non-numeric token \"abc\" in column 5 (F_e_Nm)",
-            ),
-            (
-                "17.973,1,NaN,3,4,5,6\n",
-                "log.csv:4: NaN in column 3 (pos_slave_rad)",
-            ),
-            (
-                "17.973,1,2,3,-inf,5,6\n",
-                "log.csv:4: infinite value \"-inf\" in column 5 (F_e_Nm)",
-            ),
-            (
-                "17.973,1,2,3,,5,6\n",
-                "log.csv:4: empty value in column 5 (F_e_Nm)",
-            ),
-            (
-                "17.97,1,2,3,4,5,6\n",
-                "log.csv:4: time goes backwards (17.970 after 17.9725)",
-            ),
+            ("17.973,1,2,3,4,5\n", "log.csv:4: expected 7 columns, found 6"),
+            ("17.973,1,2,3,4,5,6,7\n", "log.csv:4: expected 7 columns, found 8"),
+            ("17.973,1,2,3,abc,5,6\n", "log.csv:4: non-numeric token \"abc\" in column 5 (F_e_Nm)"),
+            ("17.973,1,NaN,3,4,5,6\n", "log.csv:4: NaN in column 3 (pos_slave_rad)"),
+            ("17.973,1,2,3,-inf,5,6\n", "log.csv:4: infinite value \"-inf\" in column 5 (F_e_Nm)"),
+            ("17.973,1,2,3,,5,6\n", "log.csv:4: empty value in column 5 (F_e_Nm)"),
+            ("17.97,1,2,3,4,5,6\n", "log.csv:4: time goes backwards (17.970 after 17.9725)"),
             ("17.9725,1,2,3,4,5,6\n", "log.csv:4: time repeats (17.9725)"),
-            (
-                "1e400,1,2,3,4,5,6\n",
-                "log.csv:4: infinite value \"1e400\" in column 1 (time_s)",
-            ),
+            ("1e400,1,2,3,4,5,6\n", "log.csv:4: infinite value \"1e400\" in column 1 (time_s)"),
             // Unmapped columns only need to be there.
             ("17.973,x,2,3,4,y,\n", ""),
         ];
@@ -454,17 +336,10 @@ mod tests {
             let result = parse_recording(format!("{head}{row}").as_bytes(), "log.csv", &opts);
             match result {
                 Ok(rec) if expected.is_empty() => assert_eq!(rec.len(), 3),
-                other => assert_eq!(
-                    other.map(|r| r.len()).unwrap_err().to_string(),
-                    expected,
-                    "row {row:?}"
-                ),
+                other => assert_eq!(other.map(|r| r.len()).unwrap_err().to_string(), expected, "row {row:?}"),
             }
         }
-        assert_eq!(
-            reason(LEVER_HEAD, &opts),
-            "log.csv:1: header only, no data rows"
-        );
+        assert_eq!(reason(LEVER_HEAD, &opts), "log.csv:1: header only, no data rows");
         assert_eq!(
             reason("1,2\n3,4\n", &ReadOptions::default()),
             "log.csv:1: first line is data, not a header; CSV input needs a header line naming the columns"
@@ -473,70 +348,25 @@ mod tests {
 
     #[test]
     fn names_delimiters_and_units_are_recognised() {
-        let rec = parse_recording(
-            b"Time_ms;Force_x;velocity_y;POSITION\r\n1;2;3;4\r\n2;5;6;7\r\n",
-            "a",
-            &Default::default(),
-        )
-        .unwrap();
+        let rec =
+            parse_recording(b"Time_ms;Force_x;velocity_y;POSITION\r\n1;2;3;4\r\n2;5;6;7\r\n", "a", &Default::default())
+                .unwrap();
         assert_eq!(rec.time, vec![0.001, 0.002]);
-        assert_eq!(
-            (rec.force.unwrap().data, rec.velocity.unwrap().data),
-            (vec![2.0, 5.0], vec![3.0, 6.0])
-        );
+        assert_eq!((rec.force.unwrap().data, rec.velocity.unwrap().data), (vec![2.0, 5.0], vec![3.0, 6.0]));
         assert!(!rec.velocity_derived);
-        let rec = parse_recording(
-            b"# src\n\"t\"\t\"a\"\t\"MP_y\"\n0.5\tq\t1\n",
-            "b",
-            &Default::default(),
-        )
-        .unwrap();
-        assert_eq!(
-            (rec.time[0], rec.header.clone()),
-            (0.5, vec!["src".to_string()])
-        );
+        let rec = parse_recording(b"# src\n\"t\"\t\"a\"\t\"MP_y\"\n0.5\tq\t1\n", "b", &Default::default()).unwrap();
+        assert_eq!((rec.time[0], rec.header.clone()), (0.5, vec!["src".to_string()]));
         assert_eq!(rec.position.unwrap().data, vec![1.0]);
         // The thesis's names under CSV rules: a bare `time` is seconds unless told otherwise.
         let text = b"time, SF_x , MV_x, MP_x\n1311, 1, 2, 3\n1312, 1, 2, 3\n";
-        assert_eq!(
-            parse_recording(text, "c", &Default::default())
-                .unwrap()
-                .time,
-            vec![1311.0, 1312.0]
-        );
-        let ms = ReadOptions {
-            time_unit: Some(TimeUnit::Milliseconds),
-            ..Default::default()
-        };
-        assert_eq!(
-            parse_recording(text, "c", &ms).unwrap().time,
-            vec![1.311, 1.312]
-        );
+        assert_eq!(parse_recording(text, "c", &Default::default()).unwrap().time, vec![1311.0, 1312.0]);
+        let ms = ReadOptions { time_unit: Some(TimeUnit::Milliseconds), ..Default::default() };
+        assert_eq!(parse_recording(text, "c", &ms).unwrap().time, vec![1.311, 1.312]);
         // Explicit CSV with whitespace separation, and a mapping selecting CSV under Auto.
-        let csv = ReadOptions {
-            format: Format::Csv,
-            ..Default::default()
-        };
-        assert_eq!(
-            parse_recording(b"t force\n0 1\n", "d", &csv)
-                .unwrap()
-                .force
-                .unwrap()
-                .data,
-            vec![1.0]
-        );
-        let map = with_map(ColumnMap {
-            force: vec!["f".into()],
-            ..ColumnMap::default()
-        });
-        assert_eq!(
-            parse_recording(b"t f\n0 1\n", "e", &map)
-                .unwrap()
-                .force
-                .unwrap()
-                .data,
-            vec![1.0]
-        );
+        let csv = ReadOptions { format: Format::Csv, ..Default::default() };
+        assert_eq!(parse_recording(b"t force\n0 1\n", "d", &csv).unwrap().force.unwrap().data, vec![1.0]);
+        let map = with_map(ColumnMap { force: vec!["f".into()], ..ColumnMap::default() });
+        assert_eq!(parse_recording(b"t f\n0 1\n", "e", &map).unwrap().force.unwrap().data, vec![1.0]);
         // Signal words must be whole: `forces` and `positional` are not signal columns.
         assert_eq!(signal_of("forces"), None);
         assert_eq!(signal_of("positional"), None);
@@ -547,18 +377,9 @@ mod tests {
     fn round_trip_is_exact() {
         let rec = Recording {
             time: vec![17.972, 17.9725, 17.973 + 1e-12],
-            force: Some(Track {
-                dof: 1,
-                data: vec![-0.01456015417, 1e-300, f64::MAX],
-            }),
-            velocity: Some(Track {
-                dof: 3,
-                data: (0..9).map(|i| (i as f64).sqrt() * 1e-7).collect(),
-            }),
-            position: Some(Track {
-                dof: 2,
-                data: vec![0.1 + 0.2, -0.0, 1.0 / 3.0, 2.0, 3.0, 4.0],
-            }),
+            force: Some(Track { dof: 1, data: vec![-0.01456015417, 1e-300, f64::MAX] }),
+            velocity: Some(Track { dof: 3, data: (0..9).map(|i| (i as f64).sqrt() * 1e-7).collect() }),
+            position: Some(Track { dof: 2, data: vec![0.1 + 0.2, -0.0, 1.0 / 3.0, 2.0, 3.0, 4.0] }),
             velocity_derived: false,
             header: vec!["lever log".into(), String::new()],
         };
@@ -568,10 +389,7 @@ mod tests {
         assert!(text.starts_with(
             "# lever log\n#\ntime_s,force_0,velocity_0,velocity_1,velocity_2,position_0,position_1\n17.972,"
         ));
-        assert_eq!(
-            parse_recording(&bytes, "rt.csv", &ReadOptions::default()).unwrap(),
-            rec
-        );
+        assert_eq!(parse_recording(&bytes, "rt.csv", &ReadOptions::default()).unwrap(), rec);
 
         let path = std::env::temp_dir().join(format!("kinred-csv-{}.csv", std::process::id()));
         write_csv_file(&rec, &path).unwrap();

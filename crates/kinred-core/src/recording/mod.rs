@@ -30,11 +30,7 @@ pub enum SignalKind {
 
 impl SignalKind {
     /// The three signals, in the thesis's column order (force, velocity, position).
-    pub const ALL: [SignalKind; 3] = [
-        SignalKind::Force,
-        SignalKind::Velocity,
-        SignalKind::Position,
-    ];
+    pub const ALL: [SignalKind; 3] = [SignalKind::Force, SignalKind::Velocity, SignalKind::Position];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -75,10 +71,7 @@ impl FromStr for SignalKind {
             "force" => Ok(SignalKind::Force),
             "velocity" => Ok(SignalKind::Velocity),
             "position" => Ok(SignalKind::Position),
-            _ => Err(Error::config(
-                "signal",
-                format!("unknown signal {s:?} (expected force, velocity or position)"),
-            )),
+            _ => Err(Error::config("signal", format!("unknown signal {s:?} (expected force, velocity or position)"))),
         }
     }
 }
@@ -97,10 +90,7 @@ impl Track {
             return Err(Error::config("dof", "must be at least 1"));
         }
         if data.len() % dof != 0 {
-            return Err(Error::Shape(format!(
-                "{} values do not make whole samples of dof {dof}",
-                data.len()
-            )));
+            return Err(Error::Shape(format!("{} values do not make whole samples of dof {dof}", data.len())));
         }
         Ok(Track { dof, data })
     }
@@ -149,9 +139,7 @@ impl Recording {
     }
 
     fn tracks(&self) -> impl Iterator<Item = (SignalKind, &Track)> {
-        SignalKind::ALL
-            .into_iter()
-            .filter_map(|kind| self.signal(kind).map(|track| (kind, track)))
+        SignalKind::ALL.into_iter().filter_map(|kind| self.signal(kind).map(|track| (kind, track)))
     }
 
     /// Checks what the readers guarantee, for a recording built by hand: every track has
@@ -174,17 +162,11 @@ impl Recording {
             }
         }
         if let Some(index) = self.time.iter().position(|t| !t.is_finite()) {
-            return Err(Error::NonFinite {
-                what: "time",
-                index,
-            });
+            return Err(Error::NonFinite { what: "time", index });
         }
         for (kind, track) in self.tracks() {
             if let Some(at) = track.data.iter().position(|v| !v.is_finite()) {
-                return Err(Error::NonFinite {
-                    what: kind.name(),
-                    index: at / track.dof,
-                });
+                return Err(Error::NonFinite { what: kind.name(), index: at / track.dof });
             }
         }
         if let Some(i) = self.time.windows(2).position(|w| w[1] <= w[0]) {
@@ -197,10 +179,7 @@ impl Recording {
             return Err(Error::config("time", reason));
         }
         if self.velocity_derived && self.velocity.is_none() {
-            return Err(Error::config(
-                "velocity_derived",
-                "is set but the recording has no velocity",
-            ));
+            return Err(Error::config("velocity_derived", "is set but the recording has no velocity"));
         }
         Ok(())
     }
@@ -211,26 +190,13 @@ impl Recording {
 fn check_writable(rec: &Recording) -> Result<()> {
     rec.validate()?;
     if rec.is_empty() {
-        return Err(Error::config(
-            "recording",
-            "has no samples; a file needs at least one data row",
-        ));
+        return Err(Error::config("recording", "has no samples; a file needs at least one data row"));
     }
     if rec.tracks().next().is_none() {
-        return Err(Error::config(
-            "recording",
-            "has no force, velocity or position to write",
-        ));
+        return Err(Error::config("recording", "has no force, velocity or position to write"));
     }
-    if let Some(i) = rec
-        .header
-        .iter()
-        .position(|h| h.chars().any(|c| c.is_control() && c != '\t'))
-    {
-        return Err(Error::config(
-            "header",
-            format!("entry {i} contains a line break or other control character"),
-        ));
+    if let Some(i) = rec.header.iter().position(|h| h.chars().any(|c| c.is_control() && c != '\t')) {
+        return Err(Error::config("header", format!("entry {i} contains a line break or other control character")));
     }
     Ok(())
 }
@@ -268,10 +234,7 @@ impl FromStr for Format {
             "auto" => Ok(Format::Auto),
             "thesis" => Ok(Format::Thesis),
             "csv" => Ok(Format::Csv),
-            _ => Err(Error::config(
-                "format",
-                format!("unknown format {s:?} (expected auto, thesis or csv)"),
-            )),
+            _ => Err(Error::config("format", format!("unknown format {s:?} (expected auto, thesis or csv)"))),
         }
     }
 }
@@ -307,10 +270,7 @@ impl FromStr for TimeUnit {
         match s {
             "s" => Ok(TimeUnit::Seconds),
             "ms" => Ok(TimeUnit::Milliseconds),
-            _ => Err(Error::config(
-                "time_unit",
-                format!("unknown time unit {s:?} (expected s or ms)"),
-            )),
+            _ => Err(Error::config("time_unit", format!("unknown time unit {s:?} (expected s or ms)"))),
         }
     }
 }
@@ -351,30 +311,15 @@ pub struct ReadOptions {
 
 impl Default for ReadOptions {
     fn default() -> Self {
-        ReadOptions {
-            format: Format::Auto,
-            columns: None,
-            time_unit: None,
-            derive_velocity: true,
-        }
+        ReadOptions { format: Format::Auto, columns: None, time_unit: None, derive_velocity: true }
     }
 }
 
 /// Parses a recording from memory; `path_for_errors` names it in error messages.
-pub fn parse_recording(
-    bytes: &[u8],
-    path_for_errors: &str,
-    opts: &ReadOptions,
-) -> Result<Recording> {
+pub fn parse_recording(bytes: &[u8], path_for_errors: &str, opts: &ReadOptions) -> Result<Recording> {
     if let Some(map) = &opts.columns {
-        if SignalKind::ALL
-            .into_iter()
-            .all(|kind| map.names(kind).is_empty())
-        {
-            return Err(Error::config(
-                "columns",
-                "the column mapping names no force, velocity or position column",
-            ));
+        if SignalKind::ALL.into_iter().all(|kind| map.names(kind).is_empty()) {
+            return Err(Error::config("columns", "the column mapping names no force, velocity or position column"));
         }
     }
     let text = scan::as_text(bytes, path_for_errors)?;
@@ -382,10 +327,7 @@ pub fn parse_recording(
         Format::Auto if opts.columns.is_some() => Format::Csv,
         Format::Auto => detect_format(text),
         Format::Thesis if opts.columns.is_some() => {
-            return Err(Error::config(
-                "columns",
-                "a column mapping applies to CSV input, not the thesis format",
-            ));
+            return Err(Error::config("columns", "a column mapping applies to CSV input, not the thesis format"));
         }
         format => format,
     };
@@ -401,19 +343,8 @@ pub fn parse_recording(
             velocity_derived = true;
         }
     }
-    let rec = Recording {
-        time,
-        force,
-        velocity,
-        position,
-        velocity_derived,
-        header,
-    };
-    debug_assert!(
-        rec.validate().is_ok(),
-        "reader let through {:?}",
-        rec.validate()
-    );
+    let rec = Recording { time, force, velocity, position, velocity_derived, header };
+    debug_assert!(rec.validate().is_ok(), "reader let through {:?}", rec.validate());
     Ok(rec)
 }
 
@@ -421,10 +352,7 @@ pub fn parse_recording(
 /// [`std::io::ErrorKind::NotFound`].
 pub fn read_recording(path: &Path, opts: &ReadOptions) -> Result<Recording> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| Error::Io {
-        path: name.clone(),
-        source,
-    })?;
+    let bytes = std::fs::read(path).map_err(|source| Error::Io { path: name.clone(), source })?;
     parse_recording(&bytes, &name, opts)
 }
 
@@ -516,45 +444,26 @@ mod tests {
         assert_eq!("csv".parse::<Format>().unwrap(), Format::Csv);
         assert!("xml".parse::<Format>().is_err());
         let opts = ReadOptions::default();
-        assert_eq!(
-            (opts.format, opts.time_unit, opts.derive_velocity),
-            (Format::Auto, None, true)
-        );
+        assert_eq!((opts.format, opts.time_unit, opts.derive_velocity), (Format::Auto, None, true));
     }
 
     #[test]
     fn track_shape() {
         let track = Track::new(3, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap();
         assert_eq!((track.rows(), track.row(1)), (2, &[4.0, 5.0, 6.0][..]));
-        assert_eq!(
-            Track::new(0, vec![]).unwrap_err().to_string(),
-            "invalid dof: must be at least 1"
-        );
+        assert_eq!(Track::new(0, vec![]).unwrap_err().to_string(), "invalid dof: must be at least 1");
         assert_eq!(
             Track::new(2, vec![1.0; 3]).unwrap_err().to_string(),
             "shape mismatch: 3 values do not make whole samples of dof 2"
         );
-        assert_eq!(
-            Track {
-                dof: 0,
-                data: vec![1.0]
-            }
-            .rows(),
-            0
-        );
+        assert_eq!(Track { dof: 0, data: vec![1.0] }.rows(), 0);
     }
 
     fn small() -> Recording {
         Recording {
             time: vec![0.0, 0.001, 0.002],
-            force: Some(Track {
-                dof: 1,
-                data: vec![0.1, 0.2, 0.3],
-            }),
-            position: Some(Track {
-                dof: 2,
-                data: vec![0.0, 1.0, 0.5, 1.0, 1.5, 0.0],
-            }),
+            force: Some(Track { dof: 1, data: vec![0.1, 0.2, 0.3] }),
+            position: Some(Track { dof: 2, data: vec![0.0, 1.0, 0.5, 1.0, 1.5, 0.0] }),
             ..Recording::default()
         }
     }
@@ -575,22 +484,13 @@ mod tests {
         );
         let mut bad = small();
         bad.position.as_mut().unwrap().dof = 0;
-        assert_eq!(
-            bad.validate().unwrap_err().to_string(),
-            "shape mismatch: position has dof 0"
-        );
+        assert_eq!(bad.validate().unwrap_err().to_string(), "shape mismatch: position has dof 0");
         let mut bad = small();
         bad.position.as_mut().unwrap().data[5] = f64::NAN;
-        assert_eq!(
-            bad.validate().unwrap_err().to_string(),
-            "non-finite value in position at sample 2"
-        );
+        assert_eq!(bad.validate().unwrap_err().to_string(), "non-finite value in position at sample 2");
         let mut bad = small();
         bad.time[0] = f64::INFINITY;
-        assert_eq!(
-            bad.validate().unwrap_err().to_string(),
-            "non-finite value in time at sample 0"
-        );
+        assert_eq!(bad.validate().unwrap_err().to_string(), "non-finite value in time at sample 0");
         let mut bad = small();
         bad.time[2] = 0.001;
         assert_eq!(
@@ -607,10 +507,7 @@ mod tests {
 
     #[test]
     fn backward_difference_is_eq_3_1() {
-        let position = Track {
-            dof: 2,
-            data: vec![0.0, 1.0, 0.5, 1.0, 1.5, 0.0],
-        };
+        let position = Track { dof: 2, data: vec![0.0, 1.0, 0.5, 1.0, 1.5, 0.0] };
         let v = backward_difference(&[0.0, 0.5e-3, 1.5e-3], &position);
         assert_eq!(v.dof, 2);
         assert_eq!(v.data, vec![0.0, 0.0, 1000.0, 0.0, 1000.0, -1000.0]);
@@ -624,14 +521,8 @@ mod tests {
         let rec = parse(text).unwrap();
         assert!(rec.velocity_derived);
         let v = rec.velocity.unwrap().data;
-        assert!(
-            (v[1] - 2.0).abs() < 1e-12 && (v[2] - 0.5).abs() < 1e-12,
-            "{v:?}"
-        );
-        let opts = ReadOptions {
-            derive_velocity: false,
-            ..ReadOptions::default()
-        };
+        assert!((v[1] - 2.0).abs() < 1e-12 && (v[2] - 0.5).abs() < 1e-12, "{v:?}");
+        let opts = ReadOptions { derive_velocity: false, ..ReadOptions::default() };
         let rec = parse_recording(text.as_bytes(), "rec.txt", &opts).unwrap();
         assert!(rec.velocity.is_none() && !rec.velocity_derived);
         let rec = parse("time SF_x MV_x MP_x\n0 1 5 0\n1 1 5 0.002\n").unwrap();
@@ -645,43 +536,21 @@ mod tests {
     fn empty_and_header_only() {
         assert_eq!(reason(parse("")), "rec.txt: file is empty");
         assert_eq!(reason(parse("\n  \r\n\t\n")), "rec.txt: file is empty");
-        assert_eq!(
-            reason(parse("# a comment\n# another\n")),
-            "rec.txt:2: header only, no data rows"
-        );
-        assert_eq!(
-            reason(parse("# made by hand\ntime SF_x MV_x MP_x\n\n")),
-            "rec.txt:2: header only, no data rows"
-        );
-        assert_eq!(
-            reason(parse("time_s,force_0\n")),
-            "rec.txt:1: header only, no data rows"
-        );
+        assert_eq!(reason(parse("# a comment\n# another\n")), "rec.txt:2: header only, no data rows");
+        assert_eq!(reason(parse("# made by hand\ntime SF_x MV_x MP_x\n\n")), "rec.txt:2: header only, no data rows");
+        assert_eq!(reason(parse("time_s,force_0\n")), "rec.txt:1: header only, no data rows");
         for format in [Format::Thesis, Format::Csv] {
-            let opts = ReadOptions {
-                format,
-                ..ReadOptions::default()
-            };
+            let opts = ReadOptions { format, ..ReadOptions::default() };
             assert_eq!(reason(parse_recording(b"", "e", &opts)), "e: file is empty");
         }
     }
 
     #[test]
     fn binary_garbage() {
-        let err = parse_recording(
-            b"time SF_x MV_x MP_x\n1 2 3 4\n\x00\x01\x02\n",
-            "bin",
-            &ReadOptions::default(),
-        );
-        assert_eq!(
-            reason(err),
-            "bin:3: binary data (NUL byte or invalid UTF-8)"
-        );
+        let err = parse_recording(b"time SF_x MV_x MP_x\n1 2 3 4\n\x00\x01\x02\n", "bin", &ReadOptions::default());
+        assert_eq!(reason(err), "bin:3: binary data (NUL byte or invalid UTF-8)");
         let err = parse_recording(b"\x89PNG\r\n\x1a\n", "img.png", &ReadOptions::default());
-        assert_eq!(
-            reason(err),
-            "img.png:1: binary data (NUL byte or invalid UTF-8)"
-        );
+        assert_eq!(reason(err), "img.png:1: binary data (NUL byte or invalid UTF-8)");
     }
 
     #[test]
@@ -698,10 +567,7 @@ mod tests {
 
     #[test]
     fn auto_detects_the_format() {
-        assert_eq!(
-            detect_format("# c\n\ntime SF_x MV_x MP_x\n"),
-            Format::Thesis
-        );
+        assert_eq!(detect_format("# c\n\ntime SF_x MV_x MP_x\n"), Format::Thesis);
         assert_eq!(detect_format("1311 0 0 0\n"), Format::Thesis);
         assert_eq!(detect_format("time\tSF_x\tMV_x\tMP_x\n"), Format::Thesis);
         assert_eq!(detect_format("time_s,a\n"), Format::Csv);
@@ -714,15 +580,8 @@ mod tests {
 
     #[test]
     fn a_mapping_is_for_csv_only() {
-        let map = ColumnMap {
-            force: vec!["SF_x".into()],
-            ..ColumnMap::default()
-        };
-        let opts = ReadOptions {
-            format: Format::Thesis,
-            columns: Some(map),
-            ..Default::default()
-        };
+        let map = ColumnMap { force: vec!["SF_x".into()], ..ColumnMap::default() };
+        let opts = ReadOptions { format: Format::Thesis, columns: Some(map), ..Default::default() };
         assert_eq!(
             reason(parse_recording(b"1 2 3 4\n", "m", &opts)),
             "invalid columns: a column mapping applies to CSV input, not the thesis format"
@@ -766,26 +625,12 @@ mod tests {
             "SF_18446744073709551615",
         ];
         let mut rng = Prng(0x9e37_79b9_7f4a_7c15);
-        let map = ColumnMap {
-            force: vec!["force_0".into()],
-            position: vec!["MP_z".into()],
-            ..ColumnMap::default()
-        };
+        let map = ColumnMap { force: vec!["force_0".into()], position: vec!["MP_z".into()], ..ColumnMap::default() };
         let option_sets = [
             ReadOptions::default(),
-            ReadOptions {
-                format: Format::Thesis,
-                ..ReadOptions::default()
-            },
-            ReadOptions {
-                format: Format::Csv,
-                ..ReadOptions::default()
-            },
-            ReadOptions {
-                columns: Some(map),
-                time_unit: Some(TimeUnit::Milliseconds),
-                ..ReadOptions::default()
-            },
+            ReadOptions { format: Format::Thesis, ..ReadOptions::default() },
+            ReadOptions { format: Format::Csv, ..ReadOptions::default() },
+            ReadOptions { columns: Some(map), time_unit: Some(TimeUnit::Milliseconds), ..ReadOptions::default() },
         ];
         let mut accepted = 0;
         for case in 0..4000 {

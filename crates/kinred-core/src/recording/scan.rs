@@ -24,11 +24,7 @@ pub(super) fn as_text<'a>(bytes: &'a [u8], path: &str) -> Result<&'a str> {
         Err(e) => nul.map_or(e.valid_up_to(), |at| at.min(e.valid_up_to())),
     };
     let line = 1 + bytes[..bad].iter().filter(|&&b| b == b'\n').count();
-    Err(Error::recording(
-        path,
-        line,
-        "binary data (NUL byte or invalid UTF-8)",
-    ))
+    Err(Error::recording(path, line, "binary data (NUL byte or invalid UTF-8)"))
 }
 
 /// The non-blank, non-comment lines of a text with their 1-based line numbers; comment lines
@@ -44,11 +40,7 @@ pub(super) struct Lines<'a> {
 
 impl<'a> Lines<'a> {
     pub fn new(text: &'a str) -> Self {
-        Lines {
-            inner: text.split('\n').enumerate(),
-            header: Vec::new(),
-            last_line: 0,
-        }
+        Lines { inner: text.split('\n').enumerate(), header: Vec::new(), last_line: 0 }
     }
 
     /// The error for a text that ended before its first data row, reported at `header_line`
@@ -74,8 +66,7 @@ impl<'a> Iterator for Lines<'a> {
             }
             self.last_line = index + 1;
             if let Some(comment) = line.trim_start().strip_prefix('#') {
-                self.header
-                    .push(comment.strip_prefix(' ').unwrap_or(comment).to_string());
+                self.header.push(comment.strip_prefix(' ').unwrap_or(comment).to_string());
                 continue;
             }
             return Some((index + 1, line));
@@ -174,11 +165,7 @@ impl<'p> Rows<'p> {
     pub fn push(&mut self, tokens: &[&str], path: &str, line: usize) -> Result<()> {
         let plan = self.plan;
         if tokens.len() != plan.names.len() {
-            let reason = format!(
-                "expected {} columns, found {}",
-                plan.names.len(),
-                tokens.len()
-            );
+            let reason = format!("expected {} columns, found {}", plan.names.len(), tokens.len());
             return Err(Error::recording(path, line, reason));
         }
         for (c, (&token, &needed)) in tokens.iter().zip(&self.needed).enumerate() {
@@ -193,11 +180,7 @@ impl<'p> Rows<'p> {
                 let reason = if t == prev {
                     format!("time repeats ({})", show_time(raw))
                 } else {
-                    format!(
-                        "time goes backwards ({} after {})",
-                        show_time(raw),
-                        show_time(self.prev_raw)
-                    )
+                    format!("time goes backwards ({} after {})", show_time(raw), show_time(self.prev_raw))
                 };
                 return Err(Error::recording(path, line, reason));
             }
@@ -225,13 +208,7 @@ impl<'p> Rows<'p> {
 }
 
 /// Parses one number of column `col` (0-based), rejecting NaN and infinities.
-pub(super) fn parse_value(
-    token: &str,
-    col: usize,
-    name: &str,
-    path: &str,
-    line: usize,
-) -> Result<f64> {
+pub(super) fn parse_value(token: &str, col: usize, name: &str, path: &str, line: usize) -> Result<f64> {
     match token.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
         result => Err(bad_value(result.ok(), token, col, name, path, line)),
@@ -239,14 +216,7 @@ pub(super) fn parse_value(
 }
 
 #[cold]
-fn bad_value(
-    parsed: Option<f64>,
-    token: &str,
-    col: usize,
-    name: &str,
-    path: &str,
-    line: usize,
-) -> Error {
+fn bad_value(parsed: Option<f64>, token: &str, col: usize, name: &str, path: &str, line: usize) -> Error {
     let col = col + 1;
     let reason = match parsed {
         Some(v) if v.is_nan() => format!("NaN in column {col} ({name})"),
@@ -275,21 +245,12 @@ mod tests {
     #[test]
     fn binary_data_is_reported_on_its_line() {
         let err = as_text(b"a\nb\nc\0d\n", "f").unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            "f:3: binary data (NUL byte or invalid UTF-8)"
-        );
+        assert_eq!(err.to_string(), "f:3: binary data (NUL byte or invalid UTF-8)");
         let err = as_text(b"a\n\xff\xfe\n", "f").unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            "f:2: binary data (NUL byte or invalid UTF-8)"
-        );
+        assert_eq!(err.to_string(), "f:2: binary data (NUL byte or invalid UTF-8)");
         // The earlier of a NUL and an invalid sequence wins.
         let err = as_text(b"\n\n\xc3\n\0", "f").unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            "f:3: binary data (NUL byte or invalid UTF-8)"
-        );
+        assert_eq!(err.to_string(), "f:3: binary data (NUL byte or invalid UTF-8)");
         assert_eq!(as_text("\u{feff}time".as_bytes(), "f").unwrap(), "time");
     }
 

@@ -18,10 +18,7 @@ pub(super) fn read(text: &str, path: &str, opts: &ReadOptions) -> Result<Parsed>
         return Err(lines.no_rows_error(path, None));
     };
     let mut tokens: Vec<&str> = first.split_ascii_whitespace().collect();
-    let header_line = tokens
-        .first()
-        .is_some_and(|t| scan::is_name(t))
-        .then_some(first_line);
+    let header_line = tokens.first().is_some_and(|t| scan::is_name(t)).then_some(first_line);
     let plan = match header_line {
         Some(line) => plan_from_header(&tokens, unit, path, line)?,
         None => plan_headerless(tokens.len(), unit, path, first_line)?,
@@ -46,9 +43,7 @@ pub(super) fn read(text: &str, path: &str, opts: &ReadOptions) -> Result<Parsed>
 /// True when `line` is a names line of this format: `time`, then only `SF_*`, `MV_*`, `MP_*`.
 pub(super) fn is_header(line: &str) -> bool {
     let mut tokens = line.split_ascii_whitespace().peekable();
-    let starts_with_time = tokens
-        .next()
-        .is_some_and(|t| t.eq_ignore_ascii_case("time"));
+    let starts_with_time = tokens.next().is_some_and(|t| t.eq_ignore_ascii_case("time"));
     starts_with_time && tokens.peek().is_some() && tokens.all(|t| scan::thesis_name(t).is_some())
 }
 
@@ -65,9 +60,7 @@ impl Axis {
             "x" | "X" => Some(Axis::Letter(0)),
             "y" | "Y" => Some(Axis::Letter(1)),
             "z" | "Z" => Some(Axis::Letter(2)),
-            _ if suffix.bytes().all(|b| b.is_ascii_digit()) => {
-                suffix.parse().ok().map(Axis::Number)
-            }
+            _ if suffix.bytes().all(|b| b.is_ascii_digit()) => suffix.parse().ok().map(Axis::Number),
             _ => None,
         }
     }
@@ -105,40 +98,31 @@ fn plan_from_header(tokens: &[&str], time_unit: TimeUnit, path: &str, line: usiz
     let fail = |reason: String| Err(Error::recording(path, line, reason));
     let first = tokens.first().copied().unwrap_or("");
     if !first.eq_ignore_ascii_case("time") {
-        return fail(format!(
-            "header must start with \"time\", found {}",
-            scan::show(first)
-        ));
+        return fail(format!("header must start with \"time\", found {}", scan::show(first)));
     }
     let mut picks: [Vec<usize>; 3] = Default::default();
     let mut group: Option<(SignalKind, Axis)> = None;
     for (c, &name) in tokens.iter().enumerate().skip(1) {
         let Some((kind, suffix)) = scan::thesis_name(name) else {
-            return fail(format!(
-                "unknown column {} in header (expected SF_*, MV_* or MP_*)",
-                scan::show(name)
-            ));
+            return fail(format!("unknown column {} in header (expected SF_*, MV_* or MP_*)", scan::show(name)));
         };
         let prefix = kind.thesis_prefix();
         let axis = match group {
             Some((current, last)) if current == kind => {
                 let Some(expected) = last.next() else {
-                    return fail(format!("too many axes in {prefix}_* (x, y, z name three; use {prefix}_0, {prefix}_1, …)"));
+                    return fail(format!(
+                        "too many axes in {prefix}_* (x, y, z name three; use {prefix}_0, {prefix}_1, …)"
+                    ));
                 };
                 if Axis::parse(suffix) != Some(expected) {
                     let expected = format!("{prefix}_{}", expected.suffix());
-                    return fail(format!(
-                        "column {} out of order (expected {expected})",
-                        scan::show(name)
-                    ));
+                    return fail(format!("column {} out of order (expected {expected})", scan::show(name)));
                 }
                 expected
             }
             _ if !picks[kind.index()].is_empty() => {
                 let previous = tokens[c - 1];
-                return fail(format!(
-                    "{prefix}_* columns are split by other columns ({name} after {previous})"
-                ));
+                return fail(format!("{prefix}_* columns are split by other columns ({name} after {previous})"));
             }
             _ => match Axis::parse(suffix) {
                 Some(axis) => axis,
@@ -156,12 +140,7 @@ fn plan_from_header(tokens: &[&str], time_unit: TimeUnit, path: &str, line: usiz
     if picks.iter().all(Vec::is_empty) {
         return fail("header names no SF_*, MV_* or MP_* columns".to_string());
     }
-    Ok(Plan {
-        names: tokens.iter().map(|t| t.to_string()).collect(),
-        time_col: 0,
-        time_unit,
-        picks,
-    })
+    Ok(Plan { names: tokens.iter().map(|t| t.to_string()).collect(), time_col: 0, time_unit, picks })
 }
 
 /// Without a names line, the first data row's column count decides D: 1 + 3D columns.
@@ -178,12 +157,7 @@ fn plan_headerless(columns: usize, time_unit: TimeUnit, path: &str, line: usize)
         names.extend((0..dof).map(|i| format!("{prefix}_{}", axis_name(dof, i))));
         (1 + k * dof..1 + (k + 1) * dof).collect()
     });
-    Ok(Plan {
-        names,
-        time_col: 0,
-        time_unit,
-        picks,
-    })
+    Ok(Plan { names, time_col: 0, time_unit, picks })
 }
 
 /// Writes `rec` in the thesis format: `# ` comment lines from `rec.header`, the names line
@@ -197,30 +171,19 @@ pub fn write_thesis<W: Write>(rec: &Recording, out: W) -> Result<()> {
 /// [`write_thesis`] to a new or truncated file.
 pub fn write_thesis_file(rec: &Recording, path: &Path) -> Result<()> {
     let name = path.display().to_string();
-    let file = File::create(path).map_err(|source| Error::Io {
-        path: name.clone(),
-        source,
-    })?;
+    let file = File::create(path).map_err(|source| Error::Io { path: name.clone(), source })?;
     write_named(rec, file, &name)
 }
 
 fn write_named<W: Write>(rec: &Recording, out: W, name: &str) -> Result<()> {
     super::check_writable(rec)?;
-    let io = |source| Error::Io {
-        path: name.to_string(),
-        source,
-    };
+    let io = |source| Error::Io { path: name.to_string(), source };
     let mut out = BufWriter::new(out);
     super::write_comments(&mut out, &rec.header).map_err(io)?;
     let mut line = String::from("time");
     for (kind, track) in rec.tracks() {
         for i in 0..track.dof {
-            let _ = write!(
-                line,
-                " {}_{}",
-                kind.thesis_prefix(),
-                axis_name(track.dof, i)
-            );
+            let _ = write!(line, " {}_{}", kind.thesis_prefix(), axis_name(track.dof, i));
         }
     }
     writeln!(out, "{line}").map_err(io)?;
@@ -299,18 +262,9 @@ time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z
         assert_eq!(rec.time[0], 1.311);
         assert_eq!(rec.time[6], 1.334);
         let force = rec.force.as_ref().unwrap();
-        assert_eq!(
-            (force.dof, force.row(1)),
-            (3, &[0.030432, 0.062474, 0.369221][..])
-        );
-        assert_eq!(
-            rec.velocity.as_ref().unwrap().row(6),
-            &[-22.881, -41.701, 166.029]
-        );
-        assert_eq!(
-            rec.position.as_ref().unwrap().row(0),
-            &[0.008278, -0.127982, -0.237417]
-        );
+        assert_eq!((force.dof, force.row(1)), (3, &[0.030432, 0.062474, 0.369221][..]));
+        assert_eq!(rec.velocity.as_ref().unwrap().row(6), &[-22.881, -41.701, 166.029]);
+        assert_eq!(rec.position.as_ref().unwrap().row(0), &[0.008278, -0.127982, -0.237417]);
         assert!(!rec.velocity_derived);
         // Without the names line the column count gives the same recording.
         let body = FIG_3_3.split_once('\n').unwrap().1;
@@ -351,20 +305,14 @@ time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z
         let rec = parse("time MP_0 MP_1 MP_2 MP_3 SF_x\n0 1 2 3 4 5\n").unwrap();
         assert_eq!(rec.position.as_ref().unwrap().dof, 4);
         assert_eq!(rec.force.as_ref().unwrap().data, vec![5.0]);
-        let seconds = ReadOptions {
-            time_unit: Some(TimeUnit::Seconds),
-            ..opts()
-        };
+        let seconds = ReadOptions { time_unit: Some(TimeUnit::Seconds), ..opts() };
         let rec = parse_recording(b"0.5 1 2 3\n", "s", &seconds).unwrap();
         assert_eq!(rec.time, vec![0.5]);
     }
 
     #[test]
     fn windows_line_endings_and_blank_lines() {
-        let text = FIG_3_3
-            .replace('\n', "\r\n")
-            .replace("\r\n1313", "\r\n\r\n   \r\n1313")
-            + "\r\n\r\n";
+        let text = FIG_3_3.replace('\n', "\r\n").replace("\r\n1313", "\r\n\r\n   \r\n1313") + "\r\n\r\n";
         assert_eq!(parse(&text).unwrap(), parse(FIG_3_3).unwrap());
     }
 
@@ -373,70 +321,24 @@ time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z
         let head = "time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z\n";
         let good = "13 1 2 3 4 5 6 7 8 9\n";
         let cases = [
-            (
-                "12 1 2 3 4 5 6 7 8\n",
-                "rec.txt:3: expected 10 columns, found 9",
-            ),
-            (
-                "14 1 2 3 4 5 6 7 8 9 10\n",
-                "rec.txt:3: expected 10 columns, found 11",
-            ),
-            (
-                "14 1 abc 3 4 5 6 7 8 9\n",
-                "rec.txt:3: non-numeric token \"abc\" in column 3 (SF_y)",
-            ),
-            (
-                "14 1 2 3 4 NaN 6 7 8 9\n",
-                "rec.txt:3: NaN in column 6 (MV_y)",
-            ),
-            (
-                "14 1 2 3 nan 5 6 7 8 9\n",
-                "rec.txt:3: NaN in column 5 (MV_x)",
-            ),
-            (
-                "14 1 2 3 4 5 inf 7 8 9\n",
-                "rec.txt:3: infinite value \"inf\" in column 7 (MV_z)",
-            ),
-            (
-                "14 1 2 3 4 5 6 -inf 8 9\n",
-                "rec.txt:3: infinite value \"-inf\" in column 8 (MP_x)",
-            ),
-            (
-                "14 1 2 3 4 5 6 7 8 Infinity\n",
-                "rec.txt:3: infinite value \"Infinity\" in column 10 (MP_z)",
-            ),
-            (
-                "14 1e400 2 3 4 5 6 7 8 9\n",
-                "rec.txt:3: infinite value \"1e400\" in column 2 (SF_x)",
-            ),
-            (
-                "12 1 2 3 4 5 6 7 8 9\n",
-                "rec.txt:3: time goes backwards (12.000 after 13.000)",
-            ),
+            ("12 1 2 3 4 5 6 7 8\n", "rec.txt:3: expected 10 columns, found 9"),
+            ("14 1 2 3 4 5 6 7 8 9 10\n", "rec.txt:3: expected 10 columns, found 11"),
+            ("14 1 abc 3 4 5 6 7 8 9\n", "rec.txt:3: non-numeric token \"abc\" in column 3 (SF_y)"),
+            ("14 1 2 3 4 NaN 6 7 8 9\n", "rec.txt:3: NaN in column 6 (MV_y)"),
+            ("14 1 2 3 nan 5 6 7 8 9\n", "rec.txt:3: NaN in column 5 (MV_x)"),
+            ("14 1 2 3 4 5 inf 7 8 9\n", "rec.txt:3: infinite value \"inf\" in column 7 (MV_z)"),
+            ("14 1 2 3 4 5 6 -inf 8 9\n", "rec.txt:3: infinite value \"-inf\" in column 8 (MP_x)"),
+            ("14 1 2 3 4 5 6 7 8 Infinity\n", "rec.txt:3: infinite value \"Infinity\" in column 10 (MP_z)"),
+            ("14 1e400 2 3 4 5 6 7 8 9\n", "rec.txt:3: infinite value \"1e400\" in column 2 (SF_x)"),
+            ("12 1 2 3 4 5 6 7 8 9\n", "rec.txt:3: time goes backwards (12.000 after 13.000)"),
             ("13 1 2 3 4 5 6 7 8 9\n", "rec.txt:3: time repeats (13.000)"),
-            (
-                "13.0000 1 2 3 4 5 6 7 8 9\n",
-                "rec.txt:3: time repeats (13.000)",
-            ),
-            (
-                "nan 1 2 3 4 5 6 7 8 9\n",
-                "rec.txt:3: NaN in column 1 (time)",
-            ),
-            (
-                "14 1,5 2 3 4 5 6 7 8 9\n",
-                "rec.txt:3: non-numeric token \"1,5\" in column 2 (SF_x)",
-            ),
-            (
-                "14 0x10 2 3 4 5 6 7 8 9\n",
-                "rec.txt:3: non-numeric token \"0x10\" in column 2 (SF_x)",
-            ),
+            ("13.0000 1 2 3 4 5 6 7 8 9\n", "rec.txt:3: time repeats (13.000)"),
+            ("nan 1 2 3 4 5 6 7 8 9\n", "rec.txt:3: NaN in column 1 (time)"),
+            ("14 1,5 2 3 4 5 6 7 8 9\n", "rec.txt:3: non-numeric token \"1,5\" in column 2 (SF_x)"),
+            ("14 0x10 2 3 4 5 6 7 8 9\n", "rec.txt:3: non-numeric token \"0x10\" in column 2 (SF_x)"),
         ];
         for (row, expected) in cases {
-            assert_eq!(
-                reason(&format!("{head}{good}{row}")),
-                expected,
-                "row {row:?}"
-            );
+            assert_eq!(reason(&format!("{head}{good}{row}")), expected, "row {row:?}");
         }
         // Line numbers count comments and blank lines.
         assert_eq!(
@@ -444,35 +346,26 @@ time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z
             "rec.txt:7: expected 10 columns, found 9"
         );
         // Headerless rows are named as the thesis names them.
-        assert_eq!(
-            reason("1 2 3 4\n2 5 x 7\n"),
-            "rec.txt:2: non-numeric token \"x\" in column 3 (MV_x)"
-        );
-        assert_eq!(
-            reason("1 2 3 4\n2 5 6\n"),
-            "rec.txt:2: expected 4 columns, found 3"
-        );
+        assert_eq!(reason("1 2 3 4\n2 5 x 7\n"), "rec.txt:2: non-numeric token \"x\" in column 3 (MV_x)");
+        assert_eq!(reason("1 2 3 4\n2 5 6\n"), "rec.txt:2: expected 4 columns, found 3");
     }
 
     #[test]
     fn edge_numbers_are_accepted() {
         let text = "time SF_x MV_x MP_x\n1 1.7976931348623157e308 -1.7e308 +1.5\n2 1e5 .5 5.\n3 4.9e-324 -0 1E-3\n";
         let rec = parse(text).unwrap();
-        assert_eq!(
-            rec.force.as_ref().unwrap().data,
-            vec![f64::MAX, 1e5, 4.9e-324]
-        );
-        assert_eq!(
-            rec.velocity.as_ref().unwrap().data,
-            vec![-1.7e308, 0.5, 0.0]
-        );
+        assert_eq!(rec.force.as_ref().unwrap().data, vec![f64::MAX, 1e5, 4.9e-324]);
+        assert_eq!(rec.velocity.as_ref().unwrap().data, vec![-1.7e308, 0.5, 0.0]);
         assert_eq!(rec.position.as_ref().unwrap().data, vec![1.5, 5.0, 0.001]);
     }
 
     #[test]
     fn bad_first_rows_and_headers() {
         let cases = [
-            ("1311 1 2 3 4 5 6 7\n", "rec.txt:1: expected 1 + 3D columns (time, then D each of force, velocity, position), found 8"),
+            (
+                "1311 1 2 3 4 5 6 7\n",
+                "rec.txt:1: expected 1 + 3D columns (time, then D each of force, velocity, position), found 8",
+            ),
             ("1311\n", "rec.txt:1: expected 1 + 3D columns (time, then D each of force, velocity, position), found 1"),
             ("t SF_x\n1 2\n", "rec.txt:1: header must start with \"time\", found \"t\""),
             ("time SF_x foo\n", "rec.txt:1: unknown column \"foo\" in header (expected SF_*, MV_* or MP_*)"),
@@ -483,7 +376,10 @@ time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z
             ("time SF_x MV_x SF_y\n", "rec.txt:1: SF_* columns are split by other columns (SF_y after MV_x)"),
             ("time SF_x SF_y SF_z SF_w\n", "rec.txt:1: too many axes in SF_* (x, y, z name three; use SF_0, SF_1, …)"),
             ("time SF_a\n", "rec.txt:1: column \"SF_a\" has an unknown axis (use x, y, z or 0, 1, 2, …)"),
-            ("time SF_18446744073709551615 SF_0\n", "rec.txt:1: too many axes in SF_* (x, y, z name three; use SF_0, SF_1, …)"),
+            (
+                "time SF_18446744073709551615 SF_0\n",
+                "rec.txt:1: too many axes in SF_* (x, y, z name three; use SF_0, SF_1, …)",
+            ),
             ("time SF_x MV_x MP_x\n", "rec.txt:1: header only, no data rows"),
         ];
         for (text, expected) in cases {
@@ -492,24 +388,16 @@ time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z
     }
 
     fn sample(dof: usize, n: usize, with_velocity: bool) -> Recording {
-        let value = |i: usize, d: usize, s: f64| {
-            ((i * 7 + d * 3) as f64 * 0.137 * s).sin() * 10.0f64.powi(d as i32 - 1)
-        };
-        let track = |s: f64| Track {
-            dof,
-            data: (0..n * dof).map(|j| value(j / dof, j % dof, s)).collect(),
-        };
+        let value =
+            |i: usize, d: usize, s: f64| ((i * 7 + d * 3) as f64 * 0.137 * s).sin() * 10.0f64.powi(d as i32 - 1);
+        let track = |s: f64| Track { dof, data: (0..n * dof).map(|j| value(j / dof, j % dof, s)).collect() };
         Recording {
             time: (0..n).map(|i| (1311 + i) as f64 / 1000.0).collect(),
             force: Some(track(1.0)),
             velocity: with_velocity.then(|| track(2.0)),
             position: Some(track(3.0)),
             velocity_derived: false,
-            header: vec![
-                "kinred test".into(),
-                String::new(),
-                "  indented # with hash".into(),
-            ],
+            header: vec!["kinred test".into(), String::new(), "  indented # with hash".into()],
         }
     }
 
@@ -528,36 +416,17 @@ time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z
             write_thesis(&rec, &mut bytes).unwrap();
             let text = String::from_utf8(bytes.clone()).unwrap();
             if dof == 3 {
-                assert!(
-                    text.contains("\ntime SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z\n1311 "),
-                    "{text}"
-                );
+                assert!(text.contains("\ntime SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z\n1311 "), "{text}");
                 assert!(text.contains("\n1312 "), "{text}");
             }
-            let back = parse_recording(
-                &bytes,
-                "rt",
-                &ReadOptions {
-                    format: Format::Thesis,
-                    ..opts()
-                },
-            )
-            .unwrap();
+            let back = parse_recording(&bytes, "rt", &ReadOptions { format: Format::Thesis, ..opts() }).unwrap();
             assert_eq!(back.header, rec.header);
             assert_eq!(back.len(), rec.len());
             for (a, b) in back.time.iter().zip(&rec.time) {
                 assert!((a - b).abs() <= 1e-12, "{a} vs {b}");
             }
-            assert_close(
-                back.force.as_ref().unwrap(),
-                rec.force.as_ref().unwrap(),
-                1e-6,
-            );
-            assert_close(
-                back.position.as_ref().unwrap(),
-                rec.position.as_ref().unwrap(),
-                1e-6,
-            );
+            assert_close(back.force.as_ref().unwrap(), rec.force.as_ref().unwrap(), 1e-6);
+            assert_close(back.position.as_ref().unwrap(), rec.position.as_ref().unwrap(), 1e-6);
             match &rec.velocity {
                 Some(v) => assert_close(back.velocity.as_ref().unwrap(), v, 1e-6),
                 None => assert!(back.velocity_derived && !text.contains("MV_")),
@@ -570,32 +439,14 @@ time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z
         let write = |rec: &Recording| write_thesis(rec, Vec::new()).unwrap_err().to_string();
         let mut rec = sample(1, 3, false);
         rec.header.push("two\nlines".into());
-        assert_eq!(
-            write(&rec),
-            "invalid header: entry 3 contains a line break or other control character"
-        );
+        assert_eq!(write(&rec), "invalid header: entry 3 contains a line break or other control character");
         let mut rec = sample(1, 3, false);
         rec.time[2] = rec.time[1];
         assert!(write(&rec).starts_with("invalid time: not strictly increasing at sample 2"));
-        let rec = Recording {
-            time: vec![0.0],
-            ..Recording::default()
-        };
-        assert_eq!(
-            write(&rec),
-            "invalid recording: has no force, velocity or position to write"
-        );
-        let rec = Recording {
-            force: Some(Track {
-                dof: 1,
-                data: vec![],
-            }),
-            ..Recording::default()
-        };
-        assert_eq!(
-            write(&rec),
-            "invalid recording: has no samples; a file needs at least one data row"
-        );
+        let rec = Recording { time: vec![0.0], ..Recording::default() };
+        assert_eq!(write(&rec), "invalid recording: has no force, velocity or position to write");
+        let rec = Recording { force: Some(Track { dof: 1, data: vec![] }), ..Recording::default() };
+        assert_eq!(write(&rec), "invalid recording: has no samples; a file needs at least one data row");
     }
 
     #[test]
@@ -608,10 +459,7 @@ time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z
         let back = super::super::read_recording(&path, &opts()).unwrap();
         assert_eq!(back.len(), 10);
         let err = write_thesis_file(&rec, &dir.join("missing-dir").join("rec.txt")).unwrap_err();
-        assert!(
-            matches!(&err, Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound),
-            "{err}"
-        );
+        assert!(matches!(&err, Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -627,10 +475,7 @@ time SF_x SF_y SF_z MV_x MV_y MV_z MP_x MP_y MP_z
         assert_eq!(seconds_as_ms(123.456789), "123456.789");
         for t in [1.311, 17.9725, 0.1 + 0.2, 1e-9, 12345.678901234] {
             let back: f64 = seconds_as_ms(t).parse::<f64>().unwrap() / 1000.0;
-            assert!(
-                (back - t).abs() <= t.abs() * 2.0 * f64::EPSILON,
-                "{t} -> {back}"
-            );
+            assert!((back - t).abs() <= t.abs() * 2.0 * f64::EPSILON, "{t} -> {back}");
         }
     }
 

@@ -1,10 +1,14 @@
 //! Penalty-based haptic rendering of a flat surface at z = 0, as CHAI3D renders its materials:
 //! a normal spring-damper and a finger-proxy stick-slip friction, saturated like a Phantom Omni.
 //!
-//! The probe penetrates when z < 0, by d = −z. Per 1 kHz tick:
+//! Its input is what a device loop has, not the true probe state: the device's *measured*
+//! (encoder-quantised, noisy) position x and a velocity estimate v from it. The probe
+//! penetrates when x_z < 0, by d = −x_z. Per 1 kHz tick:
 //!
-//! - normal force F_n = max(0, k·d + δ·ḋ), ḋ the backward difference of d (eq. 3.1 applied to
-//!   the penetration). The clamp keeps a fast withdrawal from pulling the probe into the surface.
+//! - normal force F_n = max(0, k·d + δ·ḋ), ḋ = −v_z the penetration rate. [`Surface::render`]
+//!   takes v as eq. 3.1's backward difference of the positions it is given (v_0 = 0);
+//!   [`Surface::render_measured`] takes the caller's estimate. The clamp keeps a fast withdrawal
+//!   from pulling the probe into the surface.
 //! - friction: a proxy point on the surface is tied to the probe by the tangential spring
 //!   F_t = k·(proxy − probe)_xy. While |F_t| ≤ μ_s·F_n the proxy sticks; beyond that it slides
 //!   towards the probe until |F_t| = μ·F_n. This is CHAI3D's finger-proxy friction cone: while
@@ -13,6 +17,9 @@
 //!   velocity as a smooth tanh(v/v₀) law would, and breaking away needs μ_s·F_n.
 //! - saturation: the force vector is scaled so |F| ≤ 3.3 N, the Phantom Omni's peak force. The
 //!   direction is kept, so F_t ≤ μ_s·F_n still holds after saturation.
+//!
+//! So the sensor's resolution reaches the force as k × (position step) through the spring and
+//! δ × (velocity step) through the damper, as it does on a real device.
 //!
 //! The renderer is a streaming object (one call per tick, no allocation), so the closed
 //! teleoperation loop can drive it with the teleoperator's position as well as the simulator.
@@ -52,7 +59,9 @@ pub struct Surface {
     max_force: f64,
     /// Friction proxy (x, y) on the surface; meaningful only while `touching`.
     proxy: [f64; 2],
-    prev_depth: f64,
+    /// The previous tick's position, for the eq. 3.1 velocity of [`Surface::render`]; `None`
+    /// on the first tick (v_0 = 0).
+    prev_position: Option<[f64; 3]>,
     touching: bool,
 }
 
@@ -65,7 +74,7 @@ impl Surface {
             rate_hz,
             max_force: PHANTOM_OMNI_MAX_FORCE,
             proxy: [0.0; 2],
-            prev_depth: 0.0,
+            prev_position: None,
             touching: false,
         }
     }
@@ -79,16 +88,28 @@ impl Surface {
         &self.params
     }
 
-    /// One tick with the probe at `probe` (m). Depends on the previous ticks through the
-    /// friction proxy and the penetration rate.
+    /// One tick with the device at the measured position `probe` (m). The velocity the damper
+    /// uses is eq. 3.1's backward difference of the positions this renderer was given (0 on the
+    /// first tick). Depends on the previous ticks through that difference and the friction proxy.
     pub fn render(&mut self, probe: [f64; 3]) -> Contact {
+        let velocity = match self.prev_position {
+            Some(prev) => [0, 1, 2].map(|a| (probe[a] - prev[a]) * self.rate_hz),
+            None => [0.0; 3],
+        };
+        self.render_measured(probe, velocity)
+    }
+
+    /// One tick with the device's own velocity estimate `velocity` (m/s) alongside its measured
+    /// position, as a device loop that already differentiates its encoder counts has it: the
+    /// penetration rate is ḋ = −v_z. [`Surface::render`] is this with eq. 3.1 computed here.
+    pub fn render_measured(&mut self, probe: [f64; 3], velocity: [f64; 3]) -> Contact {
+        self.prev_position = Some(probe);
         let depth = (-probe[2]).max(0.0);
-        let depth_rate = (depth - self.prev_depth) * self.rate_hz;
-        self.prev_depth = depth;
         if depth <= 0.0 {
             self.touching = false;
             return Contact::FREE_AIR;
         }
+        let depth_rate = -velocity[2];
         if !self.touching {
             // First contact: the proxy lands where the probe entered, so no friction yet.
             self.proxy = [probe[0], probe[1]];
@@ -115,7 +136,7 @@ impl Surface {
     /// Back to a probe that has never touched the surface.
     pub fn reset(&mut self) {
         self.proxy = [0.0; 2];
-        self.prev_depth = 0.0;
+        self.prev_position = None;
         self.touching = false;
     }
 }
@@ -164,11 +185,31 @@ mod tests {
         let mut s = Surface::new(p, RATE);
         s.render([0.0, 0.0, 0.001]);
         let c1 = s.render([0.0, 0.0, -0.002]);
-        // d = 2 mm reached in one tick: ḋ = 2 m/s.
-        assert!((c1.force[2] - (p.stiffness * 0.002 + p.viscosity * 2.0)).abs() < 1e-12);
+        // From 1 mm above to 2 mm below in one tick: eq. 3.1 gives v_z = −3 m/s, so ḋ = 3 m/s.
+        assert!((c1.force[2] - (p.stiffness * 0.002 + p.viscosity * 3.0)).abs() < 1e-12);
         let c2 = s.render([0.0, 0.0, -0.002]);
         assert!((c2.force[2] - p.stiffness * 0.002).abs() < 1e-12, "at rest only the spring");
         assert_eq!(&c2.force[..2], &[0.0, 0.0]);
+    }
+
+    #[test]
+    fn the_damper_uses_the_velocity_estimate_it_is_given() {
+        let p = Material::Wood.params();
+        let mut s = Surface::new(p, RATE);
+        // The first tick has no previous position: eq. 3.1's v_0 = 0, only the spring.
+        let c0 = s.render([0.0, 0.0, -0.001]);
+        assert!((c0.force[2] - p.stiffness * 0.001).abs() < 1e-12);
+        let c = s.render_measured([0.0, 0.0, -0.001], [0.3, 0.0, -0.05]);
+        assert!((c.force[2] - (p.stiffness * 0.001 + p.viscosity * 0.05)).abs() < 1e-12);
+        // render() is render_measured() with eq. 3.1 of the positions it was given.
+        let (mut a, mut b) = (Surface::new(p, RATE), Surface::new(p, RATE));
+        let path = [[0.0, 0.0, 0.0005], [0.0, 0.0, -0.0005], [0.0004, 0.0, -0.0012], [0.0012, 0.0, -0.0011]];
+        let mut prev = path[0];
+        for (i, x) in path.into_iter().enumerate() {
+            let v = if i == 0 { [0.0; 3] } else { [0, 1, 2].map(|k| (x[k] - prev[k]) * RATE) };
+            assert_eq!(a.render(x), b.render_measured(x, v));
+            prev = x;
+        }
     }
 
     #[test]

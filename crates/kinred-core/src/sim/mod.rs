@@ -5,11 +5,14 @@
 //! motions) are regenerated here:
 //!
 //! 1. [`operator`](mod@operator) plans the hand's path (minimum-jerk submovements) and adds 8–12 Hz tremor;
-//! 2. the device measures that position with noise and a 10 µm encoder resolution;
-//! 3. [`env`](mod@env) renders the surface's penalty force from the *measured* position, as CHAI3D
-//!    does from the device's reading; the device reports that force with a little noise,
-//!    1 mN resolution and 3.3 N saturation, and exactly 0 in free air;
-//! 4. velocity is the backward difference of the measured position (eq. 3.1).
+//! 2. the device measures that position with a little noise and the Phantom Omni's nominal
+//!    encoder resolution, 0.055 mm;
+//! 3. velocity is the backward difference of the measured position (eq. 3.1);
+//! 4. [`env`](mod@env) renders the surface's penalty force from that *measured* state, as CHAI3D
+//!    renders from the device's reading: penetration and friction from the measured position,
+//!    the damper from the eq. 3.1 velocity. The true probe state only drives where the probe
+//!    goes. The device reports the force it commands: saturated at 3.3 N, 1 mN resolution, no
+//!    sensor noise, exactly 0 in free air.
 //!
 //! A (config, seed) pair names one output forever: the PRNG is our own (`sim/rng.rs`), the few
 //! transcendental functions are computed from IEEE-exact arithmetic (`sim/portable.rs`), and
@@ -33,7 +36,7 @@ use rng::Rng;
 
 /// Version of the simulation model, written in the header. Bump it whenever a change alters the
 /// output for some seed, so a file always says which model made it.
-pub const MODEL_VERSION: u32 = 1;
+pub const MODEL_VERSION: u32 = 2;
 
 /// Longest simulation accepted, s.
 pub const MAX_SECONDS: f64 = 3600.0;
@@ -46,18 +49,17 @@ pub const MAX_SAMPLES: usize = 3_600_000;
 
 /// Standard deviation of the position sensor noise, m.
 const POSITION_NOISE: f64 = 3e-6;
-/// Encoder resolution: positions are whole multiples of 1/POSITION_COUNTS m (10 µm).
-const POSITION_COUNTS: f64 = 1e5;
-/// Standard deviation of the force noise in contact, N.
-const FORCE_NOISE: f64 = 2e-3;
+/// Encoder resolution in µm: positions are whole multiples of it. A Phantom Omni's nominal
+/// position resolution is "> 450 dpi, ~0.055 mm" (SensAble's specification).
+const POSITION_RESOLUTION_UM: f64 = 55.0;
 /// Force resolution: forces are whole multiples of 1/FORCE_COUNTS N (1 mN).
 const FORCE_COUNTS: f64 = 1e3;
 
-/// Independent random streams of one seed (see [`Rng::stream`]).
+/// Independent random streams of one seed (see [`Rng::stream`]). Stream 3 was the force noise
+/// of model v1; a Phantom reports the force it commands, so v2 has none.
 const STREAM_PLAN: u64 = 0;
 const STREAM_TREMOR: u64 = 1;
 const STREAM_POSITION_NOISE: u64 = 2;
-const STREAM_FORCE_NOISE: u64 = 3;
 
 /// What to simulate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -151,10 +153,11 @@ pub fn simulate(cfg: &SimConfig) -> Result<SimOutput> {
     // Measured position in encoder counts: noise, then the encoder's resolution.
     let mut noise = Rng::stream(cfg.seed, STREAM_POSITION_NOISE);
     let counts: Vec<f64> =
-        probe.iter().map(|&p| ((p + POSITION_NOISE * noise.normal()) * POSITION_COUNTS).round()).collect();
+        probe.iter().map(|&p| ((p + POSITION_NOISE * noise.normal()) * 1e6 / POSITION_RESOLUTION_UM).round()).collect();
     drop(probe);
-    // count / COUNTS is the double nearest the decimal position, so files print it exactly.
-    let position: Vec<f64> = counts.iter().map(|&c| c / POSITION_COUNTS).collect();
+    // count · 55 is an exact integer and one division by 1e6 rounds it to the double nearest
+    // the decimal position, so files print it exactly.
+    let position: Vec<f64> = counts.iter().map(|&c| c * POSITION_RESOLUTION_UM / 1e6).collect();
 
     // Eq. 3.1: v_0 = 0, v_i = (x_i − x_{i−1}) / Ts. Taken on the integer counts, so for an
     // integer rate_hz the only rounding is the final division: v_i is the double nearest the
@@ -162,25 +165,21 @@ pub fn simulate(cfg: &SimConfig) -> Result<SimOutput> {
     let mut velocity = vec![0.0; 3 * n];
     for i in 1..n {
         for a in 0..3 {
-            velocity[3 * i + a] = (counts[3 * i + a] - counts[3 * (i - 1) + a]) * rate / POSITION_COUNTS;
+            velocity[3 * i + a] = (counts[3 * i + a] - counts[3 * (i - 1) + a]) * POSITION_RESOLUTION_UM * rate / 1e6;
         }
     }
     drop(counts);
 
+    // The device loop renders from what it measures, not from the true probe state: the
+    // measured position (penetration, friction proxy) and eq. 3.1's velocity of it (damper).
     let mut surface = Surface::new(params, rate);
-    let mut noise = Rng::stream(cfg.seed, STREAM_FORCE_NOISE);
     let mut force = vec![0.0; 3 * n];
-    for (row, out) in position.chunks_exact(3).zip(force.chunks_exact_mut(3)) {
-        let contact = surface.render([row[0], row[1], row[2]]);
-        // A Phantom reports the force it commands: exactly 0 in free air (and when the
-        // normal-force clamp leaves nothing to command), so noise only rides on real contact.
+    for ((x, v), out) in position.chunks_exact(3).zip(velocity.chunks_exact(3)).zip(force.chunks_exact_mut(3)) {
+        let contact = surface.render_measured([x[0], x[1], x[2]], [v[0], v[1], v[2]]);
+        // A Phantom has no force sensor and reports the force it commands: exactly 0 in free air
+        // (and when the normal-force clamp leaves nothing to command), no sensor noise in contact.
         if contact.force[2] > 0.0 {
-            let mut f = contact.force;
-            for v in &mut f {
-                *v += FORCE_NOISE * noise.normal();
-            }
-            f[2] = f[2].max(0.0);
-            out.copy_from_slice(&quantise_force(f));
+            out.copy_from_slice(&quantise_force(contact.force));
         }
     }
 
@@ -235,16 +234,15 @@ fn header(cfg: &SimConfig, n: usize) -> Vec<String> {
         "columns: time, SF_x SF_y SF_z force on the hand, MV_x MV_y MV_z velocity, MP_x MP_y MP_z measured position"
             .to_string(),
         format!(
-            "position: probe + gaussian noise (sd {} um), quantised to {} um",
+            "position: probe + gaussian noise (sd {} um), quantised to {} um (Phantom Omni nominal resolution)",
             POSITION_NOISE * 1e6,
-            1e6 / POSITION_COUNTS
+            POSITION_RESOLUTION_UM
         ),
         "velocity: backward difference of the measured position (thesis eq. 3.1), v_0 = 0".to_string(),
         format!(
-            "force: F_n = max(0, k*d + delta*d'), stick-slip friction |F_t| <= mu_s*F_n (= mu*F_n sliding), \
-             |F| saturated at {PHANTOM_OMNI_MAX_FORCE} N, + gaussian noise (sd {} mN) in contact, quantised to {} mN, \
-             exactly 0 in free air",
-            FORCE_NOISE * 1e3,
+            "force: rendered from the measured position and velocity, F_n = max(0, k*d - delta*v_z), \
+             stick-slip friction |F_t| <= mu_s*F_n (= mu*F_n sliding), |F| saturated at {PHANTOM_OMNI_MAX_FORCE} N, \
+             reported as commanded (no sensor noise), quantised to {} mN, exactly 0 in free air",
             1e3 / FORCE_COUNTS
         ),
     ]
@@ -297,7 +295,7 @@ mod tests {
         assert_eq!(h, FINGERPRINT_MARBLE_TAP_2S_SEED0, "simulator output changed: got {h:#x}");
     }
 
-    const FINGERPRINT_MARBLE_TAP_2S_SEED0: u64 = 0x7541_0a6a_f40f_25d4;
+    const FINGERPRINT_MARBLE_TAP_2S_SEED0: u64 = 0xff5b_c946_26c5_c726;
 
     #[test]
     fn different_seeds_give_different_output() {
@@ -370,7 +368,8 @@ mod tests {
     fn positions_sit_on_the_encoder_grid_and_forces_on_the_mn_grid() {
         let out = run(Material::Wood, Motion::Drag, 3.0, 8);
         for &x in &out.position {
-            assert_eq!(x, (x * POSITION_COUNTS).round() / POSITION_COUNTS);
+            let count = (x * 1e6 / POSITION_RESOLUTION_UM).round();
+            assert_eq!(x, count * POSITION_RESOLUTION_UM / 1e6);
         }
         for &f in &out.force {
             assert_eq!(f, (f * FORCE_COUNTS).round() / FORCE_COUNTS);
@@ -446,15 +445,16 @@ mod tests {
     }
 
     #[test]
-    fn friction_stays_inside_the_cone_before_noise() {
+    fn force_is_the_rendering_of_the_measured_state_inside_the_friction_cone() {
         for material in Material::ALL {
             let p = material.params();
             let out = run(material, Motion::Drag, 20.0, 6);
-            // Re-render the measured positions: that is the force before noise and quantisation.
+            // Re-render the published measured positions and velocities: the reported force is
+            // exactly that rendering, quantised to 1 mN (a Phantom reports what it commands).
             let mut surface = Surface::new(p, 1000.0);
             let (mut sliding, mut contact) = (0, 0);
-            for (pos, measured) in rows(&out.position).zip(rows(&out.force)) {
-                let c = surface.render(pos);
+            for ((pos, vel), measured) in rows(&out.position).zip(rows(&out.velocity)).zip(rows(&out.force)) {
+                let c = surface.render_measured(pos, vel);
                 let ft = (c.force[0] * c.force[0] + c.force[1] * c.force[1]).sqrt();
                 assert!(ft <= p.static_friction * c.force[2] + 1e-12, "{material}: {:?}", c.force);
                 if c.sliding {
@@ -462,14 +462,34 @@ mod tests {
                     assert!((ft - p.friction * c.force[2]).abs() <= 1e-9, "{material}: sliding off the dynamic cone");
                 }
                 contact += c.in_contact() as usize;
-                // The reported force is this one plus small noise and rounding.
-                for (m, r) in measured.iter().zip(c.force) {
-                    assert!((m - r).abs() <= 6.0 * FORCE_NOISE + 0.5e-3, "{material}");
-                }
+                let expect = if c.force[2] > 0.0 { quantise_force(c.force) } else { [0.0; 3] };
+                assert_eq!(measured, expect, "{material}");
             }
-            // Sensor noise makes a sliding proxy read as sticking on some ticks (the probe jitters
-            // back inside the cone), so only a floor is asserted: the sliding branch is exercised.
+            // While dragging the proxy must slide on a good share of the contact ticks (it sticks
+            // on the others: between encoder steps the measured position does not move).
             assert!(sliding as f64 > 0.05 * contact as f64, "{material}: dragging barely slides ({sliding}/{contact})");
+        }
+    }
+
+    #[test]
+    fn the_normal_force_follows_the_published_columns() {
+        // Independently of env.rs: F_z = max(0, k·(−z) − δ·v_z) from the MP and MV columns,
+        // wherever saturation did not scale the vector.
+        for material in Material::ALL {
+            let p = material.params();
+            for motion in Motion::ALL {
+                let out = run(material, motion, 10.0, 12);
+                let mut checked = 0;
+                for ((f, x), v) in rows(&out.force).zip(rows(&out.position)).zip(rows(&out.velocity)) {
+                    if x[2] >= 0.0 || norm3(&f) > PHANTOM_OMNI_MAX_FORCE - 0.05 {
+                        continue;
+                    }
+                    let expect = (p.stiffness * -x[2] - p.viscosity * v[2]).max(0.0);
+                    assert!((f[2] - expect).abs() <= 0.5e-3 + 1e-12, "{material} {motion}: {} vs {expect}", f[2]);
+                    checked += 1;
+                }
+                assert!(checked > 1000, "{material} {motion}");
+            }
         }
     }
 

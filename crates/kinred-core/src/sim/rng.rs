@@ -25,7 +25,7 @@ pub(crate) struct Rng {
 
 impl Rng {
     /// The generator for `seed`'s sub-stream `stream`. Each part of the simulator (operator plan,
-    /// tremor, position noise, force noise) draws from its own stream, so changing how many
+    /// tremor, position noise) draws from its own stream, so changing how many
     /// numbers one part consumes leaves the others' numbers untouched.
     pub(crate) fn stream(seed: u64, stream: u64) -> Self {
         // Mix the stream id through splitmix64 first so that (seed, stream) and (seed + 1,
