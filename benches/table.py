@@ -1,0 +1,214 @@
+"""Print the benchmark results as one Markdown table.
+
+    python benches/table.py target/criterion target/pybench.json
+
+Reads criterion's ``<dir>/**/new/benchmark.json`` + ``estimates.json`` (median point estimate,
+ns; per sample = median / the bench's ``Throughput::Elements``) and pytest-benchmark's JSON
+(median; per sample = median / ``extra_info["elements"]``); streams per core = 1 ms / per
+sample, the budget's unit (docs: DESIGN "Budgets"). Rows are grouped by operation;
+the ratio column divides per-sample medians: a peer's time over the binding's
+(``numba / kinred_rs = 0.25×`` means numba takes a quarter of kinred_rs's time), the Rust core's
+over the binding's, and another signal's over the force signal's (core rows).
+"""
+
+import json
+import os
+import platform
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+#: Operation titles, in table order; sections not listed follow in name order.
+SECTIONS = {
+    "pd_zoh_whole/3dof_60k": "PD + ZOH, whole signal: flags + reconstruction (60 000 × 3)",
+    "pd_zoh_flags/3dof_60k": "PD + ZOH, whole signal: flags only (60 000 × 3)",
+    "pd_folp_whole/3dof_60k": "PD + FOLP, whole signal: flags + reconstruction (60 000 × 3)",
+    "pd_folp_flags/3dof_60k": "PD + FOLP, whole signal: flags only (60 000 × 3)",
+    "push_unchecked/3dof_60k_loop": "PD + ZOH, one push per sample, loop over 60 000 × 3",
+    "push/single": "PD + ZOH, one push of one 3-DoF sample",
+    "hpw_psnr/3dof_60k": "HPW-PSNR series, eq. 3.2–3.4 (60 000 × 3)",
+}
+
+#: What each criterion group calls in kinred-core.
+CORE_LABELS = {
+    "pd_zoh_whole": "kinred-core `codec::run_deadband`",
+    "pd_folp_whole": "kinred-core `codec::run_deadband`",
+    "pd_zoh_flags": "kinred-core `DeadbandEncoder::encode_into`",
+    "pd_folp_flags": "kinred-core `DeadbandEncoder::encode_into`",
+    "push_unchecked": "kinred-core `DeadbandEncoder::push_unchecked`",
+    "push": "kinred-core `DeadbandEncoder::push` (checked)",
+    "hpw_psnr": "kinred-core `metrics::hpw_psnr`",
+}
+
+#: criterion (group, variant) whose section is not "group/variant".
+SECTION_OF = {
+    ("push_unchecked", "single"): "push/single",
+    ("push", "single"): "push/single",
+}
+
+REFERENCE_SIGNAL = "force"
+
+
+@dataclass
+class Row:
+    section: str
+    impl: str
+    short: str
+    median_ns: float
+    elements: Optional[int]
+    reference: bool = False
+    core: bool = False
+    signal: Optional[str] = None
+
+    @property
+    def per_sample(self) -> Optional[float]:
+        return self.median_ns / self.elements if self.elements else None
+
+
+def criterion_rows(root: Path) -> list[Row]:
+    rows = []
+    for bench in sorted(root.glob("**/new/benchmark.json")):
+        meta = json.loads(bench.read_text())
+        est = json.loads((bench.parent / "estimates.json").read_text())
+        parts = meta["full_id"].split("/")
+        group = parts[0]
+        signal = parts[1] if len(parts) > 2 else None
+        variant = "/".join(parts[2:]) if len(parts) > 2 else "/".join(parts[1:])
+        thr = meta.get("throughput") or {}
+        rows.append(
+            Row(
+                section=SECTION_OF.get((group, variant), f"{group}/{variant}"),
+                impl=f"{CORE_LABELS.get(group, group)} (Rust, criterion)" + (f", {signal}" if signal else ""),
+                short="core" if signal in (None, REFERENCE_SIGNAL) else f"core {signal}",
+                median_ns=float(est["median"]["point_estimate"]),
+                elements=thr.get("Elements"),
+                core=True,
+                signal=signal,
+            )
+        )
+    return rows
+
+
+def pytest_rows(data: dict) -> list[Row]:
+    rows = []
+    for b in data["benchmarks"]:
+        x = b.get("extra_info", {})
+        rows.append(
+            Row(
+                section=b.get("group") or b["name"],
+                impl=x.get("impl", b["name"]),
+                short=x.get("short", b["name"]),
+                median_ns=b["stats"]["median"] * 1e9,
+                elements=x.get("elements"),
+                reference=bool(x.get("reference")),
+            )
+        )
+    return rows
+
+
+def fmt_time(ns: float) -> str:
+    for unit, scale in (("s", 1e9), ("ms", 1e6), ("µs", 1e3)):
+        if ns >= scale:
+            return f"{ns / scale:.3g} {unit}"
+    return f"{ns:.3g} ns"
+
+
+def fmt_per_sample(ns: float) -> str:
+    return f"{ns:.3g}" if ns < 1000 else f"{ns:.0f}"
+
+
+def fmt_streams(ns: float) -> str:
+    """Concurrent 1 kHz streams one core sustains: the 1 ms tick over the time per sample."""
+    n = float(f"{1e6 / ns:.3g}")
+    return f"{n:,.0f}" if n >= 100 else f"{n:.3g}"
+
+
+def fmt_ratio(r: float) -> str:
+    return f"{r:#.2g}×" if r < 10 else f"{r:.0f}×"
+
+
+def ratio(row: Row, binding: Optional[Row], core_ref: Optional[Row]) -> str:
+    if row is binding or (binding is None and row is core_ref):
+        return "—"
+    if row.per_sample is None:
+        return ""
+    if row.core and row.signal not in (None, REFERENCE_SIGNAL):
+        ref = core_ref
+    else:
+        ref = binding or core_ref
+    if ref is None or ref.per_sample is None:
+        return ""
+    return f"{row.short} / {ref.short} = {fmt_ratio(row.per_sample / ref.per_sample)}"
+
+
+def machine() -> str:
+    model, logical, cores = platform.processor() or platform.machine(), 0, set()
+    phys = core = None
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = (s.strip() for s in line.partition(":"))
+            if key == "model name":
+                model = value
+            elif key == "processor":
+                logical += 1
+            elif key == "physical id":
+                phys = value
+            elif key == "core id":
+                core = value
+                cores.add((phys, core))
+    except OSError:
+        pass
+    logical = logical or os.cpu_count() or 0
+    physical = len(cores) or logical
+    return f"{model}, {physical} cores / {logical} logical CPUs, {platform.system()} {platform.release()}"
+
+
+def table(rows: list[Row]) -> str:
+    order = {name: i for i, name in enumerate(SECTIONS)}
+    sections = sorted({r.section for r in rows}, key=lambda s: (order.get(s, len(order)), s))
+    out = [
+        "| operation | implementation | median per call | median per sample (ns) | 1 kHz streams per core | ratio |",
+        "|---|---|---:|---:|---:|---|",
+    ]
+    for sec in sections:
+        members = [r for r in rows if r.section == sec]
+        binding = next((r for r in members if r.reference), None)
+        core_ref = next((r for r in members if r.core and r.signal in (None, REFERENCE_SIGNAL)), None)
+        # core rows first, then the binding, then its peers
+        members.sort(key=lambda r: (not r.core, not r.reference))
+        title = SECTIONS.get(sec, sec)
+        for i, r in enumerate(members):
+            p = r.per_sample
+            per, streams = (fmt_per_sample(p), fmt_streams(p)) if p else ("", "")
+            out.append(
+                f"| {title if i == 0 else ''} | {r.impl} | {fmt_time(r.median_ns)} | {per} | {streams} | "
+                f"{ratio(r, binding, core_ref)} |"
+            )
+    return "\n".join(out)
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 3:
+        print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)
+        return 2
+    crit, pyjson = Path(argv[1]), Path(argv[2])
+    rows = criterion_rows(crit) if crit.is_dir() else []
+    data = json.loads(pyjson.read_text()) if pyjson.is_file() else {"benchmarks": []}
+    rows += pytest_rows(data)
+    if not rows:
+        print(f"no results under {crit} or in {pyjson}", file=sys.stderr)
+        return 1
+    when = data.get("datetime", "")[:10]
+    py = data.get("machine_info", {}).get("python_version", platform.python_version())
+    print(f"Machine: {machine()}; Python {py}" + (f"; run {when}" if when else "") + ".")
+    sig = data.get("machine_info", {}).get("kinred", {})
+    if sig:
+        print(f"Signal: {sig.get('signal')} ({sig.get('simulator')}); kinred {sig.get('version')}.")
+    print()
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
