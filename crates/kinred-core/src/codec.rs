@@ -1,7 +1,7 @@
 //! Whole-signal runs of a codec: sender and loss-free receiver in lock step, giving the
 //! transmit flags and what the receiver displays (the reconstruction).
 
-use crate::deadband::{check_samples, DeadbandConfig, DeadbandDecoder, DeadbandEncoder};
+use crate::deadband::{check_samples, DeadbandConfig, DeadbandEncoder};
 use crate::recovery::PositionRecovery;
 use crate::Result;
 
@@ -20,18 +20,13 @@ impl CodecRun {
     }
 }
 
-/// Runs a PD codec over `samples` (row-major N × cfg.dof): encoder and decoder in lock step.
+/// Runs a PD codec over `samples` (row-major N × cfg.dof) with a loss-free receiver; the
+/// reconstruction equals what [`crate::deadband::DeadbandDecoder`] outputs (tested).
 pub fn run_deadband(cfg: &DeadbandConfig, samples: &[f64]) -> Result<CodecRun> {
     let mut enc = DeadbandEncoder::new(*cfg)?;
-    let mut dec = DeadbandDecoder::new(cfg.predictor, cfg.dof)?;
-    let n = check_samples(samples, cfg.dof, "samples")?;
-    let mut flags = Vec::with_capacity(n);
-    let mut reconstruction = Vec::with_capacity(n * cfg.dof);
-    for x in samples.chunks_exact(cfg.dof) {
-        let sent = enc.push_unchecked(x);
-        flags.push(sent);
-        reconstruction.extend_from_slice(dec.decode_unchecked(if sent { Some(x) } else { None }));
-    }
+    let mut flags = Vec::new();
+    let mut reconstruction = Vec::new();
+    enc.encode_reconstruct_into(samples, &mut flags, &mut reconstruction)?;
     Ok(CodecRun { flags, reconstruction })
 }
 

@@ -10,6 +10,7 @@
 use std::str::FromStr;
 
 use crate::norm::outside_deadband;
+use crate::predict::folp::folp;
 use crate::predict::{Predictor, PredictorKind};
 use crate::{Error, Result};
 
@@ -151,7 +152,7 @@ pub(crate) fn check_sample(sample: &[f64], dof: usize, index: usize) -> Result<(
 
 /// Checks a row-major N × dof array; returns N.
 pub(crate) fn check_samples(samples: &[f64], dof: usize, what: &'static str) -> Result<usize> {
-    if dof == 0 || samples.len() % dof != 0 {
+    if dof == 0 || !samples.len().is_multiple_of(dof) {
         return Err(Error::Shape(format!("{what}: {} values do not form rows of {dof}", samples.len())));
     }
     if let Some(i) = samples.iter().position(|v| !v.is_finite()) {
@@ -160,33 +161,203 @@ pub(crate) fn check_samples(samples: &[f64], dof: usize, what: &'static str) -> 
     Ok(samples.len() / dof)
 }
 
+/// What the per-sample kernel needs of the configuration, resolved once.
+#[derive(Debug, Clone, Copy)]
+struct Params {
+    k: f64,
+    guard: f64,
+    floor: f64,
+    strict: bool,
+    current: bool,
+    folp: bool,
+}
+
+/// The encoder's state, fixed-size so that a kernel specialised to D keeps it in registers.
+#[derive(Debug, Clone, Copy)]
+struct State {
+    /// The last and the previous sent sample, and the ticks they were sent at.
+    last: [f64; MAX_DOF],
+    prev: [f64; MAX_DOF],
+    t_last: u64,
+    t_prev: u64,
+    /// The receiver's prediction for the current tick: the centre of the deadband.
+    center: [f64; MAX_DOF],
+    /// Radius of the deadband around `center` (reference magnitude), and whether the fast
+    /// path may use it (false when ‖center‖² is outside the range squares can be trusted).
+    radius: f64,
+    radius_ok: bool,
+    sent: u64,
+    tick: u64,
+}
+
+/// The radius max(k‖m‖ + guard, floor), or `None` when ‖m‖² cannot be trusted (values beyond
+/// about 1e±140), in which case the caller takes the rescaling slow path.
+#[inline(always)]
+fn radius_of<const D: usize>(p: &Params, m: &[f64]) -> Option<f64> {
+    let n2: f64 = m[..D].iter().map(|v| v * v).sum();
+    if trusted(n2) {
+        Some((p.k * n2.sqrt() + p.guard).max(p.floor))
+    } else if m[..D].iter().all(|v| *v == 0.0) {
+        Some(p.guard.max(p.floor))
+    } else {
+        None
+    }
+}
+
+#[inline(always)]
+fn trusted(s: f64) -> bool {
+    s > crate::norm::TINY && s < crate::norm::BIG
+}
+
+/// Eq. 2.2 against a known radius: ‖x − c‖ > r (or ≥ r for the TUM comparison).
+#[inline(always)]
+fn outside<const D: usize>(p: &Params, x: &[f64; D], c: &[f64], r: Option<f64>, m: &[f64]) -> bool {
+    let c = &c[..D];
+    if let Some(r) = r {
+        let d2: f64 = x.iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum();
+        if trusted(d2) {
+            let d = d2.sqrt();
+            return if p.strict { d > r } else { d >= r };
+        }
+        if d2 == 0.0 && x.iter().zip(c).all(|(a, b)| a == b) {
+            return if p.strict { 0.0 > r } else { 0.0 >= r };
+        }
+    }
+    slow_outside(p, x, c, m)
+}
+
+#[cold]
+#[inline(never)]
+fn slow_outside(p: &Params, x: &[f64], c: &[f64], m: &[f64]) -> bool {
+    outside_deadband(x, c, &m[..x.len()], p.k, p.guard, p.floor, p.strict)
+}
+
+impl State {
+    fn new<const D: usize>(p: &Params, initial: f64) -> Self {
+        let mut s = State {
+            last: [0.0; MAX_DOF],
+            prev: [0.0; MAX_DOF],
+            t_last: 0,
+            t_prev: 0,
+            center: [0.0; MAX_DOF],
+            radius: 0.0,
+            radius_ok: false,
+            sent: 0,
+            tick: 0,
+        };
+        s.center[..D].fill(initial);
+        s.cache_radius::<D>(p);
+        s
+    }
+
+    #[inline(always)]
+    fn cache_radius<const D: usize>(&mut self, p: &Params) {
+        match radius_of::<D>(p, &self.center) {
+            Some(r) => (self.radius, self.radius_ok) = (r, true),
+            None => self.radius_ok = false,
+        }
+    }
+
+    /// One tick of the predictive PD codec (eq. 2.2–2.6); returns whether `x` is sent.
+    #[inline(always)]
+    fn step<const D: usize>(&mut self, p: &Params, x: &[f64; D]) -> bool {
+        let t = self.tick;
+        self.tick += 1;
+        let send = if self.sent == 0 && p.strict {
+            true
+        } else {
+            if p.folp && self.sent >= 2 {
+                folp(&self.last[..D], self.t_last, &self.prev[..D], self.t_prev, t, &mut self.center[..D]);
+                if !p.current {
+                    self.cache_radius::<D>(p);
+                }
+            }
+            if p.current {
+                outside::<D>(p, x, &self.center, radius_of::<D>(p, x), x)
+            } else {
+                let r = if self.radius_ok { Some(self.radius) } else { None };
+                outside::<D>(p, x, &self.center, r, &self.center)
+            }
+        };
+        if send {
+            self.prev = self.last;
+            self.last[..D].copy_from_slice(x);
+            self.t_prev = self.t_last;
+            self.t_last = t;
+            self.sent += 1;
+            // ZOH's prediction is the sent sample; so is FOLP's until two samples exist.
+            self.center[..D].copy_from_slice(x);
+            if !p.current {
+                self.cache_radius::<D>(p);
+            }
+        }
+        send
+    }
+}
+
+/// Calls `$body` with the const `D` equal to the runtime `$dof` (1..=MAX_DOF).
+macro_rules! with_dof {
+    ($dof:expr, $D:ident => $body:expr) => {
+        match $dof {
+            1 => {
+                const $D: usize = 1;
+                $body
+            }
+            2 => {
+                const $D: usize = 2;
+                $body
+            }
+            3 => {
+                const $D: usize = 3;
+                $body
+            }
+            4 => {
+                const $D: usize = 4;
+                $body
+            }
+            5 => {
+                const $D: usize = 5;
+                $body
+            }
+            6 => {
+                const $D: usize = 6;
+                $body
+            }
+            _ => {
+                const $D: usize = 7;
+                $body
+            }
+        }
+    };
+}
+
 /// The sending side of a PD codec: one decision per 1 kHz tick.
+///
+/// The decision kernel is specialised per DoF (1..=7) so the state stays in registers; a
+/// whole array, a single push and any chunking of the same samples give the same flags.
 #[derive(Debug, Clone)]
 pub struct DeadbandEncoder {
     cfg: DeadbandConfig,
-    guard: f64,
-    strict: bool,
-    initial: Vec<f64>,
-    predictor: Predictor,
-    prediction: Vec<f64>,
-    tick: u64,
-    sent: u64,
+    params: Params,
+    initial: f64,
+    state: State,
 }
 
 impl DeadbandEncoder {
     /// Validates the configuration once; the hot path trusts it.
     pub fn new(cfg: DeadbandConfig) -> Result<Self> {
         cfg.validate()?;
-        Ok(DeadbandEncoder {
+        let params = Params {
+            k: cfg.k,
             guard: cfg.guard(),
+            floor: cfg.floor,
             strict: cfg.comparison == Comparison::Strict,
-            initial: cfg.initial(),
-            predictor: Predictor::new(cfg.predictor, cfg.dof),
-            prediction: vec![0.0; cfg.dof],
-            tick: 0,
-            sent: 0,
-            cfg,
-        })
+            current: cfg.magnitude == Magnitude::Current,
+            folp: cfg.predictor == PredictorKind::Folp,
+        };
+        let initial = cfg.initial()[0];
+        let state = with_dof!(cfg.dof, D => State::new::<D>(&params, initial));
+        Ok(DeadbandEncoder { cfg, params, initial, state })
     }
 
     pub fn config(&self) -> &DeadbandConfig {
@@ -195,7 +366,7 @@ impl DeadbandEncoder {
 
     /// One tick with a checked sample (length `dof`, all finite).
     pub fn push(&mut self, sample: &[f64]) -> Result<bool> {
-        check_sample(sample, self.cfg.dof, self.tick as usize)?;
+        check_sample(sample, self.cfg.dof, self.state.tick as usize)?;
         Ok(self.push_unchecked(sample))
     }
 
@@ -203,47 +374,72 @@ impl DeadbandEncoder {
     /// The caller guarantees `sample.len() == dof` and finite values.
     #[inline]
     pub fn push_unchecked(&mut self, sample: &[f64]) -> bool {
-        let send = if self.predictor.received() == 0 && self.strict {
-            true
-        } else {
-            self.predictor.predict_into(self.tick, &self.initial, &mut self.prediction);
-            let m = match self.cfg.magnitude {
-                Magnitude::Reference => &self.prediction[..],
-                Magnitude::Current => sample,
-            };
-            outside_deadband(sample, &self.prediction, m, self.cfg.k, self.guard, self.cfg.floor, self.strict)
-        };
-        if send {
-            self.predictor.update(sample, self.tick);
-            self.sent += 1;
-        }
-        self.tick += 1;
-        send
+        let p = self.params;
+        with_dof!(self.cfg.dof, D => match sample.as_chunks::<D>().0.first() {
+            Some(x) => self.state.step::<D>(&p, x),
+            None => false,
+        })
     }
 
     /// Whole signal at once (row-major N × dof): the same decisions as N pushes.
     pub fn encode_into(&mut self, samples: &[f64], flags: &mut Vec<bool>) -> Result<()> {
         let n = check_samples(samples, self.cfg.dof, "samples")?;
-        flags.reserve(n);
-        for x in samples.chunks_exact(self.cfg.dof) {
-            flags.push(self.push_unchecked(x));
-        }
+        let start = flags.len();
+        flags.resize(start + n, false);
+        let out = &mut flags[start..];
+        with_dof!(self.cfg.dof, D => self.run::<D, false>(samples, out, &mut []));
         Ok(())
+    }
+
+    /// Whole signal with what the loss-free receiver shows: the sample when it is sent, else the
+    /// prediction both sides share (zeros before the first packet), as [`DeadbandDecoder`] does.
+    pub fn encode_reconstruct_into(
+        &mut self,
+        samples: &[f64],
+        flags: &mut Vec<bool>,
+        reconstruction: &mut Vec<f64>,
+    ) -> Result<()> {
+        let n = check_samples(samples, self.cfg.dof, "samples")?;
+        let (fs, rs) = (flags.len(), reconstruction.len());
+        flags.resize(fs + n, false);
+        reconstruction.resize(rs + samples.len(), 0.0);
+        let (f, r) = (&mut flags[fs..], &mut reconstruction[rs..]);
+        with_dof!(self.cfg.dof, D => self.run::<D, true>(samples, f, r));
+        Ok(())
+    }
+
+    #[inline(always)]
+    fn run<const D: usize, const RECON: bool>(&mut self, samples: &[f64], flags: &mut [bool], recon: &mut [f64]) {
+        let p = self.params;
+        let mut s = self.state;
+        let rows = samples.as_chunks::<D>().0;
+        if RECON {
+            let outs = recon.as_chunks_mut::<D>().0;
+            for ((x, f), y) in rows.iter().zip(flags.iter_mut()).zip(outs.iter_mut()) {
+                *f = s.step::<D>(&p, x);
+                if s.sent > 0 {
+                    y.copy_from_slice(&s.center[..D]);
+                }
+            }
+        } else {
+            for (x, f) in rows.iter().zip(flags.iter_mut()) {
+                *f = s.step::<D>(&p, x);
+            }
+        }
+        self.state = s;
     }
 
     /// Ticks pushed and samples sent since construction or the last reset.
     pub fn seen(&self) -> u64 {
-        self.tick
+        self.state.tick
     }
     pub fn sent(&self) -> u64 {
-        self.sent
+        self.state.sent
     }
 
-    /// Back to a fresh encoder, keeping allocations.
+    /// Back to a fresh encoder.
     pub fn reset(&mut self) {
-        self.predictor.reset();
-        self.tick = 0;
-        self.sent = 0;
+        self.state = with_dof!(self.cfg.dof, D => State::new::<D>(&self.params, self.initial));
     }
 }
 

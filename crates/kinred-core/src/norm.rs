@@ -5,8 +5,8 @@
 //! magnitude, so a deadband decision on 1e200-sized samples is still exact in sign.
 
 /// Squares below this are too close to underflow to trust; above `BIG` too close to overflow.
-const TINY: f64 = 1e-280;
-const BIG: f64 = 1e280;
+pub(crate) const TINY: f64 = 1e-280;
+pub(crate) const BIG: f64 = 1e280;
 
 #[inline]
 fn sum_sq(x: &[f64]) -> f64 {

@@ -89,7 +89,7 @@ impl Track {
         if dof == 0 {
             return Err(Error::config("dof", "must be at least 1"));
         }
-        if data.len() % dof != 0 {
+        if !data.len().is_multiple_of(dof) {
             return Err(Error::Shape(format!("{} values do not make whole samples of dof {dof}", data.len())));
         }
         Ok(Track { dof, data })

@@ -145,7 +145,7 @@ fn plan_from_header(tokens: &[&str], time_unit: TimeUnit, path: &str, line: usiz
 
 /// Without a names line, the first data row's column count decides D: 1 + 3D columns.
 fn plan_headerless(columns: usize, time_unit: TimeUnit, path: &str, line: usize) -> Result<Plan> {
-    if columns < 4 || (columns - 1) % 3 != 0 {
+    if columns < 4 || !(columns - 1).is_multiple_of(3) {
         let reason =
             format!("expected 1 + 3D columns (time, then D each of force, velocity, position), found {columns}");
         return Err(Error::recording(path, line, reason));

@@ -5,8 +5,10 @@
 //! motions) are regenerated here:
 //!
 //! 1. [`operator`](mod@operator) plans the hand's path (minimum-jerk submovements) and adds 8–12 Hz tremor;
-//! 2. the device measures that position with a little noise and the Phantom Omni's nominal
-//!    encoder resolution, 0.055 mm;
+//! 2. the device measures that position as a Phantom Omni does, in joint space: the probe's
+//!    joint angles on a 3-R arm ([`kinematics`](mod@kinematics)), a little noise, optical
+//!    encoders of 15 240 counts per revolution (one count ≈ the Omni's nominal 0.055 mm at the
+//!    workspace centre), then forward kinematics back to Cartesian metres, recorded to 1 µm;
 //! 3. velocity is the backward difference of the measured position (eq. 3.1);
 //! 4. [`env`](mod@env) renders the surface's penalty force from that *measured* state, as CHAI3D
 //!    renders from the device's reading: penetration and friction from the measured position,
@@ -15,12 +17,14 @@
 //!    sensor noise, exactly 0 in free air.
 //!
 //! A (config, seed) pair names one output forever: the PRNG is our own (`sim/rng.rs`), the few
-//! transcendental functions are computed from IEEE-exact arithmetic (`sim/portable.rs`), and
-//! nothing iterates a hash map or runs on a thread. The operator's plan depends only on the
-//! seed, the motion and the material's stiffness (the depth to press to), so the same seed on
-//! two materials is the same operator doing the same thing on each — a controlled comparison.
+//! transcendental functions, the kinematics' trigonometry included, are computed from
+//! IEEE-exact arithmetic (`sim/portable.rs`), and nothing iterates a hash map or runs on a
+//! thread. The operator's plan depends only on the seed, the motion and the material's stiffness
+//! (the depth to press to), so the same seed on two materials is the same operator doing the
+//! same thing on each — a controlled comparison.
 
 pub mod env;
+pub mod kinematics;
 pub mod material;
 pub mod operator;
 mod portable;
@@ -36,7 +40,7 @@ use rng::Rng;
 
 /// Version of the simulation model, written in the header. Bump it whenever a change alters the
 /// output for some seed, so a file always says which model made it.
-pub const MODEL_VERSION: u32 = 2;
+pub const MODEL_VERSION: u32 = 3;
 
 /// Longest simulation accepted, s.
 pub const MAX_SECONDS: f64 = 3600.0;
@@ -47,16 +51,19 @@ pub const MAX_RATE_HZ: f64 = 100_000.0;
 /// duration (10 min at 10 kHz), so a request can never ask for tens of gigabytes.
 pub const MAX_SAMPLES: usize = 3_600_000;
 
-/// Standard deviation of the position sensor noise, m.
-const POSITION_NOISE: f64 = 3e-6;
-/// Encoder resolution in µm: positions are whole multiples of it. A Phantom Omni's nominal
-/// position resolution is "> 450 dpi, ~0.055 mm" (SensAble's specification).
-const POSITION_RESOLUTION_UM: f64 = 55.0;
+/// Standard deviation of the joint-angle noise added before the encoders quantise, rad: 3 µm at
+/// the 133 mm links, about 1/18 of a count. It only decides the count near a count boundary.
+const JOINT_NOISE: f64 = 2.25e-5;
+/// The measured position is recorded in whole micrometres, the six decimals of metres that the
+/// thesis's file format keeps (Fig. 3.3), so a written file holds exactly the simulated values.
+/// It is 1/55 of an encoder count, far below the device's resolution.
+const RECORD_RESOLUTION_UM: f64 = 1.0;
 /// Force resolution: forces are whole multiples of 1/FORCE_COUNTS N (1 mN).
 const FORCE_COUNTS: f64 = 1e3;
 
 /// Independent random streams of one seed (see [`Rng::stream`]). Stream 3 was the force noise
-/// of model v1; a Phantom reports the force it commands, so v2 has none.
+/// of model v1; a Phantom reports the force it commands, so v2 and v3 have none. Stream 2 is
+/// the joint-angle noise (the Cartesian position noise in v1 and v2).
 const STREAM_PLAN: u64 = 0;
 const STREAM_TREMOR: u64 = 1;
 const STREAM_POSITION_NOISE: u64 = 2;
@@ -150,25 +157,32 @@ pub fn simulate(cfg: &SimConfig) -> Result<SimOutput> {
     let mut probe = plan.render(rate, n);
     operator::add_tremor(&mut probe, rate, &mut Rng::stream(cfg.seed, STREAM_TREMOR));
 
-    // Measured position in encoder counts: noise, then the encoder's resolution.
+    // The device measures joint angles: inverse kinematics of the probe, noise, whole encoder
+    // counts, forward kinematics of the counts, recorded in whole micrometres.
     let mut noise = Rng::stream(cfg.seed, STREAM_POSITION_NOISE);
-    let counts: Vec<f64> =
-        probe.iter().map(|&p| ((p + POSITION_NOISE * noise.normal()) * 1e6 / POSITION_RESOLUTION_UM).round()).collect();
+    let mut micrometres = Vec::with_capacity(3 * n);
+    for p in probe.chunks_exact(3) {
+        let q = kinematics::inverse([p[0], p[1], p[2]]);
+        let counts = q.map(|a| ((a + JOINT_NOISE * noise.normal()) / kinematics::COUNT).round());
+        let x = kinematics::forward(counts.map(|c| c * kinematics::COUNT));
+        micrometres.extend(x.map(|v| (v * 1e6 / RECORD_RESOLUTION_UM).round()));
+    }
     drop(probe);
-    // count · 55 is an exact integer and one division by 1e6 rounds it to the double nearest
-    // the decimal position, so files print it exactly.
-    let position: Vec<f64> = counts.iter().map(|&c| c * POSITION_RESOLUTION_UM / 1e6).collect();
+    // A whole number of micrometres divided once by 1e6 is the double nearest the decimal
+    // position, so files print it exactly.
+    let position: Vec<f64> = micrometres.iter().map(|&c| c * RECORD_RESOLUTION_UM / 1e6).collect();
 
-    // Eq. 3.1: v_0 = 0, v_i = (x_i − x_{i−1}) / Ts. Taken on the integer counts, so for an
+    // Eq. 3.1: v_0 = 0, v_i = (x_i − x_{i−1}) / Ts. Taken on the integer micrometres, so for an
     // integer rate_hz the only rounding is the final division: v_i is the double nearest the
     // exact difference quotient of the printed positions.
     let mut velocity = vec![0.0; 3 * n];
     for i in 1..n {
         for a in 0..3 {
-            velocity[3 * i + a] = (counts[3 * i + a] - counts[3 * (i - 1) + a]) * POSITION_RESOLUTION_UM * rate / 1e6;
+            velocity[3 * i + a] =
+                (micrometres[3 * i + a] - micrometres[3 * (i - 1) + a]) * RECORD_RESOLUTION_UM * rate / 1e6;
         }
     }
-    drop(counts);
+    drop(micrometres);
 
     // The device loop renders from what it measures, not from the true probe state: the
     // measured position (penetration, friction proxy) and eq. 3.1's velocity of it (damper).
@@ -234,9 +248,17 @@ fn header(cfg: &SimConfig, n: usize) -> Vec<String> {
         "columns: time, SF_x SF_y SF_z force on the hand, MV_x MV_y MV_z velocity, MP_x MP_y MP_z measured position"
             .to_string(),
         format!(
-            "position: probe + gaussian noise (sd {} um), quantised to {} um (Phantom Omni nominal resolution)",
-            POSITION_NOISE * 1e6,
-            POSITION_RESOLUTION_UM
+            "position: measured in joint space on a Phantom Omni-like 3-R arm (yaw, shoulder and elbow pitch, links {} mm, \
+             shoulder at ({}, {}, {}) mm): joint angles + gaussian noise (sd {} urad), optical encoders of {} counts/rev \
+             ({:.1} um per count at the workspace centre, the Omni's nominal ~0.055 mm), forward kinematics, recorded to {} um",
+            kinematics::LINK * 1e3,
+            kinematics::SHOULDER[0] * 1e3,
+            kinematics::SHOULDER[1] * 1e3,
+            kinematics::SHOULDER[2] * 1e3,
+            JOINT_NOISE * 1e6,
+            kinematics::COUNTS_PER_REV,
+            kinematics::LINK * kinematics::COUNT * 1e6,
+            RECORD_RESOLUTION_UM
         ),
         "velocity: backward difference of the measured position (thesis eq. 3.1), v_0 = 0".to_string(),
         format!(
@@ -295,7 +317,7 @@ mod tests {
         assert_eq!(h, FINGERPRINT_MARBLE_TAP_2S_SEED0, "simulator output changed: got {h:#x}");
     }
 
-    const FINGERPRINT_MARBLE_TAP_2S_SEED0: u64 = 0xff5b_c946_26c5_c726;
+    const FINGERPRINT_MARBLE_TAP_2S_SEED0: u64 = 0x4011_87f0_e477_c2af;
 
     #[test]
     fn different_seeds_give_different_output() {
@@ -365,15 +387,68 @@ mod tests {
     }
 
     #[test]
-    fn positions_sit_on_the_encoder_grid_and_forces_on_the_mn_grid() {
+    fn positions_sit_on_the_joint_encoder_lattice_and_forces_on_the_mn_grid() {
         let out = run(Material::Wood, Motion::Drag, 3.0, 8);
         for &x in &out.position {
-            let count = (x * 1e6 / POSITION_RESOLUTION_UM).round();
-            assert_eq!(x, count * POSITION_RESOLUTION_UM / 1e6);
+            let um = (x * 1e6 / RECORD_RESOLUTION_UM).round();
+            assert_eq!(x, um * RECORD_RESOLUTION_UM / 1e6, "printable in whole micrometres");
         }
+        // Every measured position is the forward kinematics of whole encoder counts: its joint
+        // angles are whole counts, up to the 0.5 µm of recording (under 0.01 count at ≥ 90 mm).
+        let mut off_axis_grid = 0;
+        for x in rows(&out.position) {
+            let q = kinematics::inverse(x);
+            for a in q {
+                let c = a / kinematics::COUNT;
+                assert!((c - c.round()).abs() < 0.02, "{x:?}: joint angle {c} counts");
+            }
+            // Not on a 55 µm per-axis grid, as model v2's positions were.
+            off_axis_grid += x.iter().any(|v| (v * 1e6 / 55.0 - (v * 1e6 / 55.0).round()).abs() > 0.05) as usize;
+        }
+        assert!(off_axis_grid > 9 * out.len() / 10, "{off_axis_grid} of {}", out.len());
         for &f in &out.force {
             assert_eq!(f, (f * FORCE_COUNTS).round() / FORCE_COUNTS);
         }
+    }
+
+    #[test]
+    fn a_thesis_format_file_holds_exactly_the_simulated_values() {
+        // The writer keeps six decimals (Fig. 3.3): whole micrometres, mm/s and mN all survive
+        // a write and a read bit for bit, so a written dataset is the simulated one.
+        use crate::recording::{parse_recording, write_thesis, ReadOptions, Recording, Track};
+        let out = run(Material::Foam, Motion::Drag, 3.0, 21);
+        let track = |data: &Vec<f64>| Some(Track { dof: 3, data: data.clone() });
+        let rec = Recording {
+            time: out.time.clone(),
+            force: track(&out.force),
+            velocity: track(&out.velocity),
+            position: track(&out.position),
+            velocity_derived: false,
+            header: out.header.clone(),
+        };
+        let mut bytes = Vec::new();
+        write_thesis(&rec, &mut bytes).unwrap();
+        let back = parse_recording(&bytes, "mem.txt", &ReadOptions::default()).unwrap();
+        for (got, want) in [(&back.force, &out.force), (&back.velocity, &out.velocity), (&back.position, &out.position)]
+        {
+            assert_eq!(bits(&got.as_ref().unwrap().data), bits(want));
+        }
+    }
+
+    #[test]
+    fn the_velocity_is_not_on_a_per_axis_grid() {
+        // Model v2's per-axis 55 µm grid made eq. 3.1's velocity a multiple of 0.055 m/s per
+        // axis, and a moving probe's velocity repeated exactly from tick to tick. With joint
+        // encoders a count moves the endpoint along the joint's own direction, by an amount that
+        // depends on the pose, so nonzero velocities rarely repeat exactly.
+        let out = run(Material::Marble, Motion::Drag, 20.0, 3);
+        let v: Vec<[f64; 3]> = rows(&out.velocity).collect();
+        let moving = v.iter().filter(|r| **r != [0.0; 3]).count();
+        let repeats = v.windows(2).filter(|w| w[0] == w[1] && w[0] != [0.0; 3]).count();
+        assert!(moving > out.len() / 2, "{moving} of {} samples moving", out.len());
+        assert!((repeats as f64) < 0.1 * moving as f64, "{repeats} exact nonzero repeats of {moving}");
+        let on_grid = v.iter().flatten().filter(|&&c| (c / 0.055 - (c / 0.055).round()).abs() < 1e-9).count();
+        assert!((on_grid as f64) < 0.5 * (3 * out.len()) as f64, "{on_grid} components on the 0.055 m/s grid");
     }
 
     #[test]
