@@ -155,10 +155,27 @@ pub(crate) fn check_samples(samples: &[f64], dof: usize, what: &'static str) -> 
     if dof == 0 || !samples.len().is_multiple_of(dof) {
         return Err(Error::Shape(format!("{what}: {} values do not form rows of {dof}", samples.len())));
     }
-    if let Some(i) = samples.iter().position(|v| !v.is_finite()) {
+    if !all_finite(samples) {
+        let i = samples.iter().position(|v| !v.is_finite()).unwrap_or(0);
         return Err(Error::NonFinite { what, index: i / dof });
     }
     Ok(samples.len() / dof)
+}
+
+/// True when no value is NaN or ±inf. `v * 0.0` is 0 for finite v and NaN otherwise; eight
+/// independent lanes let the compiler vectorise the scan (a per-value branch does not).
+#[inline]
+pub(crate) fn all_finite(values: &[f64]) -> bool {
+    let mut lanes = [0.0f64; 8];
+    let chunks = values.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (l, v) in lanes.iter_mut().zip(c) {
+            *l += v * 0.0;
+        }
+    }
+    let tail: f64 = rest.iter().map(|v| v * 0.0).sum();
+    (lanes.iter().sum::<f64>() + tail) == 0.0
 }
 
 /// What the per-sample kernel needs of the configuration, resolved once.
@@ -194,7 +211,10 @@ struct State {
 /// about 1e±140), in which case the caller takes the rescaling slow path.
 #[inline(always)]
 fn radius_of<const D: usize>(p: &Params, m: &[f64]) -> Option<f64> {
-    let n2: f64 = m[..D].iter().map(|v| v * v).sum();
+    let mut n2 = 0.0;
+    for v in &m[..D] {
+        n2 += v * v;
+    }
     if trusted(n2) {
         Some((p.k * n2.sqrt() + p.guard).max(p.floor))
     } else if m[..D].iter().all(|v| *v == 0.0) {
@@ -211,25 +231,28 @@ fn trusted(s: f64) -> bool {
 
 /// Eq. 2.2 against a known radius: ‖x − c‖ > r (or ≥ r for the TUM comparison).
 #[inline(always)]
-fn outside<const D: usize>(p: &Params, x: &[f64; D], c: &[f64], r: Option<f64>, m: &[f64]) -> bool {
-    let c = &c[..D];
+fn outside<const D: usize>(p: &Params, x: &[f64; D], c: &[f64; MAX_DOF], r: Option<f64>, m: &[f64]) -> bool {
     if let Some(r) = r {
-        let d2: f64 = x.iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum();
+        let mut d2 = 0.0;
+        for j in 0..D {
+            let e = x[j] - c[j];
+            d2 += e * e;
+        }
         if trusted(d2) {
             let d = d2.sqrt();
             return if p.strict { d > r } else { d >= r };
         }
-        if d2 == 0.0 && x.iter().zip(c).all(|(a, b)| a == b) {
+        if d2 == 0.0 && x[..] == c[..D] {
             return if p.strict { 0.0 > r } else { 0.0 >= r };
         }
     }
-    slow_outside(p, x, c, m)
+    slow_outside(p, &x[..], &c[..D], &m[..D])
 }
 
 #[cold]
 #[inline(never)]
 fn slow_outside(p: &Params, x: &[f64], c: &[f64], m: &[f64]) -> bool {
-    outside_deadband(x, c, &m[..x.len()], p.k, p.guard, p.floor, p.strict)
+    outside_deadband(x, c, m, p.k, p.guard, p.floor, p.strict)
 }
 
 impl State {
@@ -258,41 +281,74 @@ impl State {
         }
     }
 
-    /// One tick of the predictive PD codec (eq. 2.2–2.6); returns whether `x` is sent.
+    /// One tick of the predictive PD codec (eq. 2.2–2.6); returns whether `row` is sent.
     #[inline(always)]
-    fn step<const D: usize>(&mut self, p: &Params, x: &[f64; D]) -> bool {
+    fn step<const D: usize, const FOLP: bool, const CURRENT: bool>(&mut self, p: &Params, row: &[f64; D]) -> bool {
+        if self.sent == 0 && p.strict {
+            let mut x = [0.0; MAX_DOF];
+            x[..D].copy_from_slice(row);
+            self.accept::<D, CURRENT>(p, x, self.tick);
+            self.tick += 1;
+            return true;
+        }
+        self.step_after_first::<D, FOLP, CURRENT>(p, row)
+    }
+
+    /// [`State::step`] once the "first sample is always sent" rule no longer applies.
+    #[inline(always)]
+    fn step_after_first<const D: usize, const FOLP: bool, const CURRENT: bool>(
+        &mut self,
+        p: &Params,
+        x: &[f64; D],
+    ) -> bool {
         let t = self.tick;
         self.tick += 1;
-        let send = if self.sent == 0 && p.strict {
-            true
-        } else {
-            if p.folp && self.sent >= 2 {
-                folp(&self.last[..D], self.t_last, &self.prev[..D], self.t_prev, t, &mut self.center[..D]);
-                if !p.current {
-                    self.cache_radius::<D>(p);
-                }
-            }
-            if p.current {
-                outside::<D>(p, x, &self.center, radius_of::<D>(p, x), x)
-            } else {
-                let r = if self.radius_ok { Some(self.radius) } else { None };
-                outside::<D>(p, x, &self.center, r, &self.center)
-            }
-        };
-        if send {
-            self.prev = self.last;
-            self.last[..D].copy_from_slice(x);
-            self.t_prev = self.t_last;
-            self.t_last = t;
-            self.sent += 1;
-            // ZOH's prediction is the sent sample; so is FOLP's until two samples exist.
-            self.center[..D].copy_from_slice(x);
-            if !p.current {
+        if FOLP && self.sent >= 2 {
+            folp(&self.last[..D], self.t_last, &self.prev[..D], self.t_prev, t, &mut self.center[..D]);
+            if !CURRENT {
                 self.cache_radius::<D>(p);
             }
         }
+        let send = if CURRENT {
+            outside::<D>(p, x, &self.center, radius_of::<D>(p, x), x)
+        } else {
+            let r = if self.radius_ok { Some(self.radius) } else { None };
+            outside::<D>(p, x, &self.center, r, &self.center)
+        };
+        if send {
+            let mut row = [0.0; MAX_DOF];
+            row[..D].copy_from_slice(x);
+            self.accept::<D, CURRENT>(p, row, t);
+        }
         send
     }
+
+    #[inline(always)]
+    fn accept<const D: usize, const CURRENT: bool>(&mut self, p: &Params, x: [f64; MAX_DOF], t: u64) {
+        self.prev = self.last;
+        self.last = x;
+        self.t_prev = self.t_last;
+        self.t_last = t;
+        self.sent += 1;
+        // ZOH's prediction is the sent sample; so is FOLP's until two samples exist.
+        self.center = x;
+        if !CURRENT {
+            self.cache_radius::<D>(p);
+        }
+    }
+}
+
+/// Calls `$body` with the const `$D` equal to the runtime DoF (1..=MAX_DOF) and the consts
+/// `$F` (FOLP predictor) and `$C` (current magnitude) equal to the configuration's.
+macro_rules! specialise {
+    ($dof:expr, $folp:expr, $current:expr, $D:ident, $F:ident, $C:ident => $body:expr) => {
+        match ($folp, $current) {
+            (false, false) => { const $F: bool = false; const $C: bool = false; with_dof!($dof, $D => $body) }
+            (false, true) => { const $F: bool = false; const $C: bool = true; with_dof!($dof, $D => $body) }
+            (true, false) => { const $F: bool = true; const $C: bool = false; with_dof!($dof, $D => $body) }
+            (true, true) => { const $F: bool = true; const $C: bool = true; with_dof!($dof, $D => $body) }
+        }
+    };
 }
 
 /// Calls `$body` with the const `D` equal to the runtime `$dof` (1..=MAX_DOF).
@@ -375,8 +431,8 @@ impl DeadbandEncoder {
     #[inline]
     pub fn push_unchecked(&mut self, sample: &[f64]) -> bool {
         let p = self.params;
-        with_dof!(self.cfg.dof, D => match sample.as_chunks::<D>().0.first() {
-            Some(x) => self.state.step::<D>(&p, x),
+        specialise!(self.cfg.dof, p.folp, p.current, D, F, C => match sample.as_chunks::<D>().0.first() {
+            Some(x) => self.state.step::<D, F, C>(&p, x),
             None => false,
         })
     }
@@ -387,7 +443,8 @@ impl DeadbandEncoder {
         let start = flags.len();
         flags.resize(start + n, false);
         let out = &mut flags[start..];
-        with_dof!(self.cfg.dof, D => self.run::<D, false>(samples, out, &mut []));
+        let p = self.params;
+        specialise!(self.cfg.dof, p.folp, p.current, D, F, C => self.run::<D, F, C, false>(samples, out, &mut Vec::new()));
         Ok(())
     }
 
@@ -400,30 +457,47 @@ impl DeadbandEncoder {
         reconstruction: &mut Vec<f64>,
     ) -> Result<()> {
         let n = check_samples(samples, self.cfg.dof, "samples")?;
-        let (fs, rs) = (flags.len(), reconstruction.len());
+        let fs = flags.len();
         flags.resize(fs + n, false);
-        reconstruction.resize(rs + samples.len(), 0.0);
-        let (f, r) = (&mut flags[fs..], &mut reconstruction[rs..]);
-        with_dof!(self.cfg.dof, D => self.run::<D, true>(samples, f, r));
+        // extended row by row rather than zero-filled first: the fill would cost a pass
+        reconstruction.reserve(samples.len());
+        let p = self.params;
+        specialise!(self.cfg.dof, p.folp, p.current, D, F, C => self.run::<D, F, C, true>(samples, &mut flags[fs..], reconstruction));
         Ok(())
     }
 
     #[inline(always)]
-    fn run<const D: usize, const RECON: bool>(&mut self, samples: &[f64], flags: &mut [bool], recon: &mut [f64]) {
+    fn run<const D: usize, const F: bool, const C: bool, const RECON: bool>(
+        &mut self,
+        samples: &[f64],
+        flags: &mut [bool],
+        recon: &mut Vec<f64>,
+    ) {
         let p = self.params;
         let mut s = self.state;
-        let rows = samples.as_chunks::<D>().0;
-        if RECON {
-            let outs = recon.as_chunks_mut::<D>().0;
-            for ((x, f), y) in rows.iter().zip(flags.iter_mut()).zip(outs.iter_mut()) {
-                *f = s.step::<D>(&p, x);
-                if s.sent > 0 {
-                    y.copy_from_slice(&s.center[..D]);
+        let mut rows = samples.as_chunks::<D>().0;
+        let mut flags = flags;
+        // The first tick of a fresh strict encoder always sends; peel it so the loop need not ask.
+        if s.sent == 0 && p.strict {
+            if let (Some(x), Some(f)) = (rows.first(), flags.first_mut()) {
+                *f = s.step::<D, F, C>(&p, x);
+                if RECON {
+                    recon.extend_from_slice(x);
                 }
+                rows = &rows[1..];
+                flags = &mut flags[1..];
+            }
+        }
+        if RECON {
+            const ZERO: [f64; MAX_DOF] = [0.0; MAX_DOF];
+            for (x, f) in rows.iter().zip(flags.iter_mut()) {
+                *f = s.step_after_first::<D, F, C>(&p, x);
+                // before any packet the receiver shows zeros (TUM mode only)
+                recon.extend_from_slice(if s.sent > 0 { &s.center[..D] } else { &ZERO[..D] });
             }
         } else {
             for (x, f) in rows.iter().zip(flags.iter_mut()) {
-                *f = s.step::<D>(&p, x);
+                *f = s.step_after_first::<D, F, C>(&p, x);
             }
         }
         self.state = s;
@@ -604,5 +678,61 @@ mod tests {
         assert!(matches!(enc.push(&[1.0, f64::NAN, 2.0]), Err(Error::NonFinite { .. })));
         let mut f = Vec::new();
         assert!(matches!(enc.encode_into(&[1.0, 2.0], &mut f), Err(Error::Shape(_))));
+    }
+
+    #[test]
+    fn every_specialisation_agrees_with_pushes_and_the_decoder() {
+        for dof in 1..=MAX_DOF {
+            let x: Vec<f64> = (0..600 * dof)
+                .map(|i| {
+                    let (t, j) = ((i / dof) as f64, (i % dof) as f64);
+                    if (i / dof) % 97 < 20 {
+                        0.0
+                    } else {
+                        (t * 0.013 * (j + 1.0)).sin() * (1.0 + j) + 0.01 * (t * 1.7).cos()
+                    }
+                })
+                .collect();
+            for predictor in [PredictorKind::Zoh, PredictorKind::Folp] {
+                for magnitude in [Magnitude::Reference, Magnitude::Current] {
+                    for comparison in [Comparison::Strict, Comparison::Tum] {
+                        let cfg = DeadbandConfig { predictor, magnitude, comparison, ..DeadbandConfig::new(0.07, dof) };
+                        let mut whole = DeadbandEncoder::new(cfg).unwrap();
+                        let (mut flags, mut recon) = (Vec::new(), Vec::new());
+                        whole.encode_reconstruct_into(&x, &mut flags, &mut recon).unwrap();
+                        let mut one = DeadbandEncoder::new(cfg).unwrap();
+                        let pushed: Vec<bool> = x.chunks(dof).map(|s| one.push(s).unwrap()).collect();
+                        assert_eq!(flags, pushed, "{cfg:?}");
+                        let mut chunked = DeadbandEncoder::new(cfg).unwrap();
+                        let mut f2 = Vec::new();
+                        for part in x.chunks(dof * 37) {
+                            chunked.encode_into(part, &mut f2).unwrap();
+                        }
+                        assert_eq!(flags, f2, "{cfg:?}");
+                        let mut dec = DeadbandDecoder::new(predictor, dof).unwrap();
+                        for (i, s) in x.chunks(dof).enumerate() {
+                            let y = dec.decode(if flags[i] { Some(s) } else { None }).unwrap();
+                            assert_eq!(y, &recon[i * dof..(i + 1) * dof], "{cfg:?} tick {i}");
+                        }
+                        assert_eq!(whole.seen(), 600);
+                        assert_eq!(whole.sent() as usize, flags.iter().filter(|f| **f).count());
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn all_finite_finds_every_position() {
+        let mut v = vec![1.0; 37];
+        assert!(all_finite(&v));
+        for i in 0..37 {
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                v[i] = bad;
+                assert!(!all_finite(&v));
+                v[i] = 1.0;
+            }
+        }
+        assert!(all_finite(&[f64::MAX, -f64::MAX, 0.0]));
     }
 }
