@@ -35,13 +35,16 @@ pub fn sample_into(obj: &Bound<'_, PyAny>, buf: &mut [f64; MAX_DOF]) -> PyResult
         return seq_into(l.len(), |i| l.get_item(i), buf);
     }
     if let Ok(a) = obj.cast::<PyArray1<f64>>() {
-        let r = a.readonly();
-        let s = vector(&r, "sample")?;
-        if s.len() > MAX_DOF {
-            return Err(InputError::new_err(format!("sample has {} values, at most {MAX_DOF} DoF", s.len())));
+        // Element reads, not `readonly()`: a per-tick borrow-registry round trip would cost
+        // more than the deadband decision itself (measured, benches/README.md).
+        let n = a.len();
+        if n > MAX_DOF {
+            return Err(InputError::new_err(format!("sample has {n} values, at most {MAX_DOF} DoF")));
         }
-        buf[..s.len()].copy_from_slice(s);
-        return Ok(s.len());
+        for (i, slot) in buf.iter_mut().enumerate().take(n) {
+            *slot = a.get_owned(i).ok_or_else(|| InputError::new_err("sample could not be read"))?;
+        }
+        return Ok(n);
     }
     if let Ok(a) = obj.cast::<numpy::PyUntypedArray>() {
         return Err(PyTypeError::new_err(format!("sample must be float64, got {}", a.dtype())));

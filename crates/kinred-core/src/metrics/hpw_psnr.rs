@@ -54,24 +54,31 @@ fn scale_for(max_abs: f64) -> f64 {
     }
 }
 
-fn norm_scaled(x: &[f64], s: f64) -> f64 {
-    x.iter().map(|v| (v / s) * (v / s)).sum::<f64>().sqrt()
-}
-
-fn dist_scaled(x: &[f64], y: &[f64], s: f64) -> f64 {
-    x.iter().zip(y).map(|(a, b)| (a / s - b / s) * (a / s - b / s)).sum::<f64>().sqrt()
+/// ‖x · inv‖ and ‖(x − y) · inv‖. `inv` = 1/s is exact because s is a power of two, so
+/// multiplying gives the same bits as dividing by s.
+#[inline(always)]
+fn norms(x: &[f64], y: &[f64], inv: f64) -> (f64, f64) {
+    let (mut nx, mut e) = (0.0, 0.0);
+    for (a, b) in x.iter().zip(y) {
+        let (u, v) = (a * inv, b * inv);
+        nx += u * u;
+        e += (u - v) * (u - v);
+    }
+    (nx.sqrt(), e.sqrt())
 }
 
 fn window_into(x: &[f64], y: &[f64], dof: usize, p: &HpwParams, out: &mut Vec<f64>) {
-    let n = x.len() / dof;
     let max_abs = x.iter().chain(y).fold(0.0_f64, |m, v| m.max(v.abs()));
     let s = scale_for(max_abs);
+    let inv = 1.0 / s;
+    // One pass for the per-sample error and reference norm; the second pass only weighs.
+    let start = out.len();
+    let mut err = Vec::with_capacity(x.len() / dof);
     let (mut imax, mut imin) = (0, 0);
     let (mut nmax, mut nmin) = (f64::NEG_INFINITY, f64::INFINITY);
     let mut sse = 0.0;
-    for i in 0..n {
-        let xi = &x[i * dof..(i + 1) * dof];
-        let nx = norm_scaled(xi, s);
+    for (i, (xi, yi)) in x.chunks_exact(dof).zip(y.chunks_exact(dof)).enumerate() {
+        let (nx, e) = norms(xi, yi, inv);
         if nx > nmax {
             nmax = nx;
             imax = i;
@@ -80,11 +87,14 @@ fn window_into(x: &[f64], y: &[f64], dof: usize, p: &HpwParams, out: &mut Vec<f6
             nmin = nx;
             imin = i;
         }
-        let e = dist_scaled(xi, &y[i * dof..(i + 1) * dof], s);
         sse += e * e;
+        err.push(e);
+        out.push(nx);
     }
+    let n = err.len();
     let mse = sse / n as f64;
-    let peak = dist_scaled(&x[imax * dof..(imax + 1) * dof], &x[imin * dof..(imin + 1) * dof], s);
+    let (xa, xb) = (&x[imax * dof..(imax + 1) * dof], &x[imin * dof..(imin + 1) * dof]);
+    let peak = norms(xa, xb, inv).1;
     // 10·log10(P²/MSE) in the scaled domain; s cancels.
     let base = if mse == 0.0 {
         f64::INFINITY
@@ -93,14 +103,12 @@ fn window_into(x: &[f64], y: &[f64], dof: usize, p: &HpwParams, out: &mut Vec<f6
     } else {
         20.0 * peak.log10() - 10.0 * mse.log10()
     };
-    for i in 0..n {
+    for (slot, e) in out[start..].iter_mut().zip(err) {
         if !base.is_finite() {
-            out.push(base);
+            *slot = base;
             continue;
         }
-        let xi = &x[i * dof..(i + 1) * dof];
-        let e = dist_scaled(xi, &y[i * dof..(i + 1) * dof], s);
-        let slack = p.t * norm_scaled(xi, s);
+        let slack = p.t * *slot;
         let log_w = if e <= slack {
             0.0
         } else {
@@ -112,7 +120,7 @@ fn window_into(x: &[f64], y: &[f64], dof: usize, p: &HpwParams, out: &mut Vec<f6
                 p.c.log10() + s.log10() + (e - slack).log10()
             }
         };
-        out.push(base - 10.0 * log_w);
+        *slot = base - 10.0 * log_w;
     }
 }
 
