@@ -65,7 +65,7 @@ def test_decoder_reproduces_reconstruction(foam_tap, predictor):
     x = foam_tap.velocity[:2000]
     flags, recon = kr.deadband_codec(x, 0.1, predictor=predictor)
     dec = kr.DeadbandDecoder(3, predictor=predictor)
-    out = np.array([dec.decode(s if f else None) for s, f in zip(x, flags)])
+    out = np.array([dec.decode(s if f else None) for s, f in zip(x, flags, strict=True)])
     np.testing.assert_array_equal(out, recon)
 
 
@@ -85,9 +85,9 @@ def test_reset_equals_fresh(foam_tap):
     b = enc.encode(x)
     np.testing.assert_array_equal(a, b)
     dec = kr.DeadbandDecoder(3)
-    first = [dec.decode(s if f else None).copy() for s, f in zip(x, a)]
+    first = [dec.decode(s if f else None).copy() for s, f in zip(x, a, strict=True)]
     dec.reset()
-    second = [dec.decode(s if f else None).copy() for s, f in zip(x, a)]
+    second = [dec.decode(s if f else None).copy() for s, f in zip(x, a, strict=True)]
     np.testing.assert_array_equal(first, second)
 
 

@@ -233,6 +233,21 @@ def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], sim: list[D
              "scripts add constant dB offsets to some HPW-PSNR curves and apply ZOH one sample late "
              "(DESIGN.md); nothing here does either.\n")
 
+    ft = _row(rows, dataset="foam_tap", signal="force", codec="pd", k=0.1)
+    vt = _row(rows, dataset="foam_tap", signal="velocity", codec="pd", k=0.1)
+    lever = [r["rate"] for r in pick(rows, kind="real", signal="force", codec="pd", k=0.1)]
+    if ft and vt and lever:
+        L.append(f"**Why our rates differ from the thesis's.** PD at k = 0.1 sends {_pct(ft['rate'])} of our simulated "
+                 f"foam-tapping force and {_pct(vt['rate'])} of its velocity. The thesis's force rates are near 40 %. "
+                 "Its own sample rows (Fig. 3.3) show why: the lateral force jumps by 0.07–0.12 N from one "
+                 "millisecond to the next at a normal force of about 0.8 N, i.e. about 10 % of the force, so a 10 % "
+                 "deadband fires on noise alone. Our simulated force is rendered CHAI3D-style from an "
+                 "Omni-like encoder (docs/simulator.md), and its sample-to-sample jitter is only 1–4 % of the "
+                 "contact force, so PD sends when the operator's force changes, not on noise. We did not add noise "
+                 "to reach the thesis's figure. The real lever logs fall between the two "
+                 f"({_pct(min(lever))} to {_pct(max(lever))}). Velocity is the backward difference of an "
+                 "encoder-quantised position (eq. 3.1): at rest it reads exactly 0 and any single encoder count is "
+                 "a 100 % change, so velocity rates are high.\n")
     L.append("## Tapping against dragging (§3.6), PD + ZOH at k = 0.1\n")
     L.append("| material | velocity rate tap | drag | velocity HPW-PSNR tap | drag | force rate tap | drag | "
              "force HPW-PSNR tap | drag |")
