@@ -3,7 +3,6 @@
 //! `position_*`), so logs such as the TU/e 1-DoF lever's (`time_s, pos_master_rad, …`) load.
 
 use std::fmt::Write as _;
-use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
@@ -174,8 +173,7 @@ pub fn write_csv<W: Write>(rec: &Recording, out: W) -> Result<()> {
 
 /// [`write_csv`] to a new or truncated file.
 pub fn write_csv_file(rec: &Recording, path: &Path) -> Result<()> {
-    let name = path.display().to_string();
-    let file = File::create(path).map_err(|source| Error::Io { path: name.clone(), source })?;
+    let (file, name) = super::create_file(path)?;
     write_named(rec, file, &name)
 }
 

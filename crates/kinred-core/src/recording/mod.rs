@@ -202,6 +202,13 @@ fn check_writable(rec: &Recording) -> Result<()> {
 }
 
 /// One `#` comment line per header entry; the readers strip the `# ` again.
+/// Creates (or truncates) `path` for a writer; returns the file and its name for errors.
+fn create_file(path: &Path) -> Result<(std::fs::File, String)> {
+    let name = path.display().to_string();
+    let file = std::fs::File::create(path).map_err(|source| Error::Io { path: name.clone(), source })?;
+    Ok((file, name))
+}
+
 fn write_comments(out: &mut impl std::io::Write, header: &[String]) -> std::io::Result<()> {
     for entry in header {
         if entry.is_empty() {

@@ -3,7 +3,6 @@
 //! milliseconds, generalised to any number of axes per signal.
 
 use std::fmt::Write as _;
-use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
@@ -170,8 +169,7 @@ pub fn write_thesis<W: Write>(rec: &Recording, out: W) -> Result<()> {
 
 /// [`write_thesis`] to a new or truncated file.
 pub fn write_thesis_file(rec: &Recording, path: &Path) -> Result<()> {
-    let name = path.display().to_string();
-    let file = File::create(path).map_err(|source| Error::Io { path: name.clone(), source })?;
+    let (file, name) = super::create_file(path)?;
     write_named(rec, file, &name)
 }
 
