@@ -135,6 +135,12 @@ def test_get_config_round_trips():
                    "predictor": "folp"}
     again = kr.DeadbandEncoder(**cfg)
     assert again.get_config() == cfg
+    assert kr.DeadbandEncoder.from_config(cfg).get_config() == cfg
+    assert kr.DeadbandEncoder.from_config({"k": 0.1, "dof": 3}).get_config()["predictor"] == "zoh"
+    with pytest.raises(kr.ConfigError, match='unknown configuration key "kk"'):
+        kr.DeadbandEncoder.from_config({"kk": 0.1, "dof": 3})
+    with pytest.raises(kr.ConfigError, match='lacks "dof"'):
+        kr.DeadbandEncoder.from_config({"k": 0.1})
 
 
 @pytest.mark.parametrize(

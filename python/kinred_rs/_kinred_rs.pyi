@@ -72,7 +72,11 @@ class DeadbandEncoder:
         """Many ticks: (N, dof) float64 in, N flags out; same decisions as N pushes."""
     def reset(self) -> None:
         """Back to a fresh encoder."""
-    def get_config(self) -> dict[str, Any]: ...
+    def get_config(self) -> dict[str, Any]:
+        """The configuration as a dict that :meth:`from_config` (or the constructor) accepts."""
+    @staticmethod
+    def from_config(cfg: dict[str, Any]) -> DeadbandEncoder:
+        """A fresh encoder from a :meth:`get_config` dict; unknown keys raise ConfigError."""
     @property
     def k(self) -> float: ...
     @property

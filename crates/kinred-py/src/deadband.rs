@@ -73,6 +73,40 @@ impl DeadbandEncoder {
         config_dict(py, self.inner.config())
     }
 
+    /// A fresh encoder from a `get_config()` dict (unknown keys are an error).
+    #[staticmethod]
+    fn from_config(cfg: &Bound<'_, PyDict>) -> PyResult<Self> {
+        const KEYS: [&str; 6] = ["k", "dof", "magnitude", "comparison", "floor", "predictor"];
+        for key in cfg.keys() {
+            let key: String = key.extract()?;
+            if !KEYS.contains(&key.as_str()) {
+                return Err(crate::errors::ConfigError::new_err(format!("unknown configuration key {key:?}")));
+            }
+        }
+        let get = |key: &str| -> PyResult<Option<Bound<'_, PyAny>>> { cfg.get_item(key) };
+        let need = |key: &str| -> PyResult<Bound<'_, PyAny>> {
+            get(key)?.ok_or_else(|| crate::errors::ConfigError::new_err(format!("configuration lacks {key:?}")))
+        };
+        let text = |key: &str, default: &str| -> PyResult<String> {
+            Ok(match get(key)? {
+                Some(v) => v.extract()?,
+                None => default.to_string(),
+            })
+        };
+        let floor = match get("floor")? {
+            Some(v) => v.extract()?,
+            None => 0.0,
+        };
+        DeadbandEncoder::new(
+            need("k")?.extract()?,
+            need("dof")?.extract()?,
+            &text("magnitude", "reference")?,
+            &text("comparison", "strict")?,
+            floor,
+            &text("predictor", "zoh")?,
+        )
+    }
+
     #[getter]
     fn k(&self) -> f64 {
         self.inner.config().k
