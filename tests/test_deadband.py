@@ -35,12 +35,17 @@ def test_pd_folp_matches_numpy(marble_drag, k):
     np.testing.assert_allclose(recon, want_r, rtol=1e-12, atol=1e-15)
 
 
-def test_pd_on_real_lever_log():
-    rec = kr.read_lever_log("rigid")
+@pytest.mark.parametrize("name", ["rigid", "spring"])
+def test_pd_zoh_and_folp_on_real_lever_logs(name):
+    rec = kr.read_lever_log(name)
     flags, recon = kr.deadband_codec(rec.force, 0.1)
     want_f, want_r = pd_flags_and_zoh(rec.force, 0.1)
     np.testing.assert_array_equal(flags, want_f)
     np.testing.assert_array_equal(recon, want_r)
+    flags, recon = kr.deadband_codec(rec.force, 0.1, predictor="folp")
+    want_f, want_r = pd_folp(rec.force, 0.1)
+    np.testing.assert_array_equal(flags, want_f)
+    np.testing.assert_allclose(recon, want_r, rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("predictor", ["zoh", "folp"])
