@@ -24,6 +24,7 @@ __all__ = [
     "parse_recording_raw",
     "position_velocity_codec",
     "read_recording_raw",
+    "reconstruct",
     "simulate_raw",
     "transmission_rate",
     "write_recording_raw",
@@ -133,6 +134,10 @@ def position_velocity_codec(
     predictor: str = "zoh",
 ) -> tuple[_Flags, _Matrix]:
     """Velocity deadband decides; position recovered by eq. 2.7. Returns (flags, position)."""
+
+def reconstruct(samples: _Matrix, flags: _Flags, predictor: str = "zoh") -> _Matrix:
+    """What a loss-free receiver running ``predictor`` (zoh, folp) shows when the samples marked
+    in ``flags`` are transmitted: the sample on a packet, else the prediction."""
 
 def hpw_psnr(
     reference: _Matrix, reconstruction: _Matrix, t: float = 0.1, c: float = 1.0, window: Optional[int] = None

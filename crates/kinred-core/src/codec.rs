@@ -1,7 +1,8 @@
 //! Whole-signal runs of a codec: sender and loss-free receiver in lock step, giving the
 //! transmit flags and what the receiver displays (the reconstruction).
 
-use crate::deadband::{check_samples, DeadbandConfig, DeadbandEncoder};
+use crate::deadband::{check_samples, DeadbandConfig, DeadbandDecoder, DeadbandEncoder};
+use crate::predict::PredictorKind;
 use crate::recovery::PositionRecovery;
 use crate::Result;
 
@@ -30,6 +31,22 @@ pub fn run_deadband(cfg: &DeadbandConfig, samples: &[f64]) -> Result<CodecRun> {
     Ok(CodecRun { flags, reconstruction })
 }
 
+/// What a loss-free receiver running `predictor` shows when the samples marked in `flags` are
+/// transmitted (row-major N × dof): the sample on a packet, else the prediction. This pairs any
+/// flag-producing encoder (PD, the LSTM, ...) with a ZOH or FOLP receiver.
+pub fn reconstruct(samples: &[f64], dof: usize, flags: &[bool], predictor: PredictorKind) -> Result<Vec<f64>> {
+    let n = check_samples(samples, dof, "samples")?;
+    if flags.len() != n {
+        return Err(crate::Error::Shape(format!("{} flags for {n} samples", flags.len())));
+    }
+    let mut dec = DeadbandDecoder::new(predictor, dof)?;
+    let mut out = Vec::with_capacity(samples.len());
+    for (x, &sent) in samples.chunks_exact(dof).zip(flags) {
+        out.extend_from_slice(dec.decode_unchecked(if sent { Some(x) } else { None }));
+    }
+    Ok(out)
+}
+
 /// Position and velocity sent together, the PD codec on velocity deciding when (the OP→TOP
 /// stream of Fig. 2.6); the receiver recovers position by eq. 2.7 and holds velocity.
 /// `ts` is the sampling interval in seconds. Returns the flags and the recovered position.
@@ -55,7 +72,17 @@ pub fn run_position_velocity(cfg: &DeadbandConfig, position: &[f64], velocity: &
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::predict::PredictorKind;
+
+    #[test]
+    fn reconstruct_equals_the_pd_run() {
+        let x: Vec<f64> = (0..600).map(|i| ((i / 2) as f64 * 0.02).sin() * (1.0 + (i % 2) as f64)).collect();
+        for p in [PredictorKind::Zoh, PredictorKind::Folp] {
+            let cfg = DeadbandConfig { predictor: p, ..DeadbandConfig::new(0.05, 2) };
+            let run = run_deadband(&cfg, &x).unwrap();
+            assert_eq!(reconstruct(&x, 2, &run.flags, p).unwrap(), run.reconstruction);
+        }
+        assert!(matches!(reconstruct(&x, 2, &[true], PredictorKind::Zoh), Err(crate::Error::Shape(_))));
+    }
 
     #[test]
     fn whole_array_equals_pushes() {

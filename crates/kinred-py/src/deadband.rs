@@ -269,3 +269,19 @@ pub fn position_velocity_codec<'py>(
     let run = py.detach(|| run_position_velocity(&cfg, p, v, ts)).py_err()?;
     Ok((PyArray1::from_vec(py, run.flags), to_matrix(py, run.reconstruction, n, d)?))
 }
+
+/// What a loss-free ZOH/FOLP receiver shows for `samples` when those marked in `flags` are sent.
+#[pyfunction]
+#[pyo3(signature = (samples, flags, predictor="zoh"))]
+pub fn reconstruct<'py>(
+    py: Python<'py>,
+    samples: PyReadonlyArray2<'py, f64>,
+    flags: numpy::PyReadonlyArray1<'py, bool>,
+    predictor: &str,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (s, n, d) = matrix(&samples, "samples")?;
+    let f = flags.as_slice().map_err(|_| crate::errors::InputError::new_err("flags must be a contiguous bool array"))?;
+    let p = predictor.parse::<PredictorKind>().py_err()?;
+    let out = py.detach(|| kinred_core::codec::reconstruct(s, d, f, p)).py_err()?;
+    to_matrix(py, out, n, d)
+}

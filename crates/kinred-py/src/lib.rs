@@ -17,6 +17,7 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<deadband::PositionRecovery>()?;
     m.add_function(wrap_pyfunction!(deadband::deadband_codec, m)?)?;
     m.add_function(wrap_pyfunction!(deadband::position_velocity_codec, m)?)?;
+    m.add_function(wrap_pyfunction!(deadband::reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(metrics::hpw_psnr, m)?)?;
     m.add_function(wrap_pyfunction!(metrics::hpw_psnr_mean, m)?)?;
     m.add_function(wrap_pyfunction!(metrics::transmission_rate, m)?)?;
