@@ -1,13 +1,15 @@
 """kinred_rs — kinesthetic data reduction for bilateral teleoperation, with a Rust core.
 
 Streaming codecs (:class:`DeadbandEncoder`, :class:`DeadbandDecoder`,
-:class:`PositionRecovery`), whole-signal runs (:func:`deadband_codec`, :func:`encode`),
+:class:`PositionRecovery`, :class:`LstmEncoder` with an :class:`LstmModel`, see
+:mod:`kinred_rs.lstm`), whole-signal runs (:func:`deadband_codec`, :func:`encode`),
 metrics (:func:`hpw_psnr`, :func:`transmission_rate`, :func:`bits`), recordings
 (:func:`read_recording`, :func:`write_recording`, :func:`simulate`).
 
 Errors: every error of kinred is a :class:`KinredError` (a ``ValueError``):
 :class:`ConfigError` (bad parameter), :class:`InputError` (bad array shape, NaN or Inf),
-:class:`RecordingError` (malformed file: names file, line and problem). Missing files raise
+:class:`RecordingError` (malformed file: names file, line and problem), :class:`WeightsError`
+(malformed weights file: names file, field and problem). Missing files raise
 ``FileNotFoundError``, other OS failures ``OSError``.
 """
 
@@ -17,14 +19,18 @@ from ._kinred_rs import (
     DeadbandEncoder,
     InputError,
     KinredError,
+    LstmEncoder,
+    LstmModel,
     PositionRecovery,
     RecordingError,
+    WeightsError,
     __version__,
     bits,
     deadband_codec,
     hpw_psnr,
     hpw_psnr_mean,
     position_velocity_codec,
+    reconstruct,
     transmission_rate,
 )
 from .codecs import CODECS, CodecResult, encode, evaluate
@@ -52,9 +58,12 @@ __all__ = [
     "DeadbandEncoder",
     "InputError",
     "KinredError",
+    "LstmEncoder",
+    "LstmModel",
     "PositionRecovery",
     "Recording",
     "RecordingError",
+    "WeightsError",
     "__version__",
     "bits",
     "deadband_codec",
@@ -67,6 +76,7 @@ __all__ = [
     "position_velocity_codec",
     "read_lever_log",
     "read_recording",
+    "reconstruct",
     "simulate",
     "transmission_rate",
     "write_recording",

@@ -12,8 +12,11 @@ __all__ = [
     "DeadbandEncoder",
     "InputError",
     "KinredError",
+    "LstmEncoder",
+    "LstmModel",
     "PositionRecovery",
     "RecordingError",
+    "WeightsError",
     "__version__",
     "bits",
     "deadband_codec",
@@ -47,6 +50,55 @@ class InputError(KinredError):
 
 class RecordingError(KinredError):
     """A recording file is malformed; the message names file, line and problem."""
+
+class WeightsError(KinredError):
+    """A weights file is malformed; the message names file, field and problem."""
+
+@final
+class LstmModel:
+    """A validated LSTM transmit-flag model (docs/weights.md); immutable, shareable."""
+
+    @staticmethod
+    def load(path: Union[str, PathLike[str]]) -> LstmModel:
+        """Load and validate a weights file (WeightsError names the field that is wrong)."""
+    @staticmethod
+    def from_json(text: str, name: str = "<string>") -> LstmModel:
+        """Parse a weights document held in memory."""
+    @property
+    def input_size(self) -> int: ...
+    @property
+    def hidden_size(self) -> int: ...
+    @property
+    def num_layers(self) -> int: ...
+    @property
+    def timestep(self) -> int: ...
+    @property
+    def mode(self) -> str:
+        """"window" (re-run the last timestep samples each tick) or "streaming" (carry h, c)."""
+    @property
+    def signal(self) -> str: ...
+    @property
+    def alpha(self) -> float:
+        """The deadband parameter of the PD labels it was trained on."""
+
+@final
+class LstmEncoder:
+    """Sending side of the LSTM codec: send iff the model output > 0 (eq. 3.6); first sample sent."""
+
+    def __new__(cls, model: LstmModel) -> LstmEncoder: ...
+    def push(self, sample: _Sample) -> bool:
+        """One tick: True when the sample is transmitted."""
+    def encode(self, samples: _Matrix) -> tuple[_Flags, npt.NDArray[np.float64]]:
+        """Many ticks: (flags, raw model outputs); same decisions as N pushes."""
+    def reset(self) -> None: ...
+    @property
+    def last_output(self) -> float: ...
+    @property
+    def dof(self) -> int: ...
+    @property
+    def seen(self) -> int: ...
+    @property
+    def sent(self) -> int: ...
 
 @final
 class DeadbandEncoder:

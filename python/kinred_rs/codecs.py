@@ -17,7 +17,8 @@ from . import _kinred_rs as _rs
 from .recording import Recording
 
 #: Codec name -> the predictor both sides run between packets.
-CODECS = {"pd": "zoh", "pd-folp": "folp"}
+CODECS = {"pd": "zoh", "pd-folp": "folp", "lstm": "zoh", "lstm-folp": "folp"}
+LSTM_CODECS = ("lstm", "lstm-folp")
 RECOVERIES = ("hold", "velocity")
 
 
@@ -107,12 +108,15 @@ def encode(
     c: float = 1.0,
     window: Optional[int] = None,
     bits_per_value: int = 8,
+    model: Any = None,
 ) -> CodecResult:
     """Run ``codec`` over one signal of ``source`` (a Recording or an ``(N, D)`` array).
 
     ``recovery="velocity"`` (position only) sends position and velocity together when the
     velocity leaves its deadband and recovers position between packets by eq. 2.7.
     HPW-PSNR uses the original signal as the reference, with ``t``, ``c`` and ``window``.
+    The LSTM codecs take ``model`` (an :class:`LstmModel` or a path; default: the shipped model
+    for the signal) and ignore ``k`` (the model's own α is reported).
     """
     if codec not in CODECS:
         raise _rs.ConfigError(f"unknown codec {codec!r} (expected one of {', '.join(CODECS)})")
@@ -126,6 +130,17 @@ def encode(
         x = _as_matrix(source, "samples")
     if len(x) == 0:
         raise _rs.InputError("the signal is empty")
+    if codec in LSTM_CODECS:
+        from .lstm import default_model, load, lstm_codec
+
+        if recovery != "hold":
+            raise _rs.ConfigError("the LSTM codecs support recovery='hold' only")
+        m = default_model(signal) if model is None else (model if isinstance(model, _rs.LstmModel) else load(model))
+        if m.input_size != x.shape[1]:
+            raise _rs.ConfigError(f"the model takes {m.input_size}-DoF samples, the {signal} signal has {x.shape[1]}")
+        flags, _, recon = lstm_codec(x, m, CODECS[codec])
+        hpw = _rs.hpw_psnr(x, recon, t, c, window)
+        return CodecResult(signal, codec, float(m.alpha), x, flags, recon, hpw, bits_per_value, None)
     if recovery == "velocity":
         if signal != "position" or not isinstance(source, Recording):
             raise _rs.ConfigError("recovery='velocity' needs a Recording and signal='position'")

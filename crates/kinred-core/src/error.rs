@@ -38,6 +38,11 @@ pub enum Error {
     #[error("{at}: {reason}")]
     Recording { at: Location, reason: String },
 
+    /// A weights file is malformed: wrong kind or version, a missing field, a wrong shape, a
+    /// non-finite value, or truncated JSON. `field` is the JSON path, e.g. `layers[1].weight_hh`.
+    #[error("{path}: {field}: {reason}")]
+    Weights { path: String, field: String, reason: String },
+
     /// The operating system refused to read or write a file.
     #[error("{path}: {source}")]
     Io {
@@ -50,6 +55,10 @@ pub enum Error {
 impl Error {
     pub(crate) fn config(field: &'static str, reason: impl Into<String>) -> Self {
         Error::Config { field, reason: reason.into() }
+    }
+
+    pub(crate) fn weights(path: &str, field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Error::Weights { path: path.to_string(), field: field.into(), reason: reason.into() }
     }
 
     pub(crate) fn recording(path: &str, line: usize, reason: impl Into<String>) -> Self {

@@ -9,7 +9,9 @@
 pub mod codec;
 pub mod deadband;
 pub mod error;
+pub mod lstm_codec;
 pub mod metrics;
+pub mod nn;
 pub mod norm;
 pub mod predict;
 pub mod recording;

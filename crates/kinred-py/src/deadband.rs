@@ -280,7 +280,8 @@ pub fn reconstruct<'py>(
     predictor: &str,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (s, n, d) = matrix(&samples, "samples")?;
-    let f = flags.as_slice().map_err(|_| crate::errors::InputError::new_err("flags must be a contiguous bool array"))?;
+    let f =
+        flags.as_slice().map_err(|_| crate::errors::InputError::new_err("flags must be a contiguous bool array"))?;
     let p = predictor.parse::<PredictorKind>().py_err()?;
     let out = py.detach(|| kinred_core::codec::reconstruct(s, d, f, p)).py_err()?;
     to_matrix(py, out, n, d)

@@ -16,12 +16,20 @@ create_exception!(
     "A recording file is malformed; the message names file, line and problem."
 );
 
+create_exception!(
+    _kinred_rs,
+    WeightsError,
+    KinredError,
+    "A weights file is malformed; the message names file, field and problem."
+);
+
 pub fn to_py(e: Error) -> PyErr {
     let msg = e.to_string();
     match e {
         Error::Config { .. } => ConfigError::new_err(msg),
         Error::Shape(_) | Error::NonFinite { .. } => InputError::new_err(msg),
         Error::Recording { .. } => RecordingError::new_err(msg),
+        Error::Weights { .. } => WeightsError::new_err(msg),
         Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => PyFileNotFoundError::new_err(msg),
         Error::Io { .. } => PyOSError::new_err(msg),
         _ => KinredError::new_err(msg),
@@ -45,5 +53,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ConfigError", py.get_type::<ConfigError>())?;
     m.add("InputError", py.get_type::<InputError>())?;
     m.add("RecordingError", py.get_type::<RecordingError>())?;
+    m.add("WeightsError", py.get_type::<WeightsError>())?;
     Ok(())
 }

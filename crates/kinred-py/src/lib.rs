@@ -4,6 +4,7 @@
 mod arrays;
 mod deadband;
 mod errors;
+mod lstm;
 mod metrics;
 mod recording;
 
@@ -15,6 +16,8 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<deadband::DeadbandEncoder>()?;
     m.add_class::<deadband::DeadbandDecoder>()?;
     m.add_class::<deadband::PositionRecovery>()?;
+    m.add_class::<lstm::LstmModel>()?;
+    m.add_class::<lstm::LstmEncoder>()?;
     m.add_function(wrap_pyfunction!(deadband::deadband_codec, m)?)?;
     m.add_function(wrap_pyfunction!(deadband::position_velocity_codec, m)?)?;
     m.add_function(wrap_pyfunction!(deadband::reconstruct, m)?)?;

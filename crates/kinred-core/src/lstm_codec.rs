@@ -1,0 +1,336 @@
+//! The LSTM transmit-flag encoder of §2.3: a trained LSTM looks at the recent samples and a
+//! sample is sent iff the model's output is > 0 (eq. 3.6); the first sample is always sent, as
+//! with PD. The receiver is any hold/extrapolation decoder (ZOH or FOLP, eq. 2.4/2.6), e.g.
+//! [`crate::deadband::DeadbandDecoder`].
+//!
+//! Two modes, fixed by the model file (docs/weights.md):
+//! - **window** (the thesis, Table 2.2): a ring buffer keeps the last `timestep` normalised
+//!   samples; each tick the LSTM re-runs over them in time order from a zero state. Before the
+//!   window is full it runs over the samples seen so far.
+//! - **streaming**: (h, c) are carried from tick to tick; a decision costs one LSTM step.
+//!
+//! Everything a tick needs (ring buffer, state, scratch) is allocated at construction.
+
+use std::sync::Arc;
+
+use crate::deadband::{check_sample, check_samples, MAX_DOF};
+use crate::nn::{LstmMode, LstmModel, LstmState, Scratch};
+use crate::Result;
+
+/// The sending side of the LSTM codec: one decision per 1 kHz tick.
+#[derive(Debug, Clone)]
+pub struct LstmEncoder {
+    model: Arc<LstmModel>,
+    state: LstmState,
+    scratch: Scratch,
+    /// Window mode: `timestep` × D normalised samples; slot `next` is written next.
+    ring: Vec<f64>,
+    next: usize,
+    filled: usize,
+    /// Streaming mode: the normalised current sample.
+    current: [f64; MAX_DOF],
+    last_output: f64,
+    seen: u64,
+    sent: u64,
+}
+
+impl LstmEncoder {
+    /// A fresh encoder for `model` (already validated by its loader).
+    pub fn new(model: Arc<LstmModel>) -> Self {
+        let ring = match model.mode() {
+            LstmMode::Window => vec![0.0; model.timestep() * model.input_size()],
+            LstmMode::Streaming => Vec::new(),
+        };
+        LstmEncoder {
+            state: model.new_state(),
+            scratch: model.new_scratch(),
+            ring,
+            next: 0,
+            filled: 0,
+            current: [0.0; MAX_DOF],
+            last_output: 0.0,
+            seen: 0,
+            sent: 0,
+            model,
+        }
+    }
+
+    pub fn model(&self) -> &Arc<LstmModel> {
+        &self.model
+    }
+    pub fn dof(&self) -> usize {
+        self.model.input_size()
+    }
+    pub fn mode(&self) -> LstmMode {
+        self.model.mode()
+    }
+
+    /// One tick with a checked sample (length D, all finite): true when it is sent.
+    pub fn push(&mut self, sample: &[f64]) -> Result<bool> {
+        check_sample(sample, self.dof(), self.seen as usize)?;
+        Ok(self.push_unchecked(sample))
+    }
+
+    /// One tick: true when the model's output is > 0 (eq. 3.6) or this is the first tick.
+    /// The caller guarantees `sample.len() == D` and finite values.
+    #[inline]
+    pub fn push_unchecked(&mut self, sample: &[f64]) -> bool {
+        let d = self.model.input_size();
+        let out = match self.model.mode() {
+            LstmMode::Streaming => {
+                let x = &mut self.current[..d];
+                self.model.normalise_into(sample, x);
+                self.model.step(&mut self.state, x, &mut self.scratch)
+            }
+            LstmMode::Window => self.window_tick(sample),
+        };
+        let send = self.seen == 0 || out > 0.0;
+        self.last_output = out;
+        self.seen += 1;
+        self.sent += send as u64;
+        send
+    }
+
+    /// Stores the sample in the ring and re-runs the LSTM over the window, oldest first.
+    #[inline]
+    fn window_tick(&mut self, sample: &[f64]) -> f64 {
+        let d = self.model.input_size();
+        let t = self.model.timestep();
+        self.model.normalise_into(sample, &mut self.ring[self.next * d..(self.next + 1) * d]);
+        self.next = if self.next + 1 == t { 0 } else { self.next + 1 };
+        self.filled = (self.filled + 1).min(t);
+        // full: the oldest sample sits at `next` and the window wraps; else it is slots 0..filled
+        let (older, newer) = if self.filled == t {
+            let (a, b) = self.ring.split_at(self.next * d);
+            (b, a)
+        } else {
+            (&self.ring[..self.filled * d], &self.ring[..0])
+        };
+        self.state.reset();
+        let mut out = 0.0;
+        for x in older.chunks_exact(d).chain(newer.chunks_exact(d)) {
+            out = self.model.step(&mut self.state, x, &mut self.scratch);
+        }
+        out
+    }
+
+    /// The model's raw output at the last tick (0 before the first).
+    pub fn last_output(&self) -> f64 {
+        self.last_output
+    }
+
+    /// Whole signal (row-major N × D): the same decisions as N pushes, appended to `flags`.
+    pub fn encode_into(&mut self, samples: &[f64], flags: &mut Vec<bool>) -> Result<()> {
+        check_samples(samples, self.dof(), "samples")?;
+        flags.reserve(samples.len() / self.dof());
+        for x in samples.chunks_exact(self.dof()) {
+            flags.push(self.push_unchecked(x));
+        }
+        Ok(())
+    }
+
+    /// As [`LstmEncoder::encode_into`], also appending the model's raw output of every tick.
+    pub fn encode_outputs_into(
+        &mut self,
+        samples: &[f64],
+        flags: &mut Vec<bool>,
+        outputs: &mut Vec<f64>,
+    ) -> Result<()> {
+        let n = check_samples(samples, self.dof(), "samples")?;
+        flags.reserve(n);
+        outputs.reserve(n);
+        for x in samples.chunks_exact(self.dof()) {
+            flags.push(self.push_unchecked(x));
+            outputs.push(self.last_output);
+        }
+        Ok(())
+    }
+
+    /// Ticks pushed and samples sent since construction or the last reset.
+    pub fn seen(&self) -> u64 {
+        self.seen
+    }
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    /// Back to a fresh encoder, keeping the allocations.
+    pub fn reset(&mut self) {
+        self.state.reset();
+        self.ring.fill(0.0);
+        self.next = 0;
+        self.filled = 0;
+        self.current = [0.0; MAX_DOF];
+        self.last_output = 0.0;
+        self.seen = 0;
+        self.sent = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::weights::tests::model_json;
+    use crate::Error;
+
+    fn model(d: usize, h: usize, layers: usize, mode: &str, timestep: usize) -> Arc<LstmModel> {
+        Arc::new(LstmModel::from_json_str(&model_json(d, h, layers, mode, timestep).to_string(), "m.json").unwrap())
+    }
+
+    fn signal(n: usize, d: usize) -> Vec<f64> {
+        (0..n * d).map(|i| ((i / d) as f64 * 0.07 * (1 + i % d) as f64).sin() * (1.0 + (i % d) as f64)).collect()
+    }
+
+    /// Runs a fresh state over `rows` (raw samples) and returns the last output.
+    fn fresh_run(m: &LstmModel, rows: &[f64]) -> f64 {
+        let d = m.input_size();
+        let mut st = m.new_state();
+        let mut sc = m.new_scratch();
+        let mut x = vec![0.0; d];
+        let mut out = f64::NAN;
+        for r in rows.chunks(d) {
+            m.normalise_into(r, &mut x);
+            out = m.step(&mut st, &x, &mut sc);
+        }
+        out
+    }
+
+    #[test]
+    fn window_mode_reruns_the_last_timestep_samples() {
+        // T = 7 over 40 samples: the ring wraps several times, and 7 does not divide 40
+        let (d, t) = (3, 7);
+        let m = model(d, 5, 2, "window", t);
+        let x = signal(40, d);
+        let mut enc = LstmEncoder::new(m.clone());
+        for i in 0..40 {
+            enc.push(&x[i * d..(i + 1) * d]).unwrap();
+            let from = (i + 1).saturating_sub(t);
+            let want = fresh_run(&m, &x[from * d..(i + 1) * d]);
+            assert_eq!(enc.last_output(), want, "tick {i}");
+        }
+    }
+
+    #[test]
+    fn streaming_mode_carries_the_state() {
+        let d = 2;
+        let m = model(d, 6, 2, "streaming", 50);
+        let x = signal(120, d);
+        let mut enc = LstmEncoder::new(m.clone());
+        let (mut flags, mut outs) = (Vec::new(), Vec::new());
+        enc.encode_outputs_into(&x, &mut flags, &mut outs).unwrap();
+        for i in 0..120 {
+            // streaming over the whole prefix from a zero state, not over a window
+            assert_eq!(outs[i], fresh_run(&m, &x[..(i + 1) * d]), "tick {i}");
+        }
+        // and it is not window mode: the window of 50 differs once the prefix is longer
+        assert_ne!(outs[119], fresh_run(&m, &x[70 * d..120 * d]));
+    }
+
+    #[test]
+    fn window_equals_fresh_streaming_over_the_last_t() {
+        let d = 1;
+        let t = 12;
+        let w = LstmModel::from_json_str(&model_json(d, 4, 1, "window", t).to_string(), "w.json").unwrap();
+        let s = LstmModel::from_json_str(&model_json(d, 4, 1, "streaming", t).to_string(), "s.json").unwrap();
+        let x = signal(50, d);
+        let mut enc_w = LstmEncoder::new(Arc::new(w));
+        for i in 0..50 {
+            enc_w.push(&x[i..i + 1]).unwrap();
+            let mut enc_s = LstmEncoder::new(Arc::new(s.clone()));
+            let from = (i + 1).saturating_sub(t);
+            let mut f = Vec::new();
+            let mut o = Vec::new();
+            enc_s.encode_outputs_into(&x[from..i + 1], &mut f, &mut o).unwrap();
+            assert_eq!(enc_w.last_output(), *o.last().unwrap(), "tick {i}");
+        }
+    }
+
+    #[test]
+    fn flags_follow_the_sign_and_the_first_is_sent() {
+        for mode in ["window", "streaming"] {
+            let m = model(3, 8, 2, mode, 10);
+            let x = signal(200, 3);
+            let mut enc = LstmEncoder::new(m);
+            let (mut flags, mut outs) = (Vec::new(), Vec::new());
+            enc.encode_outputs_into(&x, &mut flags, &mut outs).unwrap();
+            assert!(flags[0]);
+            for i in 1..200 {
+                assert_eq!(flags[i], outs[i] > 0.0, "{mode} tick {i}");
+            }
+            assert_eq!(enc.sent() as usize, flags.iter().filter(|f| **f).count());
+            assert_eq!(enc.seen(), 200);
+            // a model whose output is always ≤ 0 still sends the first sample
+            let mut v = model_json(1, 2, 1, mode, 5);
+            v["head"]["weight"] = serde_json::json!([[0.0, 0.0]]);
+            v["head"]["bias"] = serde_json::json!([-1.0]);
+            let mut quiet = LstmEncoder::new(Arc::new(LstmModel::from_json_str(&v.to_string(), "q").unwrap()));
+            let f: Vec<bool> = (0..20).map(|i| quiet.push(&[i as f64]).unwrap()).collect();
+            assert_eq!(f.iter().filter(|s| **s).count(), 1);
+            assert!(f[0]);
+            assert_eq!(quiet.last_output(), -1.0);
+        }
+    }
+
+    #[test]
+    fn push_equals_encode_into_in_any_chunking() {
+        for mode in ["window", "streaming"] {
+            let m = model(3, 5, 2, mode, 9);
+            let x = signal(150, 3);
+            let mut a = LstmEncoder::new(m.clone());
+            let pushed: Vec<bool> = x.chunks(3).map(|s| a.push(s).unwrap()).collect();
+            let mut b = LstmEncoder::new(m.clone());
+            let mut whole = Vec::new();
+            b.encode_into(&x, &mut whole).unwrap();
+            let mut c = LstmEncoder::new(m);
+            let mut chunked = Vec::new();
+            for part in x.chunks(3 * 11) {
+                c.encode_into(part, &mut chunked).unwrap();
+            }
+            assert_eq!(pushed, whole, "{mode}");
+            assert_eq!(pushed, chunked, "{mode}");
+            assert_eq!(a.last_output(), c.last_output());
+        }
+    }
+
+    #[test]
+    fn reset_equals_fresh() {
+        for mode in ["window", "streaming"] {
+            let m = model(2, 4, 2, mode, 6);
+            let x = signal(80, 2);
+            let mut enc = LstmEncoder::new(m.clone());
+            let (mut f1, mut o1) = (Vec::new(), Vec::new());
+            enc.encode_outputs_into(&x, &mut f1, &mut o1).unwrap();
+            enc.reset();
+            assert_eq!((enc.seen(), enc.sent(), enc.last_output()), (0, 0, 0.0));
+            let (mut f2, mut o2) = (Vec::new(), Vec::new());
+            enc.encode_outputs_into(&x, &mut f2, &mut o2).unwrap();
+            assert_eq!(f1, f2, "{mode}");
+            assert_eq!(o1, o2, "{mode}");
+        }
+    }
+
+    #[test]
+    fn rejects_bad_samples() {
+        let mut enc = LstmEncoder::new(model(3, 4, 1, "window", 5));
+        assert!(matches!(enc.push(&[1.0, 2.0]), Err(Error::Shape(_))));
+        assert!(matches!(enc.push(&[1.0, f64::INFINITY, 2.0]), Err(Error::NonFinite { index: 0, .. })));
+        let mut f = Vec::new();
+        assert!(matches!(enc.encode_into(&[1.0, 2.0, 3.0, 4.0], &mut f), Err(Error::Shape(_))));
+        assert!(matches!(
+            enc.encode_into(&[1.0, 2.0, 3.0, 4.0, f64::NAN, 6.0], &mut f),
+            Err(Error::NonFinite { index: 1, .. })
+        ));
+        // nothing was consumed by the rejected calls
+        assert_eq!(enc.seen(), 0);
+        assert!(f.is_empty());
+    }
+
+    #[test]
+    fn model_is_send_sync_and_encoder_send() {
+        fn send_sync<T: Send + Sync>() {}
+        fn send<T: Send>() {}
+        send_sync::<LstmModel>();
+        send_sync::<Arc<LstmModel>>();
+        send::<LstmEncoder>();
+    }
+}
