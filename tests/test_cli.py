@@ -137,3 +137,32 @@ def test_environment_has_no_torch_dependency():
     reqs = md.requires("kinred-rs") or []
     runtime = [r for r in reqs if "extra ==" not in r]
     assert [r.split(">")[0].split("=")[0].strip() for r in runtime] == ["numpy"]
+
+
+FIXTURES = Path(__file__).parent / "fixtures"
+
+
+@pytest.mark.parametrize("codec", ["lstm", "lstm-folp"])
+def test_lstm_codec_through_the_cli(tmp_path, codec):
+    src = tmp_path / "s.txt"
+    run("simulate", "--material", "foam", "--motion", "tap", "--seconds", "2", "--seed", "1", "-o", src)
+    model = FIXTURES / "lstm_window.json"
+    p = run("evaluate", src, "--signal", "velocity", "--codec", codec, "--model", model, "--json")
+    d = json.loads(p.stdout)
+    assert d["codec"] == codec and d["n"] == 2000 and d["k"] == kr.LstmModel.load(model).alpha
+    out = tmp_path / "o.npz"
+    run("encode", src, "--signal", "velocity", "--codec", codec, "--model", model, "-o", out)
+    z = np.load(out)
+    flags, _ = kr.LstmEncoder(kr.LstmModel.load(model)).encode(kr.read_recording(src).velocity)
+    np.testing.assert_array_equal(z["flags"], flags)
+    assert z["reconstruction"].shape == (2000, 3)
+
+
+def test_bad_weights_file_through_the_cli(tmp_path):
+    src = tmp_path / "s.txt"
+    run("simulate", "--material", "foam", "--motion", "tap", "--seconds", "1", "-o", src)
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"kind": "kinred.lstm", "format_version": 7}')
+    p = run("evaluate", src, "--signal", "velocity", "--codec", "lstm", "--model", bad, check=False)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
+    assert "bad.json" in p.stderr and "format_version" in p.stderr

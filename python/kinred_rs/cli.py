@@ -51,6 +51,8 @@ def _add_input(p: argparse.ArgumentParser) -> None:
     p.add_argument("--comparison", choices=["strict", "tum"], default="strict",
                    help="strict '>' with the first sample sent (default), or TUM-library compatible")
     p.add_argument("--floor", type=float, default=0.0, help="absolute lower bound on the deadband radius")
+    p.add_argument("--model", type=Path, default=None,
+                   help="LSTM codecs: weights file (default: the shipped model for the signal)")
     p.add_argument("--recovery", choices=list(RECOVERIES), default="hold",
                    help="position only: 'velocity' recovers position by eq. 2.7")
     p.add_argument("--columns", help='CSV column mapping, e.g. "time=time_s,force=F_e_Nm,position=pos_slave_rad"')
@@ -63,7 +65,8 @@ def _add_input(p: argparse.ArgumentParser) -> None:
 def _run_codec(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     rec = _read(args)
     return encode(rec, signal=args.signal, codec=args.codec, k=args.k, magnitude=args.magnitude,
-                  comparison=args.comparison, floor=args.floor, recovery=args.recovery, t=args.t, c=args.c)
+                  comparison=args.comparison, floor=args.floor, recovery=args.recovery, t=args.t, c=args.c,
+                  model=args.model)
 
 
 def cmd_encode(args: argparse.Namespace) -> int:
@@ -91,6 +94,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"wrote {len(rec)} samples ({args.material}, {args.motion}, seed {args.seed}) to {args.output}")
     return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    try:
+        from .training import train_lstm
+    except ImportError as e:  # torch is the `train` extra
+        raise _rs.ConfigError(f"kinred train needs torch: pip install 'kinred-rs[train]' ({e})") from e
+    return int(train_lstm.main(args.rest))
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
@@ -126,6 +137,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", required=True, type=Path)
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_simulate)
+
+    t = sub.add_parser("train", help="train a learned codec (needs the `train` extra: torch)")
+    tsub = t.add_subparsers(dest="what", required=True)
+    tl = tsub.add_parser("lstm", help="the LSTM transmit-flag codec; `kinred train lstm --help` for options",
+                         add_help=False)
+    tl.add_argument("rest", nargs=argparse.REMAINDER)
+    tl.set_defaults(func=cmd_train)
 
     r = sub.add_parser("reproduce", help="the main job: simulate the 8 datasets, run every codec, write the report")
     r.add_argument("--out", default="out/report", help="report directory (default out/report)")
