@@ -101,11 +101,7 @@ impl LstmEncoder {
     }
 
     /// Many ticks: (N, D) in; (flags, raw model outputs) out.
-    fn encode<'py>(
-        &mut self,
-        py: Python<'py>,
-        samples: PyReadonlyArray2<'py, f64>,
-    ) -> PyResult<FlagsOutputs<'py>> {
+    fn encode<'py>(&mut self, py: Python<'py>, samples: PyReadonlyArray2<'py, f64>) -> PyResult<FlagsOutputs<'py>> {
         let (s, _, _) = matrix(&samples, "samples")?;
         let (mut flags, mut outputs) = (Vec::new(), Vec::new());
         py.detach(|| self.inner.encode_outputs_into(s, &mut flags, &mut outputs)).py_err()?;
