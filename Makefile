@@ -48,7 +48,7 @@ test-python: build ## pytest, the stub check and ruff
 test: test-rust test-python wheel ## everything CI runs (wheel: checks the abi3 wheel in a clean venv)
 
 bench: build ## criterion benches and pytest-benchmark with the peers; prints the table
-	cargo bench -p kinred-benches --bench hot_path -- --noplot
+	cargo bench -p kinred-benches --bench hot_path --bench lstm -- --noplot
 	$(BIN)/pytest -q benches --benchmark-only --benchmark-json=target/pybench.json -p no:cacheprovider
 	$(BIN)/python benches/table.py target/criterion target/pybench.json
 

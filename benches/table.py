@@ -1,14 +1,17 @@
 """Print the benchmark results as one Markdown table.
 
-    python benches/table.py target/criterion target/pybench.json
+    python benches/table.py target/criterion target/pybench.json [more.json ...] [BUILD=dir ...]
 
-Reads criterion's ``<dir>/**/new/benchmark.json`` + ``estimates.json`` (median point estimate,
-ns; per sample = median / the bench's ``Throughput::Elements``) and pytest-benchmark's JSON
-(median; per sample = median / ``extra_info["elements"]``); streams per core = 1 ms / per
-sample, the budget's unit (docs: DESIGN "Budgets"). Rows are grouped by operation;
-the ratio column divides per-sample medians: a peer's time over the binding's
-(``numba / kinred_rs = 0.25×`` means numba takes a quarter of kinred_rs's time), the Rust core's
-over the binding's, and another signal's over the force signal's (core rows).
+Every argument is a criterion directory or a pytest-benchmark JSON file (missing ones are
+skipped); ``BUILD=dir`` labels the criterion results of another build of the core (e.g.
+``x86-64-v3=target/x86-64-v3/criterion``), shown as their own rows. Reads criterion's
+``<dir>/**/new/benchmark.json`` + ``estimates.json`` (median point estimate, ns; per sample =
+median / the bench's ``Throughput::Elements``) and pytest-benchmark's JSON (median; per sample
+= median / ``extra_info["elements"]``); streams per core = 1 ms / per sample, the budget's unit
+(docs: DESIGN "Budgets"). Rows are grouped by operation; the ratio column divides per-sample
+medians: a peer's time over the binding's (``numba / kinred_rs = 0.25×`` means numba takes a
+quarter of kinred_rs's time), the Rust core's over the binding's, and another signal's over the
+force signal's (core rows).
 """
 
 import json
@@ -28,6 +31,8 @@ SECTIONS = {
     "push_unchecked/3dof_60k_loop": "PD + ZOH, one push per sample, loop over 60 000 × 3",
     "push/single": "PD + ZOH, one push of one 3-DoF sample",
     "hpw_psnr/3dof_60k": "HPW-PSNR series, eq. 3.2–3.4 (60 000 × 3)",
+    "lstm_streaming/2x64": "LSTM 2 × 64, streaming: one decision = one step, (h, c) carried (velocity)",
+    "lstm_window/2x64_t100": "LSTM 2 × 64, window 100: one decision = 100 steps from a zero state (velocity)",
 }
 
 #: What each criterion group calls in kinred-core.
@@ -39,6 +44,8 @@ CORE_LABELS = {
     "push_unchecked": "kinred-core `DeadbandEncoder::push_unchecked`",
     "push": "kinred-core `DeadbandEncoder::push` (checked)",
     "hpw_psnr": "kinred-core `metrics::hpw_psnr`",
+    "lstm_streaming": "kinred-core `LstmEncoder::push_unchecked`, streaming",
+    "lstm_window": "kinred-core `LstmEncoder::push_unchecked`, window (full)",
 }
 
 #: criterion (group, variant) whose section is not "group/variant".
@@ -60,13 +67,15 @@ class Row:
     reference: bool = False
     core: bool = False
     signal: Optional[str] = None
+    #: criterion results of another build of the core (``BUILD=dir``), None for the default one
+    build: Optional[str] = None
 
     @property
     def per_sample(self) -> Optional[float]:
         return self.median_ns / self.elements if self.elements else None
 
 
-def criterion_rows(root: Path) -> list[Row]:
+def criterion_rows(root: Path, build: Optional[str] = None) -> list[Row]:
     rows = []
     for bench in sorted(root.glob("**/new/benchmark.json")):
         meta = json.loads(bench.read_text())
@@ -79,12 +88,15 @@ def criterion_rows(root: Path) -> list[Row]:
         rows.append(
             Row(
                 section=SECTION_OF.get((group, variant), f"{group}/{variant}"),
-                impl=f"{CORE_LABELS.get(group, group)} (Rust, criterion)" + (f", {signal}" if signal else ""),
-                short="core" if signal in (None, REFERENCE_SIGNAL) else f"core {signal}",
+                impl=f"{CORE_LABELS.get(group, group)} (Rust, criterion{f', {build}' if build else ''})"
+                + (f", {signal}" if signal else ""),
+                short=("core" if signal in (None, REFERENCE_SIGNAL) else f"core {signal}")
+                + (f" {build}" if build else ""),
                 median_ns=float(est["median"]["point_estimate"]),
                 elements=thr.get("Elements"),
                 core=True,
                 signal=signal,
+                build=build,
             )
         )
     return rows
@@ -174,9 +186,11 @@ def table(rows: list[Row]) -> str:
     for sec in sections:
         members = [r for r in rows if r.section == sec]
         binding = next((r for r in members if r.reference), None)
-        core_ref = next((r for r in members if r.core and r.signal in (None, REFERENCE_SIGNAL)), None)
-        # core rows first, then the binding, then its peers
-        members.sort(key=lambda r: (not r.core, not r.reference))
+        core_ref = next(
+            (r for r in members if r.core and r.build is None and r.signal in (None, REFERENCE_SIGNAL)), None
+        )
+        # core rows first (the default build first), then the binding, then its peers
+        members.sort(key=lambda r: (not r.core, r.build is not None, not r.reference))
         title = SECTIONS.get(sec, sec)
         for i, r in enumerate(members):
             p = r.per_sample
@@ -189,16 +203,23 @@ def table(rows: list[Row]) -> str:
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) != 3:
+    if len(argv) < 3:
         print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)
         return 2
-    crit, pyjson = Path(argv[1]), Path(argv[2])
-    rows = criterion_rows(crit) if crit.is_dir() else []
-    data = json.loads(pyjson.read_text()) if pyjson.is_file() else {"benchmarks": []}
-    rows += pytest_rows(data)
+    rows: list[Row] = []
+    runs: list[dict] = []
+    for arg in argv[1:]:
+        build, sep, path = arg.partition("=")
+        p = Path(path if sep else arg)
+        if p.is_dir():
+            rows += criterion_rows(p, build if sep else None)
+        elif p.is_file():
+            runs.append(json.loads(p.read_text()))
+            rows += pytest_rows(runs[-1])
     if not rows:
-        print(f"no results under {crit} or in {pyjson}", file=sys.stderr)
+        print(f"no results in {' '.join(argv[1:])}", file=sys.stderr)
         return 1
+    data = runs[0] if runs else {}
     when = data.get("datetime", "")[:10]
     py = data.get("machine_info", {}).get("python_version", platform.python_version())
     print(f"Machine: {machine()}; Python {py}" + (f"; run {when}" if when else "") + ".")

@@ -1,0 +1,74 @@
+//! Criterion benches of the LSTM transmit-flag codec's per-tick decision, one group per mode:
+//!
+//! - `lstm_streaming`: one `LstmEncoder::push_unchecked` of a streaming encoder per iteration,
+//!   i.e. normalisation, one step of the 2-layer LSTM with (h, c) carried from the previous
+//!   tick, the head and the decision;
+//! - `lstm_window`: one `push_unchecked` of a window encoder at steady state (its window of
+//!   `timestep` = 100 samples full): the sample enters the ring and the LSTM re-runs over the
+//!   last 100 samples from a zero state (the thesis's Table 2.2), 100 steps per decision.
+//!
+//! The model is the benchmark fixture `benches/fixtures/lstm_2x64_{window,streaming}.json`
+//! (2 layers × 64 hidden, D = 3, timestep 100, the same weights in both files; written by
+//! `benches/make_lstm_fixture.py`). The signal is the simulator's foam/tap velocity, 60 s at
+//! 1 kHz, seed 0 (N = 60 000 rows of 3 DoF); each iteration takes the next row, so the state
+//! evolves as on a real recording. Both groups report `Throughput::Elements(1)`: one decision
+//! (one 1 kHz tick) per iteration.
+
+use std::hint::black_box;
+use std::sync::Arc;
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use kinred_core::lstm_codec::LstmEncoder;
+use kinred_core::nn::{LstmMode, LstmModel};
+use kinred_core::sim::{simulate, Material, Motion, SimConfig};
+
+const DOF: usize = 3;
+const TIMESTEP: usize = 100;
+
+fn velocity_rows() -> Vec<[f64; DOF]> {
+    let out = simulate(&SimConfig::new(Material::Foam, Motion::Tap, 60.0, 0)).expect("simulate foam/tap");
+    assert_eq!(out.len(), 60_000);
+    out.velocity.chunks_exact(DOF).map(|r| [r[0], r[1], r[2]]).collect()
+}
+
+fn model(mode: &str) -> Arc<LstmModel> {
+    let path = format!("{}/fixtures/lstm_2x64_{mode}.json", env!("CARGO_MANIFEST_DIR"));
+    let m = LstmModel::load(&path).unwrap_or_else(|e| panic!("{path}: {e} (run benches/make_lstm_fixture.py)"));
+    assert_eq!((m.input_size(), m.hidden_size(), m.num_layers(), m.timestep()), (DOF, 64, 2, TIMESTEP));
+    Arc::new(m)
+}
+
+/// One `push_unchecked` per iteration, walking through the signal (after `prime` ticks).
+fn walk(c: &mut Criterion, group: &str, id: &str, mode: LstmMode, prime: usize) {
+    let rows = velocity_rows();
+    let m = model(mode.name());
+    assert_eq!(m.mode(), mode);
+    let mut enc = LstmEncoder::new(m);
+    for r in &rows[..prime] {
+        enc.push_unchecked(r);
+    }
+    let mut i = prime;
+    let mut g = c.benchmark_group(group);
+    g.throughput(Throughput::Elements(1));
+    g.bench_function(id, |b| {
+        b.iter(|| {
+            let sent = enc.push_unchecked(black_box(&rows[i]));
+            i = if i + 1 == rows.len() { 0 } else { i + 1 };
+            sent
+        })
+    });
+    g.finish();
+    assert!(enc.last_output().is_finite());
+}
+
+fn streaming(c: &mut Criterion) {
+    walk(c, "lstm_streaming", "2x64", LstmMode::Streaming, 1);
+}
+
+fn window(c: &mut Criterion) {
+    // steady state: the window is full before the first timed call
+    walk(c, "lstm_window", "2x64_t100", LstmMode::Window, TIMESTEP);
+}
+
+criterion_group!(benches, streaming, window);
+criterion_main!(benches);
