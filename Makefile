@@ -17,7 +17,9 @@ export MPLBACKEND := Agg
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
 
-$(STAMP): $(REQS)
+# keyed by the hash of the pins in its path, so no timestamp dependency: a fresh clone's newer
+# requirements file must not rebuild an environment that already matches it
+$(STAMP):
 	@echo "== creating $(VENV)"
 	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)

@@ -166,3 +166,18 @@ def test_bad_weights_file_through_the_cli(tmp_path):
     p = run("evaluate", src, "--signal", "velocity", "--codec", "lstm", "--model", bad, check=False)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
     assert "bad.json" in p.stderr and "format_version" in p.stderr
+
+
+def test_train_lstm_through_the_cli(tmp_path):
+    src = tmp_path / "s.txt"
+    run("simulate", "--material", "foam", "--motion", "tap", "--seconds", "2", "--seed", "3", "-o", src)
+    out = tmp_path / "m.json"
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.run([*KINRED, "train", "lstm", "--signal", "velocity", "--alpha", "0.1", "-o", str(out),
+                        "--epochs", "1", "--hidden", "4", "--layers", "1", "--timestep", "10", "--quiet", str(src)],
+                       capture_output=True, text=True, timeout=300, cwd=root)
+    assert p.returncode == 0, p.stderr
+    model = kr.LstmModel.load(out)
+    assert (model.hidden_size, model.num_layers, model.timestep, model.alpha) == (4, 1, 10, 0.1)
+    d = json.loads(run("evaluate", src, "--signal", "velocity", "--codec", "lstm", "--model", out, "--json").stdout)
+    assert d["n"] == 2000

@@ -98,9 +98,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     try:
-        from .training import train_lstm
-    except ImportError as e:  # torch is the `train` extra
+        import torch  # noqa: F401  (the `train` extra)
+    except ImportError as e:
         raise _rs.ConfigError(f"kinred train needs torch: pip install 'kinred-rs[train]' ({e})") from e
+    try:
+        # the trainer lives in the source tree's training/ for now (run from the repository root)
+        from training import train_lstm  # type: ignore[import-not-found]
+    except ImportError as e:
+        raise _rs.ConfigError("kinred train runs from a source checkout (the repository root), "
+                              f"where training/ is ({e})") from e
     return int(train_lstm.main(args.rest))
 
 
@@ -156,7 +162,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:2] == ["train", "lstm"]:
+        # the trainer parses its own options (argparse cannot pass "--x" through a subparser)
+        args = argparse.Namespace(func=cmd_train, rest=argv[2:])
+    else:
+        args = parser.parse_args(argv)
     try:
         return int(args.func(args))
     except (_rs.KinredError, ValueError, OSError) as e:
