@@ -267,7 +267,8 @@ def test_train_smoke_export_reload_and_reproduce(mode, tmp_path):
     assert d["mode"] == mode and d["signal"] == "force" and d["labels"]["alpha"] == 0.1
     assert d["timestep"] == (10 if mode == "window" else 50)
     tr = d["trainer"]
-    assert tr["epochs"] == 2 and tr["loss"] == "mse" and tr["torch"] == torch.__version__
+    assert tr["epochs"] == 2 and tr["torch"] == torch.__version__
+    assert tr["loss"] == "mse-balanced"  # SIGNAL_DEFAULTS for force
     train_part = rec.force[: int(round(0.7 * len(rec)))]
     assert tr["data"] == export.data_fingerprint([train_part])
     sc = labels.Scaler.fit([train_part])
@@ -313,3 +314,20 @@ def test_cli_trains(tmp_path, capsys):
     assert d["trainer"]["datasets"] == ["rec.txt"]
     assert train_lstm.main(["--signal", "velocity", "--alpha", "-1", "-o", str(out), "--quiet", str(f)]) == 1
     assert "alpha" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------
+# the shipped models
+
+
+SHIPPED = [f"lstm_{s}_{m}.json" for s in ("velocity", "force") for m in ("window", "streaming")]
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_models(name):
+    d = check_golden(MODELS / name, numpy_too=False)
+    check_schema(d)
+    signal, mode = name[5:-5].split("_")
+    assert d["signal"] == signal and d["mode"] == mode and d["labels"]["alpha"] == 0.1
+    assert d["trainer"]["datasets"] == [f"{a}-{b}" for a in kr.MATERIALS for b in kr.MOTIONS]
+    assert len(json.loads(export.golden_path(MODELS / name).read_text())["outputs"]) == 300

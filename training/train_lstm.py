@@ -8,9 +8,9 @@ Two models share one architecture, ``nn.LSTM(D, H, L, batch_first=True)`` and a 
   the training part of each recording.
 - **streaming**: the LSTM runs once over the signal, carrying (h, c) from tick to tick, and
   answers at every tick, so a decision costs one LSTM step. Trained by truncated
-  backpropagation through time: each recording's training part is cut into pieces, the pieces
-  run side by side in one batch, chunk by chunk, with (h, c) carried across chunks and
-  detached between them.
+  backpropagation through time: each recording's training part is cut into pieces, which run
+  a batch of pieces at a time, chunk by chunk, with (h, c) carried across the chunks of a piece
+  and detached between them.
 
 Labels are PD's decisions (training/labels.py). Every recording is split by time: the first
 ``train_fraction`` trains, the rest is held out and evaluated as a recording of its own (the
@@ -50,10 +50,16 @@ THREADS = 2
 
 #: Per-mode training defaults (the choices and their evidence: docs/lstm.md).
 DEFAULTS: dict[str, dict[str, Any]] = {
-    "window": {"layers": 2, "hidden": 32, "epochs": 8, "loss": "mse", "threshold": "zero", "lr": 1e-2,
+    "window": {"layers": 2, "hidden": 32, "epochs": 8, "loss": "mse", "threshold": "zero", "lr": 3e-2,
                "batch_size": 256, "windows_per_epoch": 60_000, "supervise": "last"},
     "streaming": {"layers": 2, "hidden": 32, "epochs": 60, "loss": "mse", "threshold": "zero", "lr": 1e-2,
                   "chunk": 100, "piece": 2000, "batch_size": 32},
+}
+#: Per signal and mode, what the sweeps of docs/lstm.md chose over the mode's defaults.
+SIGNAL_DEFAULTS: dict[tuple[str, str], dict[str, Any]] = {
+    ("velocity", "window"): {"layers": 1, "hidden": 32},
+    ("force", "window"): {"layers": 2, "hidden": 64, "loss": "mse-balanced"},
+    ("force", "streaming"): {"loss": "mse-balanced"},
 }
 
 Arrays = Union[Sequence["kr.Recording"], Sequence[np.ndarray], np.ndarray]
@@ -481,7 +487,8 @@ def train(
 
     ``mode``: "window" (``timestep``-sample windows, the thesis) or "streaming" (TBPTT over
     ``chunk``-tick chunks; ``timestep`` is then ignored and ``chunk`` is recorded as the
-    model's timestep). Unset options take :data:`DEFAULTS` of the mode. The first
+    model's timestep). Unset options take :data:`DEFAULTS` of the mode, updated by
+    :data:`SIGNAL_DEFAULTS` for the signal. The first
     ``train_fraction`` of each recording trains; the rest is held out, and the held-out
     evaluation against PD is stored in the file's ``trainer.heldout``.
     """
@@ -492,6 +499,7 @@ def train(
     if not (math.isfinite(alpha) and alpha > 0):
         raise ValueError("alpha must be a positive number")
     cfg = dict(DEFAULTS[mode])
+    cfg.update(SIGNAL_DEFAULTS.get((signal, mode), {}))
     for k, v in dict(layers=layers, hidden=hidden, epochs=epochs, loss=loss, threshold=threshold,
                      windows_per_epoch=windows_per_epoch, supervise=supervise,
                      chunk=chunk, piece=piece, lr=lr, batch_size=batch_size).items():
@@ -551,7 +559,7 @@ def _train(recordings: Arrays, signal: str, alpha: float, cfg: dict[str, Any], *
         "epochs": int(cfg["epochs"]),
         "loss": cfg["loss"],
         "threshold": cfg["threshold"],
-        "bias_shift": -theta,
+        "bias_shift": -theta + 0.0,  # + 0.0: no "-0.0" in the file when nothing was shifted
         "data": data_fingerprint(ds.train),
         "seed": int(seed),
         "lr": float(cfg["lr"]),

@@ -8,6 +8,7 @@ from typing import Any, Iterable, Optional, Sequence
 
 import numpy as np
 
+from . import _kinred_rs as _rs
 from ._progress import progress
 from .codecs import encode
 from .recording import LEVER_LOGS, MATERIALS, MOTIONS, Recording, read_lever_log, simulate
@@ -78,6 +79,45 @@ def position_rows(datasets: Sequence[Dataset], k: float = 0.1) -> list[dict[str,
                          "rms_error_mm": 1e3 * float(err), "max_error_mm": 1e3 * float(
                              np.max(np.linalg.norm(r.reference - r.reconstruction, axis=1)))})
     return rows
+
+
+def lstm_rows(datasets: Sequence[Dataset], signals: Sequence[str] = ("velocity", "force"),
+              modes: Sequence[str] = ("window", "streaming"), quiet: bool = False) -> list[dict[str, Any]]:
+    """The shipped LSTM models on every dataset, beside PD at the α they were trained for:
+    rate, HPW-PSNR, how often the LSTM's decision differs from PD's (same input, each codec
+    with its own history), and the perceptual errors it lets through — skipped samples that
+    leave the deadband of what the receiver shows (‖x − x̂‖ > α‖x̂‖)."""
+    from .lstm import default_model, lstm_codec
+
+    models = {(s, m): default_model(s, m) for s in signals for m in modes}
+    jobs = [(d, s, m) for d in datasets for s in signals for m in modes if getattr(d.recording, s) is not None]
+    rows = []
+    for d, s, m in progress(jobs, len(jobs), "lstm", quiet):
+        model = models[(s, m)]
+        x = np.ascontiguousarray(d.recording.signal(s))
+        flags, _, recon = lstm_codec(x, model, "zoh")
+        pd = encode(d.recording, signal=s, codec="pd", k=model.alpha, magnitude="reference")
+        pd_cur = encode(d.recording, signal=s, codec="pd", k=model.alpha, magnitude="current")
+        hpw = _rs.hpw_psnr(x, recon)
+        err = np.linalg.norm(x - recon, axis=1)
+        ref = np.linalg.norm(recon, axis=1)
+        outside = (~flags) & (err > model.alpha * ref)
+        ratio = np.where(ref > 0, err / np.maximum(ref, 1e-300), np.where(err > 0, np.inf, 0.0))
+        worst = float(np.max(ratio[~flags])) if np.any(~flags) else 0.0
+        rows.append({"dataset": d.name, "signal": s, "mode": m, "alpha": model.alpha, "n": len(x),
+                     "rate": float(np.mean(flags)), "hpw_psnr_mean": _json(_rs.hpw_psnr_mean(hpw)),
+                     "pd_rate": pd.rate, "pd_hpw_psnr_mean": _json(pd.hpw_psnr_mean),
+                     "pd_current_rate": pd_cur.rate,
+                     "disagree_pd_current": float(np.mean(flags != pd_cur.flags)),
+                     "skipped_outside_deadband": float(np.mean(outside)),
+                     "worst_skipped_ratio": _json(worst)})
+    return rows
+
+
+def _json(v: float) -> Any:
+    if np.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return float(v)
 
 
 def pick(rows: Sequence[dict[str, Any]], **where: Any) -> list[dict[str, Any]]:

@@ -14,6 +14,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from . import __version__
+from . import _kinred_rs as _rs
 from .claims import CLAIMS
 from .codecs import encode
 from .experiments import (
@@ -22,6 +23,7 @@ from .experiments import (
     Dataset,
     busiest_window,
     lever_datasets,
+    lstm_rows,
     pick,
     position_rows,
     simulated_datasets,
@@ -78,6 +80,42 @@ def fig_transmitted(ds: Dataset, signal: str, k: float, path: Path, length: int 
     axes[-1][0].set_xlabel("time in excerpt [ms]")
     rate = float(np.mean(sent))
     fig.suptitle(f"{ds.name}: {signal}, PD k = {k}, {length} ms excerpt, {100 * rate:.1f} % sent")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_lstm_labels(ds: Dataset, signal: str, path: Path, length: int = 500) -> None:
+    """Real against LSTM-transmitted signal per axis, and the model's output beside PD's labels
+    (thesis Fig. 3.5-3.7)."""
+    from .lstm import default_model, lstm_codec
+
+    plt = _plt()
+    model = default_model(signal, "window")
+    x = np.ascontiguousarray(ds.recording.signal(signal))
+    flags, outputs, recon = lstm_codec(x, model, "zoh")
+    pd_flags, _ = _rs.deadband_codec(x, model.alpha, magnitude="current")
+    start = busiest_window(x, length)
+    sl = slice(start, start + length)
+    t_ms = 1e3 * (ds.recording.time[sl] - ds.recording.time[start])
+    dof = x.shape[1]
+    fig, axes = plt.subplots(dof + 1, 1, figsize=(9, 2.2 * (dof + 1)), sharex=True, squeeze=False)
+    sent = flags[sl]
+    for j in range(dof):
+        ax = axes[j][0]
+        ax.plot(t_ms, x[sl, j], color="0.35", lw=1.0, label="real")
+        ax.step(t_ms, recon[sl, j], where="post", color="tab:blue", lw=1.0, label="received (ZOH)")
+        ax.plot(t_ms[sent], x[sl, j][sent], "o", ms=2.5, color="tab:purple", label="transmitted (LSTM)")
+        ax.set_ylabel(f"{signal} {'xyz'[j] if dof == 3 else j} [{UNITS[signal]}]")
+    axes[0][0].legend(loc="upper right", fontsize=8, ncol=3)
+    ax = axes[dof][0]
+    ax.plot(t_ms, outputs[sl], color="tab:purple", lw=1.0, label="LSTM output (send iff > 0)")
+    ax.step(t_ms, np.where(pd_flags[sl], 0.5, -0.5), where="post", color="0.5", lw=0.8, label="PD label (Table 2.2)")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_ylabel("label")
+    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    ax.set_xlabel("time in excerpt [ms]")
+    fig.suptitle(f"{ds.name}: {signal}, LSTM (window, α = {model.alpha}), {100 * float(np.mean(sent)):.1f} % sent")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -170,6 +208,7 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
     rows = sweep(sim, quiet=quiet, label="simulated sweep")
     rows += sweep(real, signals=("force",), quiet=quiet, label="lever-log sweep")
     pos = position_rows(sim)
+    lrows = lstm_rows(sim, quiet=quiet)
 
     figs: list[tuple[str, str]] = []
     foam_tap = next(d for d in sim if d.name == "foam_tap")
@@ -186,6 +225,11 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
         name = f"sweep_all_{sig}.png"
         fig_datasets(rows, sig, [d.name for d in sim], out / "figures" / name)
         figs.append((name, f"PD on all eight simulated datasets, {sig}"))
+    for ds, sig, fig in ((foam_tap, "velocity", "3.5/3.6"), (foam_tap, "force", "3.6/3.7")):
+        name = f"lstm_{ds.name}_{sig}.png"
+        fig_lstm_labels(ds, sig, out / "figures" / name)
+        figs.append((name, f"LSTM: real against transmitted {sig} with the predicted labels, {ds.name} "
+                           f"(cf. thesis Fig. {fig})"))
     fig_datasets(rows, "force", [d.name for d in real], out / "figures" / "sweep_lever_force.png")
     figs.append(("sweep_lever_force.png", "PD on the real 1-DoF lever logs (force = F_e_Nm)"))
     fig_transmitted(real[0], "force", 0.1, out / "figures" / "transmitted_lever_foam_force.png", length=2000)
@@ -193,15 +237,16 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
 
     elapsed = time.monotonic() - t0
     results = {"version": __version__, "seconds": seconds, "seed": seed, "rows": rows, "position": pos,
-               "elapsed_s": elapsed}
+               "lstm": lrows, "elapsed_s": elapsed}
     (out / "results.json").write_text(json.dumps(results, indent=1))
-    md = _markdown(rows, pos, sim, real, figs, seconds, seed, elapsed)
+    md = _markdown(rows, pos, lrows, sim, real, figs, seconds, seed, elapsed)
     path = out / "report.md"
     path.write_text(md)
     return path
 
 
-def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], sim: list[Dataset], real: list[Dataset],
+def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], lrows: list[dict[str, Any]],
+              sim: list[Dataset], real: list[Dataset],
               figs: list[tuple[str, str]], seconds: float, seed: int, elapsed: float) -> str:
     L: list[str] = []
     L.append("# kinred reproduce — report\n")
@@ -216,14 +261,16 @@ def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], sim: list[D
 
     L.append("## Our numbers beside the thesis's claims (k = 0.1)\n")
     L.append("| claim | thesis: codec | thesis rate | thesis HPW-PSNR | ours: PD+ZOH rate | PD+ZOH HPW-PSNR | "
-             "PD+FOLP rate | PD+FOLP HPW-PSNR | source |")
-    L.append("|---|---|---|---|---|---|---|---|---|")
+             "PD+FOLP rate | PD+FOLP HPW-PSNR | LSTM (window) rate | LSTM HPW-PSNR | source |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
     for c in CLAIMS:
         z = _row(rows, dataset=c.dataset, signal=c.signal, codec="pd", k=c.k)
         f = _row(rows, dataset=c.dataset, signal=c.signal, codec="pd-folp", k=c.k)
+        lw = _row(lrows, dataset=c.dataset, signal=c.signal, mode="window")
         L.append(f"| {c.what} | {c.codec} | {_pct(c.rate)} | {_db(c.hpw_psnr_db)} | "
                  f"{_pct(z['rate']) if z else '—'} | {_db(z['hpw_psnr_mean']) if z else '—'} | "
                  f"{_pct(f['rate']) if f else '—'} | {_db(f['hpw_psnr_mean']) if f else '—'} | "
+                 f"{_pct(lw['rate']) if lw else '—'} | {_db(lw['hpw_psnr_mean']) if lw else '—'} | "
                  f"{c.source}{'; ' + c.note if c.note else ''} |")
     L.append("")
     L.append("How to read it: the thesis's datasets are its own CHAI3D recordings, which are not public; ours "
@@ -248,6 +295,24 @@ def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], sim: list[D
                  f"({_pct(min(lever))} to {_pct(max(lever))}). Velocity is the backward difference of an "
                  "encoder-quantised position (eq. 3.1): at rest it reads exactly 0 and any single encoder count is "
                  "a 100 % change, so velocity rates are high.\n")
+    L.append("## The LSTM transmit-flag codec against PD (α = 0.1)\n")
+    L.append("The shipped models (docs/lstm.md) were trained on the first 70 % of each simulated dataset with "
+             "seed 0; the datasets here use seed + i, so the whole signal is new to them. PD (reference) is the "
+             "codec of the rest of this report; PD (current) is the labelling rule the LSTM learned (Table 2.2). "
+             "*Differs* is the fraction of ticks where the LSTM's decision differs from PD (current) on the same "
+             "input. *Skipped outside* counts skipped samples that leave the deadband of what the receiver shows "
+             "(‖x − x̂‖ > α‖x̂‖, the errors PD would not let through); *worst* is the largest ‖x − x̂‖/‖x̂‖ "
+             "among skipped samples.\n")
+    L.append("| dataset | signal | mode | LSTM rate | LSTM HPW-PSNR | PD rate | PD HPW-PSNR | PD (current) rate | "
+             "differs | skipped outside | worst |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in lrows:
+        worst = r["worst_skipped_ratio"]
+        L.append(f"| {r['dataset']} | {r['signal']} | {r['mode']} | {_pct(r['rate'])} | {_db(r['hpw_psnr_mean'])} | "
+                 f"{_pct(r['pd_rate'])} | {_db(r['pd_hpw_psnr_mean'])} | {_pct(r['pd_current_rate'])} | "
+                 f"{_pct(r['disagree_pd_current'])} | {_pct(r['skipped_outside_deadband'])} | "
+                 f"{'∞' if isinstance(worst, str) else f'{worst:.2f}'} |")
+    L.append("\nThe α sweep of Fig. 3.8/3.9 for the LSTM needs one model per α; only α = 0.1 ships so far.\n")
     L.append("## Tapping against dragging (§3.6), PD + ZOH at k = 0.1\n")
     L.append("| material | velocity rate tap | drag | velocity HPW-PSNR tap | drag | force rate tap | drag | "
              "force HPW-PSNR tap | drag |")
