@@ -12,14 +12,15 @@
 //! `benches/make_lstm_fixture.py`). The signal is the simulator's foam/tap velocity, 60 s at
 //! 1 kHz, seed 0 (N = 60 000 rows of 3 DoF); each iteration takes the next row, so the state
 //! evolves as on a real recording. Both groups report `Throughput::Elements(1)`: one decision
-//! (one 1 kHz tick) per iteration.
+//! (one 1 kHz tick) per iteration. Each is measured with the instruction set a user gets
+//! (`Isa::detect`, the plain id) and with every one this CPU has (`<id>/<isa>`).
 
 use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use kinred_core::lstm_codec::LstmEncoder;
-use kinred_core::nn::{LstmMode, LstmModel};
+use kinred_core::nn::{Isa, LstmMode, LstmModel};
 use kinred_core::sim::{simulate, Material, Motion, SimConfig};
 
 const DOF: usize = 3;
@@ -31,17 +32,17 @@ fn velocity_rows() -> Vec<[f64; DOF]> {
     out.velocity.chunks_exact(DOF).map(|r| [r[0], r[1], r[2]]).collect()
 }
 
-fn model(mode: &str) -> Arc<LstmModel> {
+fn model(mode: &str, isa: Isa) -> Arc<LstmModel> {
     let path = format!("{}/fixtures/lstm_2x64_{mode}.json", env!("CARGO_MANIFEST_DIR"));
     let m = LstmModel::load(&path).unwrap_or_else(|e| panic!("{path}: {e} (run benches/make_lstm_fixture.py)"));
     assert_eq!((m.input_size(), m.hidden_size(), m.num_layers(), m.timestep()), (DOF, 64, 2, TIMESTEP));
-    Arc::new(m)
+    Arc::new(m.with_isa(isa).expect("available instruction set"))
 }
 
 /// One `push_unchecked` per iteration, walking through the signal (after `prime` ticks).
-fn walk(c: &mut Criterion, group: &str, id: &str, mode: LstmMode, prime: usize) {
+fn walk(c: &mut Criterion, group: &str, id: &str, mode: LstmMode, prime: usize, isa: Isa) {
     let rows = velocity_rows();
-    let m = model(mode.name());
+    let m = model(mode.name(), isa);
     assert_eq!(m.mode(), mode);
     let mut enc = LstmEncoder::new(m);
     for r in &rows[..prime] {
@@ -61,13 +62,25 @@ fn walk(c: &mut Criterion, group: &str, id: &str, mode: LstmMode, prime: usize) 
     assert!(enc.last_output().is_finite());
 }
 
+/// The default (what `Isa::detect` picks, i.e. what a user gets) as `id`, then every
+/// instruction set this CPU has as `id/<isa>`.
+fn variants(id: &str) -> Vec<(String, Isa)> {
+    let mut v = vec![(id.to_string(), Isa::detect())];
+    v.extend(Isa::ALL.into_iter().filter(|i| i.is_available()).map(|i| (format!("{id}/{}", i.name()), i)));
+    v
+}
+
 fn streaming(c: &mut Criterion) {
-    walk(c, "lstm_streaming", "2x64", LstmMode::Streaming, 1);
+    for (id, isa) in variants("2x64") {
+        walk(c, "lstm_streaming", &id, LstmMode::Streaming, 1, isa);
+    }
 }
 
 fn window(c: &mut Criterion) {
     // steady state: the window is full before the first timed call
-    walk(c, "lstm_window", "2x64_t100", LstmMode::Window, TIMESTEP);
+    for (id, isa) in variants("2x64_t100") {
+        walk(c, "lstm_window", &id, LstmMode::Window, TIMESTEP, isa);
+    }
 }
 
 criterion_group!(benches, streaming, window);

@@ -4,7 +4,11 @@
 //! with ZOH / FOLP prediction (eq. 2.3–2.6), velocity-assisted position recovery (eq. 2.7),
 //! HPW-PSNR and the rate/bits metrics (eq. 3.2–3.5, 4.11), the recording formats and the
 //! probe-on-material simulator. The Python binding (`kinred-py`) is a thin shell over this crate.
-#![forbid(unsafe_code)]
+//!
+//! No `unsafe` except in one place: the LSTM kernel's run-time choice of instruction set
+//! (`nn::lstm`, `LstmNet::step` / `run_window`), which calls AVX2 / AVX-512 code only after
+//! the CPU was found to have it.
+#![deny(unsafe_code)]
 
 pub mod codec;
 pub mod deadband;

@@ -106,12 +106,7 @@ impl LstmEncoder {
         } else {
             (&self.ring[..self.filled * d], &self.ring[..0])
         };
-        self.state.reset();
-        let mut out = 0.0;
-        for x in older.chunks_exact(d).chain(newer.chunks_exact(d)) {
-            out = self.model.step(&mut self.state, x, &mut self.scratch);
-        }
-        out
+        self.model.net().run_window(older, newer, &mut self.scratch)
     }
 
     /// The model's raw output at the last tick (0 before the first).

@@ -1,47 +1,95 @@
 //! The multi-layer LSTM of the transmit-flag codec, eq. 2.11–2.16, with torch's `nn.LSTM`
-//! semantics, and its linear head: one time step per call, in f64, allocating nothing.
+//! semantics, and its linear head: one time step per call ([`LstmNet::step`]) or a whole window
+//! from a zero state ([`LstmNet::run_window`]), in f32 like torch's own inference, allocating
+//! nothing.
 //!
 //! Per layer l and tick (gate order i, f, g, o, as torch stores them):
 //! `gates = W_ih x + b_ih + W_hh h + b_hh`; `i, f, o = σ(·)`, `g = tanh(·)`;
 //! `c' = f ⊙ c + i ⊙ g`; `h' = o ⊙ tanh(c')`. The input of layer 0 is the normalised sample,
-//! of layer l ≥ 1 the new h of layer l − 1. The output is `w · h_L + b` (torch's `nn.Linear(H, 1)`).
+//! of layer l ≥ 1 the new h of layer l − 1. The output is `w · h_L + b` (torch's `nn.Linear(H, 1)`),
+//! summed in f64.
 //!
-//! Layout, chosen for the per-tick mat-vec (which dominates: 4H × (in + H) multiply-adds per
-//! layer): `W_ih` and `W_hh` of a layer are concatenated column-wise into one 4H × (in + H)
-//! matrix and stored in *panels* of [`PANEL`] consecutive rows, column-major inside a panel.
-//! Each column of a panel is then [`PANEL`] contiguous weights multiplied by one input value
-//! into [`PANEL`] independent accumulators: no horizontal sums, no reassociation needed for
-//! the compiler to vectorise it, and every weight is read exactly once per step, in order.
-//! The two biases are pre-summed (b_ih + b_hh); that changes rounding against torch by about
-//! one ulp of the bias, far below the 1e-5 parity tolerance.
+//! **Layout.** The per-tick mat-vec dominates (4H × (in + H) multiply-adds per layer). `W_ih`
+//! and `W_hh` of a layer are concatenated column-wise into one 4H × (in + H) matrix and stored in
+//! *panels* of [`PANEL`] consecutive rows, column-major inside a panel. Each column of a panel is
+//! then [`PANEL`] contiguous weights multiplied by one input value into [`PANEL`] independent
+//! accumulators: no horizontal sums, no reassociation needed for the compiler to vectorise, and
+//! every weight is read once per step, in order. The two biases are pre-summed (b_ih + b_hh).
 //!
-//! σ and tanh are evaluated through one branch-free exp (`exp_saturated`) whose relative error is
-//! below 1e-15, so the activation loop vectorises too (a libm call per gate does not).
+//! **Precision.** Weights, state and gates are f32 (torch trains and runs these models in f32, so
+//! the weights are exactly f32 values); the sum over a row runs in a fixed order (bias, input
+//! columns, hidden columns) whatever the instruction set, so [`LstmNet::step`] and
+//! [`LstmNet::run_window`] give bit-identical outputs. Against torch in float64 the outputs agree
+//! to a few 1e-7 (the golden tests allow 1e-5). With FMA the multiply-add rounds once instead of
+//! twice, so a baseline and an FMA machine may differ in the last bits of an output (a decision
+//! can only differ where the output is within about 1e-6 of 0).
 //!
-//! What bounds a step (measured, 2 layers × 64, D = 3: 50k multiply-adds, 400 KB of weights,
-//! which live in L2, not L1): on the x86-64 baseline (SSE2, no FMA) the mul + add throughput,
-//! about 8 µs; with AVX2 + FMA (`-C target-cpu=x86-64-v3`) the L2 → L1 bandwidth, about 4–5
-//! µs. Storing exactly-f32 weights as f32 halves the bytes but the f32 → f64 conversions then
-//! cost as much (tried: no gain); f64 arithmetic stays.
+//! **Instruction sets** ([`Isa`]): the kernels are compiled three times, for the x86-64
+//! baseline (SSE2), for AVX2 + FMA and for AVX-512, and [`Isa::detect`] picks one at run time,
+//! so one portable wheel runs the wide kernel where the CPU has it. The variants differ only in
+//! how many panels they run side by side (8 vector accumulators each) and in fused multiply-add.
+//!
+//! σ and tanh go through one branch-free f32 exp (`exp_saturated`, relative error < 3e-7), so the
+//! activation loop vectorises too (a libm call per gate does not).
 
 use crate::{Error, Result};
 
-/// Rows per weight panel: the accumulators of a panel must be about 8 independent vector add
-/// chains to hide the add latency, and fit the register file. 16 f64 are 8 SSE2 registers
-/// (the x86-64 baseline), 32 are 8 AVX registers.
-#[cfg(not(target_feature = "avx"))]
-pub const PANEL: usize = 16;
-#[cfg(target_feature = "avx")]
+/// Rows per weight panel: 32 f32 are 8 SSE registers, 4 AVX registers, 2 AVX-512 registers;
+/// the wider kernels run 2 or 4 panels side by side so that every variant keeps 8 independent
+/// accumulator chains.
 pub const PANEL: usize = 32;
 
-/// acc + w · v, fused when the target has FMA (one rounding instead of two; without FMA
-/// `mul_add` would be a slow library call).
-#[inline(always)]
-fn madd(acc: f64, w: f64, v: f64) -> f64 {
-    if cfg!(target_feature = "fma") {
-        w.mul_add(v, acc)
-    } else {
-        acc + w * v
+/// The instruction set an [`LstmNet`] runs its kernels with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Isa {
+    /// x86-64 baseline (SSE2) or any other architecture: plain multiply and add.
+    Baseline,
+    /// AVX2 with fused multiply-add (x86-64-v3).
+    Avx2Fma,
+    /// AVX-512 F with fused multiply-add.
+    Avx512,
+}
+
+impl Isa {
+    /// Every variant, narrowest first.
+    pub const ALL: [Isa; 3] = [Isa::Baseline, Isa::Avx2Fma, Isa::Avx512];
+
+    /// The widest variant this CPU supports.
+    pub fn detect() -> Isa {
+        if Isa::Avx512.is_available() {
+            Isa::Avx512
+        } else if Isa::Avx2Fma.is_available() {
+            Isa::Avx2Fma
+        } else {
+            Isa::Baseline
+        }
+    }
+
+    /// Whether this CPU can run the variant.
+    pub fn is_available(self) -> bool {
+        match self {
+            Isa::Baseline => true,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2Fma => std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma"),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma"),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// "baseline", "avx2+fma" or "avx512".
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Baseline => "baseline",
+            Isa::Avx2Fma => "avx2+fma",
+            Isa::Avx512 => "avx512",
+        }
+    }
+
+    /// Parses [`Isa::name`].
+    pub fn from_name(name: &str) -> Option<Isa> {
+        Isa::ALL.into_iter().find(|i| i.name() == name)
     }
 }
 
@@ -65,9 +113,9 @@ struct PackedLayer {
     input: usize,
     /// Panels of [`PANEL`] rows × (input + H) columns, column-major within a panel; the rows
     /// past 4H (padding up to a multiple of [`PANEL`]) are zero.
-    weights: Vec<f64>,
+    weights: Vec<f32>,
     /// b_ih + b_hh, padded with zeros like the rows.
-    bias: Vec<f64>,
+    bias: Vec<f32>,
 }
 
 /// An LSTM stack with a linear head, immutable once built; share it behind an `Arc`.
@@ -80,6 +128,7 @@ pub struct LstmNet {
     layers: Vec<PackedLayer>,
     head_weight: Vec<f64>,
     head_bias: f64,
+    isa: Isa,
 }
 
 impl std::fmt::Debug for LstmNet {
@@ -88,6 +137,7 @@ impl std::fmt::Debug for LstmNet {
             .field("input_size", &self.input_size)
             .field("hidden_size", &self.hidden_size)
             .field("num_layers", &self.layers.len())
+            .field("isa", &self.isa)
             .finish_non_exhaustive()
     }
 }
@@ -97,9 +147,9 @@ impl std::fmt::Debug for LstmNet {
 pub struct LstmState {
     hidden_size: usize,
     /// L × H, layer-major.
-    h: Vec<f64>,
+    h: Vec<f32>,
     /// L × H, layer-major.
-    c: Vec<f64>,
+    c: Vec<f32>,
 }
 
 impl LstmState {
@@ -114,25 +164,44 @@ impl LstmState {
     }
 
     /// h of `layer` (0-based).
-    pub fn h(&self, layer: usize) -> &[f64] {
+    pub fn h(&self, layer: usize) -> &[f32] {
         &self.h[layer * self.hidden_size..(layer + 1) * self.hidden_size]
     }
 
     /// c of `layer` (0-based).
-    pub fn c(&self, layer: usize) -> &[f64] {
+    pub fn c(&self, layer: usize) -> &[f32] {
         &self.c[layer * self.hidden_size..(layer + 1) * self.hidden_size]
     }
 }
 
-/// Working memory of [`LstmNet::step`], so that a step allocates nothing.
+/// Working memory of [`LstmNet::step`] and [`LstmNet::run_window`], so that neither allocates.
 #[derive(Debug, Clone)]
 pub struct Scratch {
-    gates: Vec<f64>,
+    /// One step's pre-activations, `padded_rows`.
+    gates: Vec<f32>,
+    /// Window: every step's input projection of the current layer, T × `padded_rows`.
+    projections: Vec<f32>,
+    /// Window: the current layer's input sequence, then its h sequence, T × max(D, H).
+    sequence: Vec<f32>,
+    /// The cell state of the current layer (window), H.
+    c: Vec<f32>,
+    /// The sample in f32, D.
+    x32: Vec<f32>,
+    /// Window: the longest window this scratch holds.
+    window: usize,
+}
+
+impl Scratch {
+    /// The longest window [`LstmNet::run_window`] accepts with this scratch (0: steps only).
+    pub fn window(&self) -> usize {
+        self.window
+    }
 }
 
 impl LstmNet {
-    /// Builds the kernel's layout from torch's parameters. Shapes and finiteness are checked
-    /// (the weights loader checks them first, naming the JSON field).
+    /// Builds the kernel's layout from torch's parameters, running with [`Isa::detect`]. Shapes
+    /// and finiteness are checked (the weights loader checks them first, naming the JSON field);
+    /// weights are rounded to f32 (exact for weights torch trained in f32).
     pub fn new(
         input_size: usize,
         hidden_size: usize,
@@ -161,25 +230,27 @@ impl LstmNet {
                 }
             }
             let all = [t.weight_ih, t.weight_hh, t.bias_ih, t.bias_hh];
-            if all.iter().any(|a| a.iter().any(|v| !v.is_finite())) {
+            // f32-finite too: a weight beyond f32's range would become infinite when rounded
+            if all.iter().any(|a| a.iter().any(|v| !(*v as f32).is_finite())) {
                 return Err(Error::NonFinite { what: "LSTM weights", index: l });
             }
             let cols = input + h;
-            let mut weights = vec![0.0; padded_rows * cols];
+            let mut weights = vec![0.0f32; padded_rows * cols];
             for (p, panel) in weights.chunks_exact_mut(PANEL * cols).enumerate() {
                 for (j, column) in panel.chunks_exact_mut(PANEL).enumerate() {
                     for (r, w) in column.iter_mut().enumerate() {
                         let row = p * PANEL + r;
                         if row < rows {
-                            *w =
+                            let v =
                                 if j < input { t.weight_ih[row * input + j] } else { t.weight_hh[row * h + j - input] };
+                            *w = v as f32;
                         }
                     }
                 }
             }
-            let mut bias = vec![0.0; padded_rows];
+            let mut bias = vec![0.0f32; padded_rows];
             for (b, (bi, bh)) in bias.iter_mut().zip(t.bias_ih.iter().zip(t.bias_hh)) {
-                *b = bi + bh;
+                *b = (bi + bh) as f32;
             }
             packed.push(PackedLayer { input, weights, bias });
         }
@@ -196,9 +267,22 @@ impl LstmNet {
             layers: packed,
             head_weight: head_weight.to_vec(),
             head_bias,
+            isa: Isa::detect(),
         })
     }
 
+    /// The same network running its kernels with `isa`; [`Error::Config`] when this CPU lacks it.
+    pub fn with_isa(mut self, isa: Isa) -> Result<Self> {
+        if !isa.is_available() {
+            return Err(Error::config("isa", format!("this CPU cannot run the {} kernels", isa.name())));
+        }
+        self.isa = isa;
+        Ok(self)
+    }
+
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
     pub fn input_size(&self) -> usize {
         self.input_size
     }
@@ -215,9 +299,18 @@ impl LstmNet {
         LstmState { hidden_size: self.hidden_size, h: vec![0.0; n], c: vec![0.0; n] }
     }
 
-    /// Working memory for [`LstmNet::step`].
-    pub fn new_scratch(&self) -> Scratch {
-        Scratch { gates: vec![0.0; self.padded_rows] }
+    /// Working memory for [`LstmNet::step`] and for [`LstmNet::run_window`] over up to
+    /// `window` samples (0 for steps only).
+    pub fn new_scratch(&self, window: usize) -> Scratch {
+        let width = self.input_size.max(self.hidden_size);
+        Scratch {
+            gates: vec![0.0; self.padded_rows],
+            projections: vec![0.0; window * self.padded_rows],
+            sequence: vec![0.0; window * width],
+            c: vec![0.0; self.hidden_size],
+            x32: vec![0.0; self.input_size],
+            window,
+        }
     }
 
     /// One time step: feeds the normalised sample `x` (length `input_size`) through every
@@ -227,6 +320,7 @@ impl LstmNet {
     /// When `x`, `state` or `scratch` do not have this network's sizes (make them with
     /// [`LstmNet::new_state`] and [`LstmNet::new_scratch`]).
     #[inline]
+    #[allow(unsafe_code)]
     pub fn step(&self, state: &mut LstmState, x: &[f64], scratch: &mut Scratch) -> f64 {
         let h = self.hidden_size;
         assert!(
@@ -236,103 +330,282 @@ impl LstmNet {
                 && scratch.gates.len() == self.padded_rows,
             "LstmNet::step: sample, state or scratch of another network"
         );
-        let gates = &mut scratch.gates[..];
-        for (l, layer) in self.layers.iter().enumerate() {
-            // h of the layers below (the last H of it feed this layer) and this layer's own h
-            let (below, own) = state.h.split_at_mut(l * h);
-            let own = &mut own[..h];
-            let input = if l == 0 { x } else { &below[(l - 1) * h..] };
-            matvec(layer, input, own, gates);
-            cell(gates, &mut state.c[l * h..(l + 1) * h], own);
+        match self.isa {
+            Isa::Baseline => step_kernel::<1, Plain>(self, state, x, scratch),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `isa` is Avx2Fma only after `Isa::is_available` found AVX2 and FMA.
+            Isa::Avx2Fma => unsafe { step_avx2(self, state, x, scratch) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `isa` is Avx512 only after `Isa::is_available` found AVX-512 F and FMA.
+            Isa::Avx512 => unsafe { step_avx512(self, state, x, scratch) },
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => step_kernel::<1, Plain>(self, state, x, scratch),
         }
-        self.head(&state.h[(self.layers.len() - 1) * h..])
     }
 
-    /// The linear head on the last layer's h.
-    #[inline]
-    fn head(&self, h_last: &[f64]) -> f64 {
-        let mut acc = [0.0; 4];
+    /// The output after running the normalised samples `older` then `newer` (rows of
+    /// `input_size`, e.g. the two halves of a ring buffer) from a zero state: what `step` gives
+    /// on the last of them after a reset, bit for bit, but computed layer by layer, so that
+    /// each layer's input projection is one matrix product over the window. Allocates nothing.
+    /// An empty window gives the head's bias.
+    ///
+    /// # Panics
+    /// When the rows do not have `input_size` values or there are more than the scratch's
+    /// [`Scratch::window`].
+    #[allow(unsafe_code)]
+    pub fn run_window(&self, older: &[f64], newer: &[f64], scratch: &mut Scratch) -> f64 {
+        let d = self.input_size;
+        assert!(
+            older.len().is_multiple_of(d)
+                && newer.len().is_multiple_of(d)
+                && (older.len() + newer.len()) / d <= scratch.window
+                && scratch.gates.len() == self.padded_rows,
+            "LstmNet::run_window: rows of another width, or a window longer than the scratch"
+        );
+        match self.isa {
+            Isa::Baseline => window_kernel::<1, Plain>(self, older, newer, scratch),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as in `step`.
+            Isa::Avx2Fma => unsafe { window_avx2(self, older, newer, scratch) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as in `step`.
+            Isa::Avx512 => unsafe { window_avx512(self, older, newer, scratch) },
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => window_kernel::<1, Plain>(self, older, newer, scratch),
+        }
+    }
+
+    /// The linear head on the last layer's h, in f64.
+    #[inline(always)]
+    fn head(&self, h_last: &[f32]) -> f64 {
+        let mut acc = [0.0f64; 4];
         let (chunks, rest) = h_last.as_chunks::<4>();
         let (wchunks, wrest) = self.head_weight.as_chunks::<4>();
         for (a, b) in chunks.iter().zip(wchunks) {
             for k in 0..4 {
-                acc[k] += a[k] * b[k];
+                acc[k] += f64::from(a[k]) * b[k];
             }
         }
-        let tail: f64 = rest.iter().zip(wrest).map(|(a, b)| a * b).sum();
+        let tail: f64 = rest.iter().zip(wrest).map(|(a, b)| f64::from(*a) * b).sum();
         (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail + self.head_bias
     }
 }
 
-/// gates = bias + W_ih · x + W_hh · h over the packed panels of `layer`.
-#[inline(always)]
-fn matvec(layer: &PackedLayer, x: &[f64], h: &[f64], gates: &mut [f64]) {
-    let cols = layer.input + h.len();
-    let split = PANEL * layer.input;
-    let panels = layer.weights.chunks_exact(PANEL * cols);
-    let (bias, _) = layer.bias.as_chunks::<PANEL>();
-    let (out, _) = gates.as_chunks_mut::<PANEL>();
-    for ((panel, b), o) in panels.zip(bias).zip(out) {
-        let mut acc = *b;
-        let (wx, wh) = panel.split_at(split);
-        for (w, &v) in wx.as_chunks::<PANEL>().0.iter().zip(x) {
-            for r in 0..PANEL {
-                acc[r] = madd(acc[r], w[r], v);
-            }
-        }
-        for (w, &v) in wh.as_chunks::<PANEL>().0.iter().zip(h) {
-            for r in 0..PANEL {
-                acc[r] = madd(acc[r], w[r], v);
-            }
-        }
-        *o = acc;
+// ---------------------------------------------------------------------------------------------
+// the kernels, generic over how many panels run side by side (G) and the multiply-add (M)
+
+/// acc + w · v, either as two roundings or fused.
+trait MulAdd {
+    fn madd(acc: f32, w: f32, v: f32) -> f32;
+}
+
+/// Multiply, then add (the baseline has no FMA; `mul_add` would be a slow library call).
+struct Plain;
+impl MulAdd for Plain {
+    #[inline(always)]
+    fn madd(acc: f32, w: f32, v: f32) -> f32 {
+        acc + w * v
     }
 }
 
-/// The activations are saturated in f64 beyond this argument of their exp: σ(40) and
-/// tanh(20) round to exactly 1, and σ(−40) ≈ 4e-18 is within 5e-18 of anything smaller. The
-/// clamp also keeps the products of (1 + e) factors in [`cell`] finite.
-const SATURATE: f64 = 40.0;
+/// One fused multiply-add (compiled only into the FMA kernels).
+struct Fused;
+impl MulAdd for Fused {
+    #[inline(always)]
+    fn madd(acc: f32, w: f32, v: f32) -> f32 {
+        w.mul_add(v, acc)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn step_avx2(net: &LstmNet, state: &mut LstmState, x: &[f64], scratch: &mut Scratch) -> f64 {
+    step_kernel::<2, Fused>(net, state, x, scratch)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+fn step_avx512(net: &LstmNet, state: &mut LstmState, x: &[f64], scratch: &mut Scratch) -> f64 {
+    step_kernel::<4, Fused>(net, state, x, scratch)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn window_avx2(net: &LstmNet, older: &[f64], newer: &[f64], scratch: &mut Scratch) -> f64 {
+    window_kernel::<2, Fused>(net, older, newer, scratch)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+fn window_avx512(net: &LstmNet, older: &[f64], newer: &[f64], scratch: &mut Scratch) -> f64 {
+    window_kernel::<4, Fused>(net, older, newer, scratch)
+}
+
+/// `out[g] += Σ_k W[panel p + g][column first + k] · v[k]` for the `W` panels `p .. p + W`, with
+/// every accumulator in a register for the whole column loop.
+#[inline(always)]
+fn panel_group<const W: usize, M: MulAdd>(
+    weights: &[f32],
+    cols: usize,
+    first: usize,
+    p: usize,
+    v: &[f32],
+    out: &mut [[f32; PANEL]],
+) {
+    let columns: [&[[f32; PANEL]]; W] = std::array::from_fn(|g| {
+        let start = ((p + g) * cols + first) * PANEL;
+        weights[start..start + v.len() * PANEL].as_chunks::<PANEL>().0
+    });
+    let mut acc: [[f32; PANEL]; W] = std::array::from_fn(|g| out[g]);
+    for (k, &x) in v.iter().enumerate() {
+        for g in 0..W {
+            let w = &columns[g][k];
+            for r in 0..PANEL {
+                acc[g][r] = M::madd(acc[g][r], w[r], x);
+            }
+        }
+    }
+    out[..W].copy_from_slice(&acc);
+}
+
+/// `out` = bias + W_ih x for the panels `p .. p + W` of `layer`.
+#[inline(always)]
+fn project<const W: usize, M: MulAdd>(layer: &PackedLayer, cols: usize, p: usize, x: &[f32], out: &mut [[f32; PANEL]]) {
+    for (g, o) in out.iter_mut().enumerate() {
+        o.copy_from_slice(&layer.bias[(p + g) * PANEL..(p + g + 1) * PANEL]);
+    }
+    panel_group::<W, M>(&layer.weights, cols, 0, p, x, out);
+}
+
+/// `acc += W[:, first .. first + v.len()] · v` over all panels of a layer (`acc` has `padded_rows`).
+#[inline(always)]
+fn matvec_acc<const G: usize, M: MulAdd>(weights: &[f32], cols: usize, first: usize, v: &[f32], acc: &mut [f32]) {
+    let (panels, _) = acc.as_chunks_mut::<PANEL>();
+    let wide = panels.len() / G * G;
+    for p in (0..wide).step_by(G) {
+        panel_group::<G, M>(weights, cols, first, p, v, &mut panels[p..p + G]);
+    }
+    for p in wide..panels.len() {
+        panel_group::<1, M>(weights, cols, first, p, v, &mut panels[p..p + 1]);
+    }
+}
+
+#[inline(always)]
+fn step_kernel<const G: usize, M: MulAdd>(
+    net: &LstmNet,
+    state: &mut LstmState,
+    x: &[f64],
+    scratch: &mut Scratch,
+) -> f64 {
+    let h = net.hidden_size;
+    let d = net.input_size;
+    let Scratch { gates, x32, .. } = scratch;
+    for (o, v) in x32[..d].iter_mut().zip(x) {
+        *o = *v as f32;
+    }
+    for (l, layer) in net.layers.iter().enumerate() {
+        // h of the layers below (the last H of it feed this layer) and this layer's own h
+        let (below, own) = state.h.split_at_mut(l * h);
+        let own = &mut own[..h];
+        let input: &[f32] = if l == 0 { &x32[..d] } else { &below[(l - 1) * h..] };
+        let cols = layer.input + h;
+        gates.copy_from_slice(&layer.bias);
+        matvec_acc::<G, M>(&layer.weights, cols, 0, input, gates);
+        matvec_acc::<G, M>(&layer.weights, cols, layer.input, own, gates);
+        cell::<M>(gates, &mut state.c[l * h..(l + 1) * h], own);
+    }
+    net.head(&state.h[(net.layers.len() - 1) * h..])
+}
+
+#[inline(always)]
+fn window_kernel<const G: usize, M: MulAdd>(net: &LstmNet, older: &[f64], newer: &[f64], scratch: &mut Scratch) -> f64 {
+    let (d, h, rows) = (net.input_size, net.hidden_size, net.padded_rows);
+    let t = (older.len() + newer.len()) / d;
+    if t == 0 {
+        return net.head_bias;
+    }
+    let Scratch { gates, projections, sequence, c, .. } = scratch;
+    for (o, v) in sequence.iter_mut().zip(older.iter().chain(newer)) {
+        *o = *v as f32;
+    }
+    let proj = &mut projections[..t * rows];
+    for layer in &net.layers {
+        let input = layer.input;
+        let cols = input + h;
+        // 1. every step's input projection, bias + W_ih x_s, a panel group at a time so that
+        //    the group's input columns stay in L1 across the window
+        let (panels, _) = proj.as_chunks_mut::<PANEL>();
+        let per_step = rows / PANEL;
+        let wide = per_step / G * G;
+        for p in (0..wide).step_by(G) {
+            for s in 0..t {
+                let out = &mut panels[s * per_step + p..s * per_step + p + G];
+                project::<G, M>(layer, cols, p, &sequence[s * input..(s + 1) * input], out);
+            }
+        }
+        for p in wide..per_step {
+            for s in 0..t {
+                let out = &mut panels[s * per_step + p..s * per_step + p + 1];
+                project::<1, M>(layer, cols, p, &sequence[s * input..(s + 1) * input], out);
+            }
+        }
+        // 2. the recurrence from h = c = 0: gates = projection + W_hh h, then the cell; h_s
+        //    overwrites the sequence, whose inputs are all in `proj` by now
+        c.fill(0.0);
+        for s in 0..t {
+            gates.copy_from_slice(&proj[s * rows..(s + 1) * rows]);
+            if s > 0 {
+                matvec_acc::<G, M>(&layer.weights, cols, input, &sequence[(s - 1) * h..s * h], gates);
+            }
+            cell::<M>(gates, c, &mut sequence[s * h..(s + 1) * h]);
+        }
+    }
+    net.head(&sequence[(t - 1) * h..t * h])
+}
+
+/// The activations are saturated beyond this argument of their exp: in f32, σ(20) and tanh(10)
+/// round to exactly 1 and σ(−20) ≈ 2e-9 is within 2e-9 of anything smaller. The clamp also
+/// keeps the products of three (1 + e) factors in [`cell`] finite (e^60 < f32::MAX).
+const SATURATE: f32 = 20.0;
 
 /// The cell update from the pre-activations `gates` = [i | f | g | o] (each H long):
 /// c' = σ(f) c + σ(i) tanh(g), h' = σ(o) tanh(c').
 ///
 /// With e_x = e^−x for the sigmoids and e_g = e^2g, this is c' = c / (1 + e_f) +
 /// (e_g − 1) / ((1 + e_i)(e_g + 1)) and h' = (e_c − 1) / ((1 + e_o)(e_c + 1)): written over
-/// common denominators it costs two divisions per unit instead of five (a division costs as
-/// much as several multiply-adds), with the same absolute rounding error (a few 1e-16).
+/// common denominators it costs two divisions per unit instead of five.
 #[inline(always)]
-fn cell(gates: &[f64], c: &mut [f64], h: &mut [f64]) {
+fn cell<M: MulAdd>(gates: &[f32], c: &mut [f32], h: &mut [f32]) {
     let n = h.len();
     let (gi, rest) = gates.split_at(n);
     let (gf, rest) = rest.split_at(n);
     let (gg, go) = rest.split_at(n);
     let lanes = gi.iter().zip(gf).zip(gg.iter().zip(&go[..n]));
     for (((&i, &f), (&g, &o)), (c, h)) in lanes.zip(c.iter_mut().zip(h.iter_mut())) {
-        let di = 1.0 + exp_saturated(-i);
-        let df = 1.0 + exp_saturated(-f);
-        let eg = exp_saturated(2.0 * g);
-        let d_o = 1.0 + exp_saturated(-o);
+        let di = 1.0 + exp_saturated::<M>(-i);
+        let df = 1.0 + exp_saturated::<M>(-f);
+        let eg = exp_saturated::<M>(2.0 * g);
+        let d_o = 1.0 + exp_saturated::<M>(-o);
         let a = di * (eg + 1.0);
         let cn = (*c * a + (eg - 1.0) * df) / (df * a);
-        let ec = exp_saturated(2.0 * cn);
+        let ec = exp_saturated::<M>(2.0 * cn);
         *c = cn;
         *h = (ec - 1.0) / (d_o * (ec + 1.0));
     }
 }
 
 /// e^x for x clamped to ±[`SATURATE`], branch-free so that loops over it vectorise; relative
-/// error < 1e-15. x = k ln2 + r with |r| ≤ ln2 / 2, e^r by its Taylor series to degree 12
-/// (remainder < 2e-16), and 2^k assembled in the exponent bits.
+/// error < 3e-7. x = k ln2 + r with |r| ≤ ln2 / 2, e^r by its Taylor series to degree 7
+/// (remainder < 6e-9), and 2^k assembled in the exponent bits.
 #[inline(always)]
-fn exp_saturated(x: f64) -> f64 {
-    const LOG2_E: f64 = std::f64::consts::LOG2_E;
-    // ln 2 split so that k · LN2_HI is exact for |k| < 2^20 (fdlibm's ln2_hi, ln2_lo)
-    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
-    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
-    // adding 1.5 · 2^52 rounds to an integer and leaves it in the low mantissa bits
-    const SHIFT: f64 = 6_755_399_441_055_744.0;
-    // written as comparisons so that they compile to maxpd / minpd (a NaN becomes −SATURATE)
+fn exp_saturated<M: MulAdd>(x: f32) -> f32 {
+    const LOG2_E: f32 = std::f32::consts::LOG2_E;
+    // ln 2 split so that k · LN2_HI is exact for small k (Cephes's C1, C2)
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // adding 1.5 · 2^23 rounds to an integer and leaves it in the low mantissa bits
+    const SHIFT: f32 = 12_582_912.0;
+    // written as comparisons so that they compile to maxps / minps (a NaN becomes −SATURATE)
     let x = if x > -SATURATE { x } else { -SATURATE };
     let x = if x < SATURATE { x } else { SATURATE };
     let kf = x * LOG2_E + SHIFT;
@@ -340,25 +613,12 @@ fn exp_saturated(x: f64) -> f64 {
     let k = kf - SHIFT;
     let r = (x - k * LN2_HI) - k * LN2_LO;
     // Horner on 1/n!
-    let mut p = 1.0 / 479_001_600.0;
-    for c in [
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-        1.0,
-        1.0,
-    ] {
-        p = madd(c, p, r);
+    let mut p = 1.0 / 5_040.0;
+    for c in [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        p = M::madd(c, p, r);
     }
-    // the low 12 bits of the mantissa hold k (two's complement): (k + 1023) << 52 is 2^k
-    let scale = f64::from_bits(bits.wrapping_add(1023) << 52);
+    // the low 9 bits of the mantissa hold k + 2^22 ≡ k (mod 512): (k + 127) << 23 is 2^k
+    let scale = f32::from_bits(bits.wrapping_add(127) << 23);
     p * scale
 }
 
@@ -372,37 +632,45 @@ mod tests {
 
     #[test]
     fn exp_matches_libm() {
-        let mut worst = 0.0f64;
-        for i in -400_000..=400_000 {
-            let x = i as f64 * 1e-4; // -40 .. 40
-            let (a, b) = (exp_saturated(x), x.exp());
-            worst = worst.max(((a - b) / b).abs());
+        fn worst<M: MulAdd>() -> f64 {
+            let mut worst = 0.0f64;
+            for i in -200_000..=200_000 {
+                let x = i as f32 * 1e-4; // -20 .. 20
+                let (a, b) = (f64::from(exp_saturated::<M>(x)), f64::from(x).exp());
+                worst = worst.max(((a - b) / b).abs());
+            }
+            worst
         }
-        assert!(worst < 1e-15, "exp relative error {worst:e}");
-        assert_eq!(exp_saturated(0.0), 1.0);
-        assert_eq!(exp_saturated(1e300), exp_saturated(SATURATE));
-        assert_eq!(exp_saturated(-1e300), exp_saturated(-SATURATE));
+        for (name, w) in [("plain", worst::<Plain>()), ("fused", worst::<Fused>())] {
+            assert!(w < 3e-7, "{name} exp relative error {w:e}");
+        }
+        assert_eq!(exp_saturated::<Plain>(0.0), 1.0);
+        assert_eq!(exp_saturated::<Plain>(1e30), exp_saturated::<Plain>(SATURATE));
+        assert_eq!(exp_saturated::<Plain>(-1e30), exp_saturated::<Plain>(-SATURATE));
+        assert_eq!(exp_saturated::<Plain>(f32::NAN), exp_saturated::<Plain>(-SATURATE));
     }
 
     #[test]
     fn cell_matches_the_textbook_formulas() {
-        // gates and states from tiny to saturating, against σ and tanh from libm
+        // gates and states from tiny to saturating, against σ and tanh from libm in f64
         let mut seed = 3;
         let mut worst = 0.0f64;
         for round in 0..2000 {
             let scale = [0.01, 1.0, 5.0, 30.0, 1e6][round % 5];
             let n = 8;
-            let gates: Vec<f64> = (0..4 * n).map(|_| lcg(&mut seed, scale)).collect();
-            let c0: Vec<f64> = (0..n).map(|_| lcg(&mut seed, scale.min(10.0))).collect();
-            let (mut c, mut h) = (c0.clone(), vec![0.0; n]);
-            cell(&gates, &mut c, &mut h);
+            let gates: Vec<f32> = (0..4 * n).map(|_| lcg(&mut seed, scale) as f32).collect();
+            let c0: Vec<f32> = (0..n).map(|_| lcg(&mut seed, scale.min(10.0)) as f32).collect();
+            let (mut c, mut h) = (c0.clone(), vec![0.0f32; n]);
+            cell::<Plain>(&gates, &mut c, &mut h);
+            let g = |k: usize| f64::from(gates[k]);
             for k in 0..n {
-                let want_c = sig(gates[n + k]) * c0[k] + sig(gates[k]) * gates[2 * n + k].tanh();
-                let want_h = sig(gates[3 * n + k]) * want_c.tanh();
-                worst = worst.max((c[k] - want_c).abs() / want_c.abs().max(1.0)).max((h[k] - want_h).abs());
+                let want_c = sig(g(n + k)) * f64::from(c0[k]) + sig(g(k)) * g(2 * n + k).tanh();
+                let want_h = sig(g(3 * n + k)) * want_c.tanh();
+                let err_c = (f64::from(c[k]) - want_c).abs() / want_c.abs().max(1.0);
+                worst = worst.max(err_c).max((f64::from(h[k]) - want_h).abs());
             }
         }
-        assert!(worst < 1e-14, "cell error {worst:e}");
+        assert!(worst < 1e-6, "cell error {worst:e}");
     }
 
     /// One layer, H = 2, D = 1, every value computed by hand from the gate formulas.
@@ -416,46 +684,52 @@ mod tests {
         let head = [0.9, -1.1];
         let hb = 0.05;
         let layer = TorchLstmLayer { weight_ih: &w_ih, weight_hh: &w_hh, bias_ih: &b_ih, bias_hh: &b_hh };
-        let net = LstmNet::new(1, 2, &[layer], &head, hb).unwrap();
-        let mut st = net.new_state();
-        let mut sc = net.new_scratch();
+        for isa in available() {
+            let net = LstmNet::new(1, 2, &[layer], &head, hb).unwrap().with_isa(isa).unwrap();
+            let mut st = net.new_state();
+            let mut sc = net.new_scratch(0);
 
-        // tick 1: x = 0.3 from h = c = 0, so only W_ih x + b_ih + b_hh matter
-        let x1 = 0.3;
-        let i0 = sig(0.5 * x1 + 0.1 + 0.0);
-        let i1 = sig(-0.3 * x1 - 0.1 + 0.05);
-        let f0 = sig(0.8 * x1 + 0.2 - 0.1);
-        let f1 = sig(0.1 * x1 + 0.0 + 0.15);
-        let g0 = (-0.6 * x1 - 0.05 + 0.02).tanh();
-        let g1 = (0.4 * x1 + 0.05 + 0.0).tanh();
-        let o0 = sig(0.2 * x1 + 0.3 - 0.1);
-        let o1 = sig(-0.7 * x1 - 0.2 + 0.1);
-        let c0 = f0 * 0.0 + i0 * g0;
-        let c1 = f1 * 0.0 + i1 * g1;
-        let h0 = o0 * c0.tanh();
-        let h1 = o1 * c1.tanh();
-        let y1 = 0.9 * h0 - 1.1 * h1 + 0.05;
-        let got1 = net.step(&mut st, &[x1], &mut sc);
-        assert!((got1 - y1).abs() < 1e-14, "{got1} {y1}");
-        assert!((st.h(0)[0] - h0).abs() < 1e-15 && (st.c(0)[1] - c1).abs() < 1e-15);
+            // tick 1: x = 0.3 from h = c = 0, so only W_ih x + b_ih + b_hh matter
+            let x1 = 0.3;
+            let i0 = sig(0.5 * x1 + 0.1 + 0.0);
+            let i1 = sig(-0.3 * x1 - 0.1 + 0.05);
+            let f0 = sig(0.8 * x1 + 0.2 - 0.1);
+            let f1 = sig(0.1 * x1 + 0.0 + 0.15);
+            let g0 = (-0.6 * x1 - 0.05 + 0.02).tanh();
+            let g1 = (0.4 * x1 + 0.05 + 0.0).tanh();
+            let o0 = sig(0.2 * x1 + 0.3 - 0.1);
+            let o1 = sig(-0.7 * x1 - 0.2 + 0.1);
+            let c0 = f0 * 0.0 + i0 * g0;
+            let c1 = f1 * 0.0 + i1 * g1;
+            let h0 = o0 * c0.tanh();
+            let h1 = o1 * c1.tanh();
+            let y1 = 0.9 * h0 - 1.1 * h1 + 0.05;
+            let got1 = net.step(&mut st, &[x1], &mut sc);
+            assert!((got1 - y1).abs() < 1e-6, "{isa:?}: {got1} {y1}");
+            assert!((f64::from(st.h(0)[0]) - h0).abs() < 1e-6 && (f64::from(st.c(0)[1]) - c1).abs() < 1e-6);
 
-        // tick 2: x = -0.2, now with W_hh h and f ⊙ c
-        let x2 = -0.2;
-        // torch's weight_hh is row-major 4H × H: row r is [w_hh[2r], w_hh[2r + 1]]
-        let pre = |r: usize, wi: f64| wi * x2 + w_hh[2 * r] * h0 + w_hh[2 * r + 1] * h1 + b_ih[r] + b_hh[r];
-        let i0b = sig(pre(0, 0.5));
-        let i1b = sig(pre(1, -0.3));
-        let f0b = sig(pre(2, 0.8));
-        let f1b = sig(pre(3, 0.1));
-        let g0b = pre(4, -0.6).tanh();
-        let g1b = pre(5, 0.4).tanh();
-        let o0b = sig(pre(6, 0.2));
-        let o1b = sig(pre(7, -0.7));
-        let c0b = f0b * c0 + i0b * g0b;
-        let c1b = f1b * c1 + i1b * g1b;
-        let y2 = 0.9 * (o0b * c0b.tanh()) - 1.1 * (o1b * c1b.tanh()) + 0.05;
-        let got2 = net.step(&mut st, &[x2], &mut sc);
-        assert!((got2 - y2).abs() < 1e-14, "{got2} {y2}");
+            // tick 2: x = -0.2, now with W_hh h and f ⊙ c
+            let x2 = -0.2;
+            // torch's weight_hh is row-major 4H × H: row r is [w_hh[2r], w_hh[2r + 1]]
+            let pre = |r: usize, wi: f64| wi * x2 + w_hh[2 * r] * h0 + w_hh[2 * r + 1] * h1 + b_ih[r] + b_hh[r];
+            let i0b = sig(pre(0, 0.5));
+            let i1b = sig(pre(1, -0.3));
+            let f0b = sig(pre(2, 0.8));
+            let f1b = sig(pre(3, 0.1));
+            let g0b = pre(4, -0.6).tanh();
+            let g1b = pre(5, 0.4).tanh();
+            let o0b = sig(pre(6, 0.2));
+            let o1b = sig(pre(7, -0.7));
+            let c0b = f0b * c0 + i0b * g0b;
+            let c1b = f1b * c1 + i1b * g1b;
+            let y2 = 0.9 * (o0b * c0b.tanh()) - 1.1 * (o1b * c1b.tanh()) + 0.05;
+            let got2 = net.step(&mut st, &[x2], &mut sc);
+            assert!((got2 - y2).abs() < 1e-6, "{isa:?}: {got2} {y2}");
+        }
+    }
+
+    fn available() -> Vec<Isa> {
+        Isa::ALL.into_iter().filter(|i| i.is_available()).collect()
     }
 
     /// Straightforward torch-semantics LSTM on `Vec<Vec<f64>>`, written independently.
@@ -513,14 +787,15 @@ mod tests {
 
     fn random_naive(d: usize, hsz: usize, layers: usize, seed: &mut u64) -> Naive {
         let mat = |rows: usize, cols: usize, s: &mut u64| -> Vec<Vec<f64>> {
-            (0..rows).map(|_| (0..cols).map(|_| lcg(s, 0.4)).collect()).collect()
+            (0..rows).map(|_| (0..cols).map(|_| f64::from(lcg(s, 0.4) as f32)).collect()).collect()
         };
         let mut n = Naive { w_ih: vec![], w_hh: vec![], b_ih: vec![], b_hh: vec![], head: vec![], head_b: 0.0 };
         for l in 0..layers {
             n.w_ih.push(mat(4 * hsz, if l == 0 { d } else { hsz }, seed));
             n.w_hh.push(mat(4 * hsz, hsz, seed));
-            n.b_ih.push((0..4 * hsz).map(|_| lcg(seed, 0.3)).collect());
-            n.b_hh.push((0..4 * hsz).map(|_| lcg(seed, 0.3)).collect());
+            // b_ih + b_hh is rounded to f32 once, so give the sum an exact f32 value
+            n.b_ih.push((0..4 * hsz).map(|_| f64::from(lcg(seed, 0.3) as f32)).collect());
+            n.b_hh.push(vec![0.0; 4 * hsz]);
         }
         n.head = (0..hsz).map(|_| lcg(seed, 0.5)).collect();
         n.head_b = lcg(seed, 0.1);
@@ -545,21 +820,77 @@ mod tests {
     #[test]
     fn multi_layer_matches_naive_implementation() {
         let mut seed = 7;
-        // H = 5 and 7 leave padded rows in the last panel; 64 is the production size
-        for (d, hsz, layers) in [(3, 5, 2), (1, 7, 3), (7, 64, 2), (2, 4, 1)] {
+        // H = 5 and 7 leave padded rows in the last panel; H = 5 gives 1 panel, 7 gives 1, 24
+        // gives 3 (a group of 2 and one left over), 64 (the production size) 8
+        for (d, hsz, layers) in [(3, 5, 2), (1, 7, 3), (7, 64, 2), (2, 4, 1), (3, 24, 2), (9, 16, 1)] {
             let naive = random_naive(d, hsz, layers, &mut seed);
-            let net = net_of(&naive, d);
             let xs: Vec<Vec<f64>> = (0..60).map(|_| (0..d).map(|_| lcg(&mut seed, 0.5)).collect()).collect();
             let want = naive.run(&xs);
-            let mut st = net.new_state();
-            let mut sc = net.new_scratch();
-            for (t, x) in xs.iter().enumerate() {
-                let got = net.step(&mut st, x, &mut sc);
-                assert!((got - want[t]).abs() < 1e-12, "d={d} h={hsz} L={layers} t={t}: {got} vs {}", want[t]);
+            let mut first: Option<Vec<f64>> = None;
+            for isa in available() {
+                let net = net_of(&naive, d).with_isa(isa).unwrap();
+                let mut st = net.new_state();
+                let mut sc = net.new_scratch(0);
+                let got: Vec<f64> = xs.iter().map(|x| net.step(&mut st, x, &mut sc)).collect();
+                for t in 0..xs.len() {
+                    let e = (got[t] - want[t]).abs();
+                    assert!(e < 2e-6, "{isa:?} d={d} h={hsz} L={layers} t={t}: {} vs {} ({e:e})", got[t], want[t]);
+                }
+                // the instruction sets agree with each other to rounding
+                if let Some(f) = &first {
+                    assert!(f.iter().zip(&got).all(|(a, b)| (a - b).abs() < 1e-6), "{isa:?} against baseline");
+                }
+                first.get_or_insert(got);
+                st.reset();
+                assert_eq!(st, net.new_state());
             }
-            st.reset();
-            assert_eq!(st, net.new_state());
         }
+    }
+
+    #[test]
+    fn run_window_equals_steps_bit_for_bit() {
+        let mut seed = 11;
+        for (d, hsz, layers) in [(3, 5, 2), (1, 7, 3), (3, 64, 2), (2, 24, 2), (9, 16, 1)] {
+            let naive = random_naive(d, hsz, layers, &mut seed);
+            let xs: Vec<f64> = (0..30 * d).map(|_| lcg(&mut seed, 0.5)).collect();
+            for isa in available() {
+                let net = net_of(&naive, d).with_isa(isa).unwrap();
+                let mut sc = net.new_scratch(30);
+                let mut st = net.new_state();
+                let mut by_step = 0.0;
+                for x in xs.chunks(d) {
+                    by_step = net.step(&mut st, x, &mut sc);
+                }
+                // any split of the window into older and newer rows
+                for split in [0, 1, 13, 30] {
+                    let (a, b) = xs.split_at(split * d);
+                    assert_eq!(net.run_window(a, b, &mut sc), by_step, "{isa:?} d={d} h={hsz} split {split}");
+                }
+                assert_eq!(net.run_window(&[], &[], &mut sc), naive.head_b);
+            }
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "longer than the scratch")]
+    fn run_window_refuses_a_window_longer_than_its_scratch() {
+        let mut seed = 1;
+        let net = net_of(&random_naive(1, 4, 1, &mut seed), 1);
+        let mut sc = net.new_scratch(5);
+        net.run_window(&[0.0; 6], &[], &mut sc);
+    }
+
+    #[test]
+    fn isa_names_and_availability() {
+        assert!(Isa::Baseline.is_available());
+        assert!(Isa::detect().is_available());
+        for isa in Isa::ALL {
+            assert_eq!(Isa::from_name(isa.name()), Some(isa));
+            let mut seed = 2;
+            let net = net_of(&random_naive(1, 4, 1, &mut seed), 1);
+            assert_eq!(net.with_isa(isa).is_ok(), isa.is_available());
+        }
+        assert_eq!(Isa::from_name("sse9"), None);
     }
 
     #[test]
@@ -575,6 +906,10 @@ mod tests {
         assert!(matches!(LstmNet::new(1, 2, &[ok], &[1.0, 1.0], f64::NAN), Err(Error::NonFinite { .. })));
         let nan = [f64::NAN; 8];
         let bad = TorchLstmLayer { bias_hh: &nan, ..ok };
+        assert!(matches!(LstmNet::new(1, 2, &[bad], &[1.0, 1.0], 0.0), Err(Error::NonFinite { .. })));
+        // finite in f64 but not in f32
+        let huge = [1e39; 8];
+        let bad = TorchLstmLayer { weight_ih: &huge, ..ok };
         assert!(matches!(LstmNet::new(1, 2, &[bad], &[1.0, 1.0], 0.0), Err(Error::NonFinite { .. })));
     }
 

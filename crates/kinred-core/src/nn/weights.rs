@@ -13,7 +13,7 @@ use serde::de::{self, Deserializer, Visitor};
 use serde::Deserialize;
 use serde_json::Value;
 
-use super::lstm::{LstmNet, LstmState, Scratch, TorchLstmLayer};
+use super::lstm::{Isa, LstmNet, LstmState, Scratch, TorchLstmLayer};
 use crate::deadband::{Comparison, Magnitude, MAX_DOF};
 use crate::{Error, Result};
 
@@ -114,6 +114,12 @@ impl LstmModel {
     pub fn net(&self) -> &LstmNet {
         &self.net
     }
+    /// The same model running its kernels with `isa` (by default [`Isa::detect`]);
+    /// [`Error::Config`] when this CPU lacks it.
+    pub fn with_isa(mut self, isa: Isa) -> Result<Self> {
+        self.net = self.net.with_isa(isa)?;
+        Ok(self)
+    }
     pub fn mode(&self) -> LstmMode {
         self.mode
     }
@@ -163,7 +169,8 @@ impl LstmModel {
     }
     /// Working memory for [`LstmModel::step`].
     pub fn new_scratch(&self) -> Scratch {
-        self.net.new_scratch()
+        let window = if self.mode == LstmMode::Window { self.timestep } else { 0 };
+        self.net.new_scratch(window)
     }
     /// One LSTM step on a *normalised* sample; see [`LstmNet::step`].
     #[inline]
