@@ -15,6 +15,8 @@ import pytest
 import torch
 
 import kinred_rs as kr
+from kinred_rs import lstm as kr_lstm
+from kinred_rs.lstm import lstm_codec
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -331,3 +333,21 @@ def test_shipped_models(name):
     assert d["signal"] == signal and d["mode"] == mode and d["labels"]["alpha"] == 0.1
     assert d["trainer"]["datasets"] == [f"{a}-{b}" for a in kr.MATERIALS for b in kr.MOTIONS]
     assert len(json.loads(export.golden_path(MODELS / name).read_text())["outputs"]) == 300
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_models_follow_torch_over_a_whole_recording(name, marble_drag):
+    """The Rust kernel (f32) against torch in float64 over a recording none of them saw (10 s,
+    seed 4), every tick: the outputs stay within the golden tolerance and the decisions are
+    the same wherever torch's output is not within that tolerance of 0."""
+    d = json.loads((MODELS / name).read_text())
+    x = np.ascontiguousarray(marble_drag.signal(d["signal"]))
+    if d["mode"] == "window":
+        x = x[:3000]  # 3000 windows of 100 steps in torch
+    m = torch_from_json(d)
+    want = export.torch_outputs(m, labels.Scaler.from_dict(d["scaler"]).transform(x), d["mode"], d["timestep"])
+    flags, got, _ = lstm_codec(x, kr_lstm.load(MODELS / name), "zoh")
+    assert np.max(np.abs(got - want)) < 1e-5
+    clear = np.abs(want) > 1e-5
+    clear[0] = False  # the first sample is always sent
+    np.testing.assert_array_equal(flags[clear], want[clear] > 0)

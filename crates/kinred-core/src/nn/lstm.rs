@@ -16,8 +16,9 @@
 //! accumulators: no horizontal sums, no reassociation needed for the compiler to vectorise, and
 //! every weight is read once per step, in order. The two biases are pre-summed (b_ih + b_hh).
 //!
-//! **Precision.** Weights, state and gates are f32 (torch trains and runs these models in f32, so
-//! the weights are exactly f32 values); the sum over a row runs in a fixed order (bias, input
+//! **Precision.** Weights, h, the gate sums and the activations are f32 (torch trains and runs
+//! these models in f32, so the weights are exactly f32 values); the cell state c is f64,
+//! because c integrates over many ticks and f32 rounding there drifts over a long recording; the sum over a row runs in a fixed order (bias, input
 //! columns, hidden columns) whatever the instruction set, so [`LstmNet::step`] and
 //! [`LstmNet::run_window`] give bit-identical outputs. Against torch in float64 the outputs agree
 //! to a few 1e-7 (the golden tests allow 1e-5). With FMA the multiply-add rounds once instead of
@@ -29,8 +30,8 @@
 //! so one portable wheel runs the wide kernel where the CPU has it. The variants differ only in
 //! how many panels they run side by side (8 vector accumulators each) and in fused multiply-add.
 //!
-//! σ and tanh go through one branch-free f32 exp (`exp_saturated`, relative error < 3e-7), so the
-//! activation loop vectorises too (a libm call per gate does not).
+//! σ and tanh go through one branch-free f32 exp (`exp_saturated`, relative error < 2e-7), so
+//! the activation loop vectorises too (a libm call per gate does not).
 
 use crate::{Error, Result};
 
@@ -148,8 +149,8 @@ pub struct LstmState {
     hidden_size: usize,
     /// L × H, layer-major.
     h: Vec<f32>,
-    /// L × H, layer-major.
-    c: Vec<f32>,
+    /// L × H, layer-major (f64: see [`cell`]).
+    c: Vec<f64>,
 }
 
 impl LstmState {
@@ -169,7 +170,7 @@ impl LstmState {
     }
 
     /// c of `layer` (0-based).
-    pub fn c(&self, layer: usize) -> &[f32] {
+    pub fn c(&self, layer: usize) -> &[f64] {
         &self.c[layer * self.hidden_size..(layer + 1) * self.hidden_size]
     }
 }
@@ -184,7 +185,7 @@ pub struct Scratch {
     /// Window: the current layer's input sequence, then its h sequence, T × max(D, H).
     sequence: Vec<f32>,
     /// The cell state of the current layer (window), H.
-    c: Vec<f32>,
+    c: Vec<f64>,
     /// The sample in f32, D.
     x32: Vec<f32>,
     /// Window: the longest window this scratch holds.
@@ -397,6 +398,7 @@ impl LstmNet {
 /// acc + w · v, either as two roundings or fused.
 trait MulAdd {
     fn madd(acc: f32, w: f32, v: f32) -> f32;
+    fn madd64(acc: f64, w: f64, v: f64) -> f64;
 }
 
 /// Multiply, then add (the baseline has no FMA; `mul_add` would be a slow library call).
@@ -406,6 +408,10 @@ impl MulAdd for Plain {
     fn madd(acc: f32, w: f32, v: f32) -> f32 {
         acc + w * v
     }
+    #[inline(always)]
+    fn madd64(acc: f64, w: f64, v: f64) -> f64 {
+        acc + w * v
+    }
 }
 
 /// One fused multiply-add (compiled only into the FMA kernels).
@@ -413,6 +419,10 @@ struct Fused;
 impl MulAdd for Fused {
     #[inline(always)]
     fn madd(acc: f32, w: f32, v: f32) -> f32 {
+        w.mul_add(v, acc)
+    }
+    #[inline(always)]
+    fn madd64(acc: f64, w: f64, v: f64) -> f64 {
         w.mul_add(v, acc)
     }
 }
@@ -565,17 +575,19 @@ fn window_kernel<const G: usize, M: MulAdd>(net: &LstmNet, older: &[f64], newer:
 
 /// The activations are saturated beyond this argument of their exp: in f32, σ(20) and tanh(10)
 /// round to exactly 1 and σ(−20) ≈ 2e-9 is within 2e-9 of anything smaller. The clamp also
-/// keeps the products of three (1 + e) factors in [`cell`] finite (e^60 < f32::MAX).
+/// keeps the products of two (1 + e) factors in [`cell`] finite.
 const SATURATE: f32 = 20.0;
 
 /// The cell update from the pre-activations `gates` = [i | f | g | o] (each H long):
 /// c' = σ(f) c + σ(i) tanh(g), h' = σ(o) tanh(c').
 ///
-/// With e_x = e^−x for the sigmoids and e_g = e^2g, this is c' = c / (1 + e_f) +
-/// (e_g − 1) / ((1 + e_i)(e_g + 1)) and h' = (e_c − 1) / ((1 + e_o)(e_c + 1)): written over
-/// common denominators it costs two divisions per unit instead of five.
+/// The activations are f32 (their error is a few 1e-8 absolute, like torch's); c and its
+/// update are f64, because c integrates over many ticks: rounding c itself to f32 every tick
+/// (torch's f32 inference does) is what drifts over a long recording. With e_x = e^−x for the
+/// sigmoids and e_g = e^2g, σ(i) tanh(g) = (e_g − 1) / ((1 + e_i)(e_g + 1)) and
+/// h' = (e_c − 1) / ((1 + e_o)(e_c + 1)): three divisions per unit instead of five.
 #[inline(always)]
-fn cell<M: MulAdd>(gates: &[f32], c: &mut [f32], h: &mut [f32]) {
+fn cell<M: MulAdd>(gates: &[f32], c: &mut [f64], h: &mut [f32]) {
     let n = h.len();
     let (gi, rest) = gates.split_at(n);
     let (gf, rest) = rest.split_at(n);
@@ -583,19 +595,19 @@ fn cell<M: MulAdd>(gates: &[f32], c: &mut [f32], h: &mut [f32]) {
     let lanes = gi.iter().zip(gf).zip(gg.iter().zip(&go[..n]));
     for (((&i, &f), (&g, &o)), (c, h)) in lanes.zip(c.iter_mut().zip(h.iter_mut())) {
         let di = 1.0 + exp_saturated::<M>(-i);
-        let df = 1.0 + exp_saturated::<M>(-f);
+        let sf = 1.0 / (1.0 + exp_saturated::<M>(-f));
         let eg = exp_saturated::<M>(2.0 * g);
         let d_o = 1.0 + exp_saturated::<M>(-o);
-        let a = di * (eg + 1.0);
-        let cn = (*c * a + (eg - 1.0) * df) / (df * a);
-        let ec = exp_saturated::<M>(2.0 * cn);
+        let ig = (eg - 1.0) / (di * (eg + 1.0));
+        let cn = M::madd64(f64::from(ig), f64::from(sf), *c);
+        let ec = exp_saturated::<M>(2.0 * cn as f32);
         *c = cn;
         *h = (ec - 1.0) / (d_o * (ec + 1.0));
     }
 }
 
 /// e^x for x clamped to ±[`SATURATE`], branch-free so that loops over it vectorise; relative
-/// error < 3e-7. x = k ln2 + r with |r| ≤ ln2 / 2, e^r by its Taylor series to degree 7
+/// error < 2e-7. x = k ln2 + r with |r| ≤ ln2 / 2, e^r by its Taylor series to degree 7
 /// (remainder < 6e-9), and 2^k assembled in the exponent bits.
 #[inline(always)]
 fn exp_saturated<M: MulAdd>(x: f32) -> f32 {
@@ -642,7 +654,7 @@ mod tests {
             worst
         }
         for (name, w) in [("plain", worst::<Plain>()), ("fused", worst::<Fused>())] {
-            assert!(w < 3e-7, "{name} exp relative error {w:e}");
+            assert!(w < 2e-7, "{name} exp relative error {w:e}");
         }
         assert_eq!(exp_saturated::<Plain>(0.0), 1.0);
         assert_eq!(exp_saturated::<Plain>(1e30), exp_saturated::<Plain>(SATURATE));
@@ -654,23 +666,24 @@ mod tests {
     fn cell_matches_the_textbook_formulas() {
         // gates and states from tiny to saturating, against σ and tanh from libm in f64
         let mut seed = 3;
-        let mut worst = 0.0f64;
+        let (mut worst_c, mut worst_h) = (0.0f64, 0.0f64);
         for round in 0..2000 {
             let scale = [0.01, 1.0, 5.0, 30.0, 1e6][round % 5];
             let n = 8;
             let gates: Vec<f32> = (0..4 * n).map(|_| lcg(&mut seed, scale) as f32).collect();
-            let c0: Vec<f32> = (0..n).map(|_| lcg(&mut seed, scale.min(10.0)) as f32).collect();
+            let c0: Vec<f64> = (0..n).map(|_| lcg(&mut seed, scale.min(10.0))).collect();
             let (mut c, mut h) = (c0.clone(), vec![0.0f32; n]);
             cell::<Plain>(&gates, &mut c, &mut h);
             let g = |k: usize| f64::from(gates[k]);
             for k in 0..n {
-                let want_c = sig(g(n + k)) * f64::from(c0[k]) + sig(g(k)) * g(2 * n + k).tanh();
+                let want_c = sig(g(n + k)) * c0[k] + sig(g(k)) * g(2 * n + k).tanh();
                 let want_h = sig(g(3 * n + k)) * want_c.tanh();
-                let err_c = (f64::from(c[k]) - want_c).abs() / want_c.abs().max(1.0);
-                worst = worst.max(err_c).max((f64::from(h[k]) - want_h).abs());
+                worst_c = worst_c.max((c[k] - want_c).abs() / want_c.abs().max(1.0));
+                // h is rounded to f32 once
+                worst_h = worst_h.max((f64::from(h[k]) - want_h).abs());
             }
         }
-        assert!(worst < 1e-6, "cell error {worst:e}");
+        assert!(worst_c < 3e-7 && worst_h < 3e-7, "cell error c {worst_c:e}, h {worst_h:e}");
     }
 
     /// One layer, H = 2, D = 1, every value computed by hand from the gate formulas.
@@ -706,7 +719,7 @@ mod tests {
             let y1 = 0.9 * h0 - 1.1 * h1 + 0.05;
             let got1 = net.step(&mut st, &[x1], &mut sc);
             assert!((got1 - y1).abs() < 1e-6, "{isa:?}: {got1} {y1}");
-            assert!((f64::from(st.h(0)[0]) - h0).abs() < 1e-6 && (f64::from(st.c(0)[1]) - c1).abs() < 1e-6);
+            assert!((f64::from(st.h(0)[0]) - h0).abs() < 1e-6 && (st.c(0)[1] - c1).abs() < 1e-6);
 
             // tick 2: x = -0.2, now with W_hh h and f ⊙ c
             let x2 = -0.2;
