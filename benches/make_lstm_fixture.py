@@ -19,14 +19,11 @@ import numpy as np
 import torch
 
 import kinred_rs as kr
+from kinred_rs.training.export import data_fingerprint, export_lstm
+from kinred_rs.training.labels import Scaler
+from kinred_rs.training.train_lstm import LstmFlag
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from training.export import data_fingerprint, export_lstm  # noqa: E402
-from training.labels import Scaler  # noqa: E402
-from training.train_lstm import LstmFlag  # noqa: E402
-
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 DOF, HIDDEN, LAYERS, TIMESTEP = 3, 64, 2, 100
 SEED = 0

@@ -22,6 +22,15 @@ print('import ok:', kr.__file__)
 "$work/venv/bin/kinred" --version
 "$work/venv/bin/kinred" simulate --material foam --motion tap --seconds 2 -o "$work/f.txt"
 "$work/venv/bin/kinred" evaluate "$work/f.txt" --json
+# the shipped LSTM models are in the wheel
+"$work/venv/bin/kinred" evaluate "$work/f.txt" --codec lstm --signal force --json
+# without the train extra, kinred train says so in one line and exits with 2
+set +e
+msg=$("$work/venv/bin/kinred" train lstm --signal force --alpha 0.1 -o "$work/m.json" 2>&1)
+rc=$?
+set -e
+echo "$msg"
+test "$rc" = 2 && test "$(echo "$msg" | wc -l)" = 1 && echo "$msg" | grep -q "torch"
 "$work/venv/bin/kinred" reproduce --out "$work/report" --seconds 5 --quiet
 test -s "$work/report/report.md"
 ls "$work/report/figures" | wc -l

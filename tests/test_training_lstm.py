@@ -7,7 +7,6 @@ torch is imported plainly: without it this module fails to import and the run fa
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,11 +16,9 @@ import torch
 import kinred_rs as kr
 from kinred_rs import lstm as kr_lstm
 from kinred_rs.lstm import lstm_codec
+from kinred_rs.training import export, labels, train_lstm
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from training import export, labels, train_lstm  # noqa: E402
 
 FIXTURES = ROOT / "tests" / "fixtures"
 MODELS = ROOT / "python" / "kinred_rs" / "models"

@@ -101,12 +101,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         import torch  # noqa: F401  (the `train` extra)
     except ImportError as e:
         raise _rs.ConfigError(f"kinred train needs torch: pip install 'kinred-rs[train]' ({e})") from e
-    try:
-        # the trainer lives in the source tree's training/ for now (run from the repository root)
-        from training import train_lstm  # type: ignore[import-not-found]
-    except ImportError as e:
-        raise _rs.ConfigError("kinred train runs from a source checkout (the repository root), "
-                              f"where training/ is ({e})") from e
+    from .training import train_lstm
+
     return int(train_lstm.main(args.rest))
 
 
