@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import kinred_rs as kr
+from kinred_rs.lstm import default_model
 
 from reference import pd_flags_and_zoh
 
@@ -85,6 +86,21 @@ def test_reproduce_writes_a_report(tmp_path):
     res = json.loads((tmp_path / "r" / "results.json").read_text())
     assert len(res["rows"]) == 8 * 2 * 2 * 19 + 4 * 2 * 19
     assert len(list((tmp_path / "r" / "data").glob("*.txt"))) == 8
+    # the LSTM against PD: 8 datasets × 2 signals × 2 modes at α = 0.1, and the α sweep on foam tapping
+    assert len(res["lstm"]) == 8 * 2 * 2
+    sweep = res["lstm_sweep"]
+    assert sorted({r["alpha"] for r in sweep}) == [0.02, 0.05, 0.1, 0.15, 0.2] and len(sweep) == 2 * 2 * 5
+    assert "The α sweep on foam tapping" in text and "Tapping against dragging (§3.6), LSTM" in text
+    for sig in ("velocity", "force"):
+        assert (tmp_path / "r" / "figures" / f"lstm_sweep_foam_tap_{sig}.png").stat().st_size > 5000
+    # one row recomputed from the data file the report wrote, with numpy for the comparisons
+    row = next(r for r in res["lstm"] if r["dataset"] == "wood_drag" and r["signal"] == "force"
+               and r["mode"] == "streaming")
+    x = kr.read_recording(tmp_path / "r" / "data" / "wood_drag.txt").force
+    flags, _ = kr.LstmEncoder(default_model("force", "streaming")).encode(x)
+    pd_cur, _ = kr.deadband_codec(x, 0.1, magnitude="current")
+    assert row["n"] == len(x) and row["rate"] == pytest.approx(np.mean(flags), abs=1e-12)
+    assert row["disagree_pd_current"] == pytest.approx(np.mean(flags != pd_cur), abs=1e-12)
 
 
 @pytest.mark.parametrize(

@@ -157,3 +157,16 @@ def test_non_finite_and_truncated_weights(tmp_path):
         kr.LstmModel.load(tmp_path / "missing.json")
     with pytest.raises(kr.WeightsError):
         kr.LstmModel.from_json("[1, 2, 3]", "list.json")
+
+
+def test_shipped_models_per_alpha():
+    from kinred_rs.lstm import default_model_path, model_for, model_path_for
+
+    for signal in ("velocity", "force"):
+        for mode in ("window", "streaming"):
+            for alpha in (0.02, 0.05, 0.1, 0.15, 0.2):
+                m = model_for(signal, mode, alpha)
+                assert (m.mode, m.alpha) == (mode, alpha)
+    assert model_path_for("force", "window", 0.1) == default_model_path("force", "window")
+    with pytest.raises(kr.ConfigError, match=r"alpha 0.3 \(shipped: 0.02, 0.05, 0.1, 0.15, 0.2\)"):
+        model_path_for("force", "window", 0.3)

@@ -4,17 +4,19 @@
 //! [`crate::deadband::DeadbandDecoder`].
 //!
 //! Two modes, fixed by the model file (docs/weights.md):
-//! - **window** (the thesis, Table 2.2): a ring buffer keeps the last `timestep` normalised
-//!   samples; each tick the LSTM re-runs over them in time order from a zero state. Before the
-//!   window is full it runs over the samples seen so far.
+//! - **window** (the thesis, Table 2.2): the decision at tick t is the LSTM run from a zero
+//!   state over the last `timestep` normalised samples (before the window is full, over the
+//!   samples seen so far). It is computed as a pipeline of the windows in flight
+//!   ([`crate::nn::lstm::WindowPipeline`]): every tick advances all of them by the new sample,
+//!   which gives the re-run's output bit for bit at a fraction of its memory traffic.
 //! - **streaming**: (h, c) are carried from tick to tick; a decision costs one LSTM step.
 //!
-//! Everything a tick needs (ring buffer, state, scratch) is allocated at construction.
+//! Everything a tick needs (pipeline, state, scratch) is allocated at construction.
 
 use std::sync::Arc;
 
 use crate::deadband::{check_sample, check_samples, MAX_DOF};
-use crate::nn::{LstmMode, LstmModel, LstmState, Scratch};
+use crate::nn::{LstmMode, LstmModel, LstmState, Scratch, WindowPipeline};
 use crate::Result;
 
 /// The sending side of the LSTM codec: one decision per 1 kHz tick.
@@ -23,11 +25,9 @@ pub struct LstmEncoder {
     model: Arc<LstmModel>,
     state: LstmState,
     scratch: Scratch,
-    /// Window mode: `timestep` × D normalised samples; slot `next` is written next.
-    ring: Vec<f64>,
-    next: usize,
-    filled: usize,
-    /// Streaming mode: the normalised current sample.
+    /// Window mode: the windows in flight.
+    pipeline: Option<WindowPipeline>,
+    /// The normalised current sample.
     current: [f64; MAX_DOF],
     last_output: f64,
     seen: u64,
@@ -37,16 +37,15 @@ pub struct LstmEncoder {
 impl LstmEncoder {
     /// A fresh encoder for `model` (already validated by its loader).
     pub fn new(model: Arc<LstmModel>) -> Self {
-        let ring = match model.mode() {
-            LstmMode::Window => vec![0.0; model.timestep() * model.input_size()],
-            LstmMode::Streaming => Vec::new(),
+        let pipeline = match model.mode() {
+            // the loader checked timestep >= 1
+            LstmMode::Window => Some(model.net().new_pipeline(model.timestep()).expect("timestep >= 1")),
+            LstmMode::Streaming => None,
         };
         LstmEncoder {
             state: model.new_state(),
             scratch: model.new_scratch(),
-            ring,
-            next: 0,
-            filled: 0,
+            pipeline,
             current: [0.0; MAX_DOF],
             last_output: 0.0,
             seen: 0,
@@ -91,22 +90,14 @@ impl LstmEncoder {
         send
     }
 
-    /// Stores the sample in the ring and re-runs the LSTM over the window, oldest first.
+    /// Advances the windows in flight by the sample; the output of the one ending at it.
     #[inline]
     fn window_tick(&mut self, sample: &[f64]) -> f64 {
         let d = self.model.input_size();
-        let t = self.model.timestep();
-        self.model.normalise_into(sample, &mut self.ring[self.next * d..(self.next + 1) * d]);
-        self.next = if self.next + 1 == t { 0 } else { self.next + 1 };
-        self.filled = (self.filled + 1).min(t);
-        // full: the oldest sample sits at `next` and the window wraps; else it is slots 0..filled
-        let (older, newer) = if self.filled == t {
-            let (a, b) = self.ring.split_at(self.next * d);
-            (b, a)
-        } else {
-            (&self.ring[..self.filled * d], &self.ring[..0])
-        };
-        self.model.net().run_window(older, newer, &mut self.scratch)
+        let x = &mut self.current[..d];
+        self.model.normalise_into(sample, x);
+        let pipeline = self.pipeline.as_mut().expect("a window encoder has a pipeline");
+        self.model.net().pipeline_push(pipeline, x)
     }
 
     /// The model's raw output at the last tick (0 before the first).
@@ -152,9 +143,9 @@ impl LstmEncoder {
     /// Back to a fresh encoder, keeping the allocations.
     pub fn reset(&mut self) {
         self.state.reset();
-        self.ring.fill(0.0);
-        self.next = 0;
-        self.filled = 0;
+        if let Some(p) = self.pipeline.as_mut() {
+            p.reset();
+        }
         self.current = [0.0; MAX_DOF];
         self.last_output = 0.0;
         self.seen = 0;
@@ -192,7 +183,7 @@ mod tests {
 
     #[test]
     fn window_mode_reruns_the_last_timestep_samples() {
-        // T = 7 over 40 samples: the ring wraps several times, and 7 does not divide 40
+        // T = 7 over 40 samples: the pipeline wraps several times, and 7 does not divide 40
         let (d, t) = (3, 7);
         let m = model(d, 5, 2, "window", t);
         let x = signal(40, d);
@@ -217,8 +208,9 @@ mod tests {
             // streaming over the whole prefix from a zero state, not over a window
             assert_eq!(outs[i], fresh_run(&m, &x[..(i + 1) * d]), "tick {i}");
         }
-        // and it is not window mode: the window of 50 differs once the prefix is longer
-        assert_ne!(outs[119], fresh_run(&m, &x[70 * d..120 * d]));
+        // and it is not window mode: a run over the last 10 samples only differs (over 50 or
+        // more, these small weights forget the older ones to the last f32 bit)
+        assert_ne!(outs[119], fresh_run(&m, &x[110 * d..120 * d]));
     }
 
     #[test]

@@ -199,6 +199,49 @@ impl Scratch {
     }
 }
 
+/// Window mode as a pipeline: the state of every window still in flight. The window that
+/// decides tick t covers samples t − T + 1 … t (T = `timestep`; fewer at the start) and runs
+/// from a zero state; it starts at sample t − T + 1, so at tick t the windows of ticks
+/// t … t + T − 1 have all begun and *all of them need sample t next*. [`LstmNet::pipeline_push`]
+/// therefore advances every window in flight by one step on the new sample, emits the oldest
+/// one (complete: it has now seen its T samples) and starts a new one. Each tick still computes
+/// T LSTM steps, the same arithmetic in the same order as re-running the window
+/// ([`LstmNet::run_window`]; the outputs are bit-identical), but as one batch: each weight is
+/// loaded once per tick for T states instead of T times, and layer 0's input projection of the
+/// sample is shared by all of them.
+#[derive(Debug, Clone)]
+pub struct WindowPipeline {
+    timestep: usize,
+    /// Ticks pushed since the last reset.
+    tick: u64,
+    /// h of every window in flight: slot × layer × H (slot = its first tick mod T).
+    h: Vec<f32>,
+    /// c, laid out as `h` (f64: see [`cell`]).
+    c: Vec<f64>,
+    /// Pre-activations of every slot: slot × `padded_rows`.
+    gates: Vec<f32>,
+    /// bias + W_ih x of layer 0 for the current sample, `padded_rows`.
+    shared: Vec<f32>,
+    /// The sample in f32.
+    x32: Vec<f32>,
+}
+
+impl WindowPipeline {
+    pub fn timestep(&self) -> usize {
+        self.timestep
+    }
+    /// Ticks pushed since the last reset.
+    pub fn ticks(&self) -> u64 {
+        self.tick
+    }
+    /// Back to no window in flight (the next sample starts the first window).
+    pub fn reset(&mut self) {
+        self.tick = 0;
+        self.h.fill(0.0);
+        self.c.fill(0.0);
+    }
+}
+
 impl LstmNet {
     /// Builds the kernel's layout from torch's parameters, running with [`Isa::detect`]. Shapes
     /// and finiteness are checked (the weights loader checks them first, naming the JSON field);
@@ -373,6 +416,50 @@ impl LstmNet {
             Isa::Avx512 => unsafe { window_avx512(self, older, newer, scratch) },
             #[cfg(not(target_arch = "x86_64"))]
             _ => window_kernel::<1, Plain>(self, older, newer, scratch),
+        }
+    }
+
+    /// An empty pipeline of windows of `timestep` (≥ 1) samples for [`LstmNet::pipeline_push`].
+    pub fn new_pipeline(&self, timestep: usize) -> Result<WindowPipeline> {
+        if timestep == 0 {
+            return Err(Error::config("timestep", "a window needs at least one sample"));
+        }
+        let per_slot = self.layers.len() * self.hidden_size;
+        Ok(WindowPipeline {
+            timestep,
+            tick: 0,
+            h: vec![0.0; timestep * per_slot],
+            c: vec![0.0; timestep * per_slot],
+            gates: vec![0.0; timestep * self.padded_rows],
+            shared: vec![0.0; self.padded_rows],
+            x32: vec![0.0; self.input_size],
+        })
+    }
+
+    /// Window mode, one tick: pushes the normalised sample `x` into every window in flight and
+    /// returns the output of the window ending at it (see [`WindowPipeline`]): the same value,
+    /// bit for bit, as [`LstmNet::run_window`] over the last `timestep` samples. Allocates nothing.
+    ///
+    /// # Panics
+    /// When `x` or the pipeline are not of this network (make it with [`LstmNet::new_pipeline`]).
+    #[allow(unsafe_code)]
+    pub fn pipeline_push(&self, pipeline: &mut WindowPipeline, x: &[f64]) -> f64 {
+        assert!(
+            x.len() == self.input_size
+                && pipeline.shared.len() == self.padded_rows
+                && pipeline.h.len() == pipeline.timestep * self.layers.len() * self.hidden_size,
+            "LstmNet::pipeline_push: sample or pipeline of another network"
+        );
+        match self.isa {
+            Isa::Baseline => pipeline_kernel::<1, Plain>(self, pipeline, x),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as in `step`.
+            Isa::Avx2Fma => unsafe { pipeline_avx2(self, pipeline, x) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as in `step`.
+            Isa::Avx512 => unsafe { pipeline_avx512(self, pipeline, x) },
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => pipeline_kernel::<1, Plain>(self, pipeline, x),
         }
     }
 
@@ -571,6 +658,126 @@ fn window_kernel<const G: usize, M: MulAdd>(net: &LstmNet, older: &[f64], newer:
         }
     }
     net.head(&sequence[(t - 1) * h..t * h])
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn pipeline_avx2(net: &LstmNet, pipeline: &mut WindowPipeline, x: &[f64]) -> f64 {
+    pipeline_kernel::<3, Fused>(net, pipeline, x)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+fn pipeline_avx512(net: &LstmNet, pipeline: &mut WindowPipeline, x: &[f64]) -> f64 {
+    pipeline_kernel::<8, Fused>(net, pipeline, x)
+}
+
+/// `gates[s][panel p] += Σ_k W[panel p][column first + k] · v_s[k]` for `S` states at once (S = 1,
+/// 3, 8 for the baseline, AVX2 and AVX-512: measured best of 1–8 on the 2 × 64 bench):
+/// the panel's columns are loaded once for all of them.
+#[inline(always)]
+fn panel_states<const S: usize, M: MulAdd>(columns: &[[f32; PANEL]], v: [&[f32]; S], out: [&mut [f32; PANEL]; S]) {
+    let n = columns.len();
+    let v: [&[f32]; S] = std::array::from_fn(|s| &v[s][..n]);
+    let mut acc: [[f32; PANEL]; S] = std::array::from_fn(|s| *out[s]);
+    for (k, w) in columns.iter().enumerate() {
+        // the S inputs first (bounds known from the slices above), then S × PANEL multiply-adds
+        let x: [f32; S] = std::array::from_fn(|s| v[s][k]);
+        // rows outermost: the small state loop unrolls inside, and the row loop vectorises
+        for r in 0..PANEL {
+            for s in 0..S {
+                acc[s][r] = M::madd(acc[s][r], w[r], x[s]);
+            }
+        }
+    }
+    for (o, a) in out.into_iter().zip(acc) {
+        *o = a;
+    }
+}
+
+#[inline(always)]
+fn pipeline_kernel<const S: usize, M: MulAdd>(net: &LstmNet, pl: &mut WindowPipeline, x: &[f64]) -> f64 {
+    let (h, rows, layers) = (net.hidden_size, net.padded_rows, net.layers.len());
+    let t = pl.timestep;
+    let per_slot = layers * h;
+    // the window starting now takes the slot of the one that finished last tick
+    let new = (pl.tick % t as u64) as usize;
+    pl.h[new * per_slot..(new + 1) * per_slot].fill(0.0);
+    pl.c[new * per_slot..(new + 1) * per_slot].fill(0.0);
+    // in flight: slots 0 ..= tick until the pipeline is full, then all of them
+    let active = (pl.tick.min(t as u64 - 1) + 1) as usize;
+    for (o, v) in pl.x32.iter_mut().zip(x) {
+        *o = *v as f32;
+    }
+    let WindowPipeline { h: hs, c: cs, gates, shared, x32, .. } = pl;
+    let gates = &mut gates[..active * rows];
+    for (l, layer) in net.layers.iter().enumerate() {
+        let cols = layer.input + h;
+        // every slot's sum starts as bias + W_ih x, shared by all for layer 0 (the same sample)
+        // and continues over the columns of `vector(slot)` from column `first`
+        let first = if l == 0 {
+            shared.copy_from_slice(&layer.bias);
+            matvec_acc::<1, M>(&layer.weights, cols, 0, x32, shared);
+            for g in gates.chunks_exact_mut(rows) {
+                g.copy_from_slice(shared);
+            }
+            layer.input
+        } else {
+            for g in gates.chunks_exact_mut(rows) {
+                g.copy_from_slice(&layer.bias);
+            }
+            0
+        };
+        // layer 0: [h_0]; layer l ≥ 1: [new h_{l−1} | h_l], adjacent in a slot's memory
+        let from = if l == 0 { 0 } else { (l - 1) * h };
+        let width = cols - first;
+        let vector = |slot: usize| &hs[slot * per_slot + from..slot * per_slot + from + width];
+        let (panels, _) = gates.as_chunks_mut::<PANEL>();
+        let per_row = rows / PANEL;
+        for p in 0..per_row {
+            let start = (p * cols + first) * PANEL;
+            let columns = layer.weights[start..start + width * PANEL].as_chunks::<PANEL>().0;
+            let wide = active / S * S;
+            let mut slot = 0;
+            while slot < wide {
+                let (v, out) = pick_states::<S>(panels, per_row, p, slot, &vector);
+                panel_states::<S, M>(columns, v, out);
+                slot += S;
+            }
+            while slot < active {
+                let (v, out) = pick_states::<1>(panels, per_row, p, slot, &vector);
+                panel_states::<1, M>(columns, v, out);
+                slot += 1;
+            }
+        }
+        for (slot, g) in gates.chunks_exact(rows).enumerate() {
+            let at = slot * per_slot + l * h;
+            cell::<M>(g, &mut cs[at..at + h], &mut hs[at..at + h]);
+        }
+    }
+    // the window that started T − 1 ticks ago (or at tick 0, before the pipeline is full)
+    let oldest = if pl.tick + 1 >= t as u64 { ((pl.tick + 1) % t as u64) as usize } else { 0 };
+    pl.tick += 1;
+    let at = oldest * per_slot + (layers - 1) * h;
+    net.head(&pl.h[at..at + h])
+}
+
+/// The vectors and the gate panels `p` of the `S` slots from `slot` on (distinct slots, so the
+/// panels are disjoint borrows).
+#[inline(always)]
+fn pick_states<'v, 'g, const S: usize>(
+    panels: &'g mut [[f32; PANEL]],
+    per_row: usize,
+    p: usize,
+    slot: usize,
+    vector: &impl Fn(usize) -> &'v [f32],
+) -> ([&'v [f32]; S], [&'g mut [f32; PANEL]; S]) {
+    let v = std::array::from_fn(|s| vector(slot + s));
+    // slots are `per_row` panels apart: split the run of S slots off, then take panel p of each
+    let run = &mut panels[slot * per_row..(slot + S) * per_row];
+    let mut it = run.chunks_exact_mut(per_row).map(|c| &mut c[p]);
+    let out = std::array::from_fn(|_| it.next().expect("S slots"));
+    (v, out)
 }
 
 /// The activations are saturated beyond this argument of their exp: in f32, σ(20) and tanh(10)
@@ -882,6 +1089,38 @@ mod tests {
                 assert_eq!(net.run_window(&[], &[], &mut sc), naive.head_b);
             }
         }
+    }
+
+    #[test]
+    fn pipeline_equals_run_window_bit_for_bit() {
+        let mut seed = 13;
+        // T = 1 (every window one sample), 7 and 9 (S does not divide them), 100; past several wraps;
+        // H = 24 leaves a panel group short, D = 9 a wide input
+        for (d, hsz, layers, t) in
+            [(3, 5, 2, 7), (1, 7, 3, 1), (3, 64, 2, 9), (3, 16, 2, 100), (2, 24, 2, 9), (9, 16, 1, 4)]
+        {
+            let naive = random_naive(d, hsz, layers, &mut seed);
+            let n = if t >= 50 { t + 12 } else { 3 * t + 5 };
+            let xs: Vec<f64> = (0..n * d).map(|_| lcg(&mut seed, 0.5)).collect();
+            for isa in available() {
+                let net = net_of(&naive, d).with_isa(isa).unwrap();
+                let mut sc = net.new_scratch(t);
+                let mut pl = net.new_pipeline(t).unwrap();
+                for round in 0..2 {
+                    for i in 0..n {
+                        let got = net.pipeline_push(&mut pl, &xs[i * d..(i + 1) * d]);
+                        let from = (i + 1).saturating_sub(t);
+                        let want = net.run_window(&xs[from * d..(i + 1) * d], &[], &mut sc);
+                        assert_eq!(got, want, "{isa:?} d={d} h={hsz} L={layers} T={t} tick {i} round {round}");
+                    }
+                    assert_eq!(pl.ticks(), n as u64);
+                    pl.reset();
+                }
+            }
+        }
+        let mut seed = 1;
+        let net = net_of(&random_naive(1, 4, 1, &mut seed), 1);
+        assert!(matches!(net.new_pipeline(0), Err(Error::Config { .. })));
     }
 
     #[test]
