@@ -3,6 +3,8 @@ and the rows the report is made of. Plotting lives in :mod:`kinred_rs.report`.""
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Iterable, Optional, Sequence
 
@@ -81,37 +83,72 @@ def position_rows(datasets: Sequence[Dataset], k: float = 0.1) -> list[dict[str,
     return rows
 
 
-def lstm_rows(datasets: Sequence[Dataset], signals: Sequence[str] = ("velocity", "force"),
-              modes: Sequence[str] = ("window", "streaming"), quiet: bool = False) -> list[dict[str, Any]]:
-    """The shipped LSTM models on every dataset, beside PD at the α they were trained for:
-    rate, HPW-PSNR, how often the LSTM's decision differs from PD's (same input, each codec
-    with its own history), and the perceptual errors it lets through — skipped samples that
-    leave the deadband of what the receiver shows (‖x − x̂‖ > α‖x̂‖)."""
-    from .lstm import default_model, lstm_codec
+#: The α of the LSTM sweep (Fig. 3.8/3.9): one trained model per α and mode.
+LSTM_ALPHAS: tuple[float, ...] = (0.02, 0.05, 0.1, 0.15, 0.2)
+LSTM_MODES = ("window", "streaming")
 
-    models = {(s, m): default_model(s, m) for s in signals for m in modes}
-    jobs = [(d, s, m) for d in datasets for s in signals for m in modes if getattr(d.recording, s) is not None]
+
+def _lstm_job(d: Dataset, signal: str, mode: str, alpha: float, keep: bool) -> tuple[dict[str, Any], Any]:
+    from .lstm import lstm_codec, model_for
+
+    model = model_for(signal, mode, alpha)
+    x = np.ascontiguousarray(d.recording.signal(signal))
+    flags, outputs, recon = lstm_codec(x, model, "zoh")
+    pd = encode(d.recording, signal=signal, codec="pd", k=model.alpha, magnitude="reference")
+    pd_cur = encode(d.recording, signal=signal, codec="pd", k=model.alpha, magnitude="current")
+    hpw = _rs.hpw_psnr(x, recon)
+    err = np.linalg.norm(x - recon, axis=1)
+    ref = np.linalg.norm(recon, axis=1)
+    outside = (~flags) & (err > model.alpha * ref)
+    ratio = np.where(ref > 0, err / np.maximum(ref, 1e-300), np.where(err > 0, np.inf, 0.0))
+    worst = float(np.max(ratio[~flags])) if np.any(~flags) else 0.0
+    row = {"dataset": d.name, "material": d.material, "motion": d.motion, "signal": signal, "mode": mode,
+           "alpha": model.alpha, "n": len(x), "rate": float(np.mean(flags)),
+           "hpw_psnr_mean": _json(_rs.hpw_psnr_mean(hpw)),
+           "pd_rate": pd.rate, "pd_hpw_psnr_mean": _json(pd.hpw_psnr_mean),
+           "pd_current_rate": pd_cur.rate, "pd_current_hpw_psnr_mean": _json(pd_cur.hpw_psnr_mean),
+           "disagree_pd_current": float(np.mean(flags != pd_cur.flags)),
+           "skipped_outside_deadband": float(np.mean(outside)),
+           "worst_skipped_ratio": _json(worst)}
+    return row, ((flags, outputs, recon, pd_cur.flags) if keep else None)
+
+
+def _run_lstm_jobs(jobs: Sequence[tuple[Dataset, str, str, float]], label: str, quiet: bool,
+                   keep: Optional[dict[tuple[str, str, str, float], Any]]) -> list[dict[str, Any]]:
+    """Runs the jobs on up to two threads (the Rust codec releases the GIL; window-mode models
+    dominate: 100 LSTM steps per tick). ``keep`` collects each job's arrays (flags, outputs,
+    reconstruction, PD's flags), keyed by (dataset, signal, mode, alpha)."""
+    workers = max(1, min(2, os.cpu_count() or 1))
     rows = []
-    for d, s, m in progress(jobs, len(jobs), "lstm", quiet):
-        model = models[(s, m)]
-        x = np.ascontiguousarray(d.recording.signal(s))
-        flags, _, recon = lstm_codec(x, model, "zoh")
-        pd = encode(d.recording, signal=s, codec="pd", k=model.alpha, magnitude="reference")
-        pd_cur = encode(d.recording, signal=s, codec="pd", k=model.alpha, magnitude="current")
-        hpw = _rs.hpw_psnr(x, recon)
-        err = np.linalg.norm(x - recon, axis=1)
-        ref = np.linalg.norm(recon, axis=1)
-        outside = (~flags) & (err > model.alpha * ref)
-        ratio = np.where(ref > 0, err / np.maximum(ref, 1e-300), np.where(err > 0, np.inf, 0.0))
-        worst = float(np.max(ratio[~flags])) if np.any(~flags) else 0.0
-        rows.append({"dataset": d.name, "signal": s, "mode": m, "alpha": model.alpha, "n": len(x),
-                     "rate": float(np.mean(flags)), "hpw_psnr_mean": _json(_rs.hpw_psnr_mean(hpw)),
-                     "pd_rate": pd.rate, "pd_hpw_psnr_mean": _json(pd.hpw_psnr_mean),
-                     "pd_current_rate": pd_cur.rate,
-                     "disagree_pd_current": float(np.mean(flags != pd_cur.flags)),
-                     "skipped_outside_deadband": float(np.mean(outside)),
-                     "worst_skipped_ratio": _json(worst)})
+    with ThreadPoolExecutor(max_workers=workers) as ex:
+        results = ex.map(lambda j: _lstm_job(*j, keep is not None), jobs)
+        for (d, s, m, a), (row, arrays) in zip(jobs, progress(results, len(jobs), label, quiet), strict=True):
+            rows.append(row)
+            if keep is not None:
+                keep[(d.name, s, m, a)] = arrays
     return rows
+
+
+def lstm_rows(datasets: Sequence[Dataset], signals: Sequence[str] = ("velocity", "force"),
+              modes: Sequence[str] = LSTM_MODES, alpha: float = 0.1, quiet: bool = False,
+              keep: Optional[dict[tuple[str, str, str, float], Any]] = None) -> list[dict[str, Any]]:
+    """The shipped LSTM models (α = ``alpha``) on every dataset, beside PD at the same α: rate,
+    HPW-PSNR, how often the LSTM's decision differs from PD's labelling rule (current magnitude,
+    same input, each codec with its own history), and the perceptual errors it lets through —
+    skipped samples that leave the deadband of what the receiver shows (‖x − x̂‖ > α‖x̂‖) and
+    the worst ‖x − x̂‖ / ‖x̂‖ among skipped samples."""
+    jobs = [(d, s, m, alpha) for d in datasets for s in signals for m in modes
+            if getattr(d.recording, s) is not None]
+    return _run_lstm_jobs(jobs, "lstm", quiet, keep)
+
+
+def lstm_sweep_rows(datasets: Sequence[Dataset], alphas: Sequence[float] = LSTM_ALPHAS,
+                    signals: Sequence[str] = ("velocity", "force"), modes: Sequence[str] = LSTM_MODES,
+                    quiet: bool = False) -> list[dict[str, Any]]:
+    """The rows of :func:`lstm_rows` for every α with a shipped model (Fig. 3.8/3.9)."""
+    jobs = [(d, s, m, a) for d in datasets for s in signals for m in modes for a in alphas
+            if getattr(d.recording, s) is not None]
+    return _run_lstm_jobs(jobs, "lstm sweep", quiet, None)
 
 
 def _json(v: float) -> Any:
@@ -121,13 +158,13 @@ def _json(v: float) -> Any:
 
 
 def pick(rows: Sequence[dict[str, Any]], **where: Any) -> list[dict[str, Any]]:
-    """The rows whose fields equal ``where`` (k compared to 1e-9)."""
+    """The rows whose fields equal ``where`` (k and alpha compared to 1e-9)."""
     out = []
     for r in rows:
         ok = True
         for key, val in where.items():
             v = r.get(key)
-            if key == "k":
+            if key in ("k", "alpha"):
                 ok = ok and v is not None and abs(float(v) - float(val)) < 1e-9
             else:
                 ok = ok and v == val

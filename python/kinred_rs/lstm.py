@@ -40,6 +40,27 @@ def default_model(signal: str, mode: str = "window") -> LstmModel:
     return load(default_model_path(signal, mode))
 
 
+def model_path_for(signal: str, mode: str, alpha: float) -> Path:
+    """The shipped model trained at ``alpha``: the default at α = 0.1, else one of the α-sweep
+    models (``models/sweep/``, trained like the default with only α changed; docs/lstm.md).
+    :class:`ConfigError` names the α that ship when there is none for ``alpha``."""
+    default = default_model_path(signal, mode)
+    if abs(alpha - 0.1) < 1e-9:
+        return default
+    path = default.parent / "sweep" / f"lstm_{signal}_{mode}_a{alpha:g}.json"
+    if not path.is_file():
+        have = sorted({0.1, *(float(p.stem.rsplit("_a", 1)[1]) for p in
+                              (default.parent / "sweep").glob(f"lstm_{signal}_{mode}_a*.json")
+                              if not p.stem.endswith(".golden"))})
+        raise _rs.ConfigError(f"no shipped {signal} {mode} LSTM model for alpha {alpha:g} "
+                              f"(shipped: {', '.join(f'{a:g}' for a in have)})")
+    return path
+
+
+def model_for(signal: str, mode: str, alpha: float) -> LstmModel:
+    return load(model_path_for(signal, mode, alpha))
+
+
 def lstm_codec(
     samples: np.ndarray, model: LstmModel, predictor: str = "zoh"
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -14,16 +14,18 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from . import __version__
-from . import _kinred_rs as _rs
 from .claims import CLAIMS
 from .codecs import encode
 from .experiments import (
     CODEC_NAMES,
     K_SWEEP,
+    LSTM_ALPHAS,
+    LSTM_MODES,
     Dataset,
     busiest_window,
     lever_datasets,
     lstm_rows,
+    lstm_sweep_rows,
     pick,
     position_rows,
     simulated_datasets,
@@ -85,16 +87,13 @@ def fig_transmitted(ds: Dataset, signal: str, k: float, path: Path, length: int 
     plt.close(fig)
 
 
-def fig_lstm_labels(ds: Dataset, signal: str, path: Path, length: int = 500) -> None:
+def fig_lstm_labels(ds: Dataset, signal: str, mode: str, alpha: float, arrays: Any, path: Path,
+                    length: int = 500) -> None:
     """Real against LSTM-transmitted signal per axis, and the model's output beside PD's labels
-    (thesis Fig. 3.5-3.7)."""
-    from .lstm import default_model, lstm_codec
-
+    (thesis Fig. 3.5-3.7). ``arrays``: (flags, outputs, reconstruction, PD's flags) of the run."""
     plt = _plt()
-    model = default_model(signal, "window")
+    flags, outputs, recon, pd_flags = arrays
     x = np.ascontiguousarray(ds.recording.signal(signal))
-    flags, outputs, recon = lstm_codec(x, model, "zoh")
-    pd_flags, _ = _rs.deadband_codec(x, model.alpha, magnitude="current")
     start = busiest_window(x, length)
     sl = slice(start, start + length)
     t_ms = 1e3 * (ds.recording.time[sl] - ds.recording.time[start])
@@ -115,7 +114,34 @@ def fig_lstm_labels(ds: Dataset, signal: str, path: Path, length: int = 500) -> 
     ax.set_ylabel("label")
     ax.legend(loc="upper right", fontsize=8, ncol=2)
     ax.set_xlabel("time in excerpt [ms]")
-    fig.suptitle(f"{ds.name}: {signal}, LSTM (window, α = {model.alpha}), {100 * float(np.mean(sent)):.1f} % sent")
+    fig.suptitle(f"{ds.name}: {signal}, LSTM ({mode}, α = {alpha:g}), {100 * float(np.mean(sent)):.1f} % sent")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_lstm_sweep(lsweep: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]], dataset: str, signal: str,
+                   path: Path) -> None:
+    """Rate and HPW-PSNR against α: the LSTM models (one per α and mode) beside PD (Fig. 3.8/3.9)."""
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
+    pd = pick(rows, dataset=dataset, signal=signal, codec="pd")
+    a.plot([r["k"] for r in pd], [100 * r["rate"] for r in pd], "-", color="0.5", label="PD + ZOH")
+    b.plot([r["k"] for r in pd], [_finite(r["hpw_psnr_mean"]) for r in pd], "-", color="0.5", label="PD + ZOH")
+    for mode, style in zip(LSTM_MODES, ("o-", "s--"), strict=True):
+        rs = sorted(pick(lsweep, dataset=dataset, signal=signal, mode=mode), key=lambda r: r["alpha"])
+        a.plot([r["alpha"] for r in rs], [100 * r["rate"] for r in rs], style, ms=4, label=f"LSTM ({mode})")
+        b.plot([r["alpha"] for r in rs], [_finite(r["hpw_psnr_mean"]) for r in rs], style, ms=4,
+               label=f"LSTM ({mode})")
+    a.set_xlabel("deadband parameter α (= k)")
+    a.set_ylabel("transmission rate [%]")
+    b.set_xlabel("deadband parameter α (= k)")
+    b.set_ylabel("HPW-PSNR [dB]")
+    _cap_axis(b)
+    a.legend(fontsize=8)
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{dataset}: {signal}, LSTM against PD")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -208,7 +234,12 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
     rows = sweep(sim, quiet=quiet, label="simulated sweep")
     rows += sweep(real, signals=("force",), quiet=quiet, label="lever-log sweep")
     pos = position_rows(sim)
-    lrows = lstm_rows(sim, quiet=quiet)
+    kept: dict[tuple[str, str, str, float], Any] = {}
+    lrows = lstm_rows(sim, quiet=quiet, keep=kept)
+    # the α sweep on foam tapping, the thesis's Fig. 3.8/3.9 (α = 0.1 is in lrows already)
+    sweep_on = [d for d in sim if d.name == "foam_tap"]
+    lsweep = [r for r in lrows if r["dataset"] == "foam_tap"]
+    lsweep += lstm_sweep_rows(sweep_on, [a for a in LSTM_ALPHAS if abs(a - 0.1) > 1e-9], quiet=quiet)
 
     figs: list[tuple[str, str]] = []
     foam_tap = next(d for d in sim if d.name == "foam_tap")
@@ -226,9 +257,15 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
         fig_datasets(rows, sig, [d.name for d in sim], out / "figures" / name)
         figs.append((name, f"PD on all eight simulated datasets, {sig}"))
     for ds, sig, fig in ((foam_tap, "velocity", "3.5/3.6"), (foam_tap, "force", "3.6/3.7")):
-        name = f"lstm_{ds.name}_{sig}.png"
-        fig_lstm_labels(ds, sig, out / "figures" / name)
-        figs.append((name, f"LSTM: real against transmitted {sig} with the predicted labels, {ds.name} "
+        for mode in LSTM_MODES:
+            name = f"lstm_{ds.name}_{sig}_{mode}.png"
+            fig_lstm_labels(ds, sig, mode, 0.1, kept[(ds.name, sig, mode, 0.1)], out / "figures" / name)
+            figs.append((name, f"LSTM ({mode}): real against transmitted {sig} with the predicted labels, "
+                               f"{ds.name} (cf. thesis Fig. {fig})"))
+    for sig, fig in (("velocity", "3.8"), ("force", "3.9")):
+        name = f"lstm_sweep_foam_tap_{sig}.png"
+        fig_lstm_sweep(lsweep, rows, "foam_tap", sig, out / "figures" / name)
+        figs.append((name, f"LSTM against PD: rate and HPW-PSNR against α, {sig}, foam tapping "
                            f"(cf. thesis Fig. {fig})"))
     fig_datasets(rows, "force", [d.name for d in real], out / "figures" / "sweep_lever_force.png")
     figs.append(("sweep_lever_force.png", "PD on the real 1-DoF lever logs (force = F_e_Nm)"))
@@ -237,16 +274,16 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
 
     elapsed = time.monotonic() - t0
     results = {"version": __version__, "seconds": seconds, "seed": seed, "rows": rows, "position": pos,
-               "lstm": lrows, "elapsed_s": elapsed}
+               "lstm": lrows, "lstm_sweep": lsweep, "elapsed_s": elapsed}
     (out / "results.json").write_text(json.dumps(results, indent=1))
-    md = _markdown(rows, pos, lrows, sim, real, figs, seconds, seed, elapsed)
+    md = _markdown(rows, pos, lrows, lsweep, sim, real, figs, seconds, seed, elapsed)
     path = out / "report.md"
     path.write_text(md)
     return path
 
 
 def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], lrows: list[dict[str, Any]],
-              sim: list[Dataset], real: list[Dataset],
+              lsweep: list[dict[str, Any]], sim: list[Dataset], real: list[Dataset],
               figs: list[tuple[str, str]], seconds: float, seed: int, elapsed: float) -> str:
     L: list[str] = []
     L.append("# kinred reproduce — report\n")
@@ -261,22 +298,25 @@ def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], lrows: list
 
     L.append("## Our numbers beside the thesis's claims (k = 0.1)\n")
     L.append("| claim | thesis: codec | thesis rate | thesis HPW-PSNR | ours: PD+ZOH rate | PD+ZOH HPW-PSNR | "
-             "PD+FOLP rate | PD+FOLP HPW-PSNR | LSTM (window) rate | LSTM HPW-PSNR | source |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+             "PD+FOLP rate | PD+FOLP HPW-PSNR | LSTM window rate | HPW-PSNR | LSTM streaming rate | HPW-PSNR | "
+             "source |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for c in CLAIMS:
         z = _row(rows, dataset=c.dataset, signal=c.signal, codec="pd", k=c.k)
         f = _row(rows, dataset=c.dataset, signal=c.signal, codec="pd-folp", k=c.k)
         lw = _row(lrows, dataset=c.dataset, signal=c.signal, mode="window")
+        ls = _row(lrows, dataset=c.dataset, signal=c.signal, mode="streaming")
         L.append(f"| {c.what} | {c.codec} | {_pct(c.rate)} | {_db(c.hpw_psnr_db)} | "
                  f"{_pct(z['rate']) if z else '—'} | {_db(z['hpw_psnr_mean']) if z else '—'} | "
                  f"{_pct(f['rate']) if f else '—'} | {_db(f['hpw_psnr_mean']) if f else '—'} | "
                  f"{_pct(lw['rate']) if lw else '—'} | {_db(lw['hpw_psnr_mean']) if lw else '—'} | "
+                 f"{_pct(ls['rate']) if ls else '—'} | {_db(ls['hpw_psnr_mean']) if ls else '—'} | "
                  f"{c.source}{'; ' + c.note if c.note else ''} |")
     L.append("")
     L.append("How to read it: the thesis's datasets are its own CHAI3D recordings, which are not public; ours "
              "are simulated (docs/simulator.md), so only the shape of the results can agree, not the digits. "
-             "Rows marked `lstm` are the thesis's LSTM codec, which arrives in a later issue; until then they "
-             "stand beside PD so the reader sees what PD is being compared with. The thesis's own analysis "
+             "Rows marked `lstm` are claims about the thesis's LSTM codec; ours is in the LSTM columns (the shipped "
+             "models at α = 0.1; see the LSTM section for what they were trained on). The thesis's own analysis "
              "scripts add constant dB offsets to some HPW-PSNR curves and apply ZOH one sample late "
              "(DESIGN.md); nothing here does either.\n")
 
@@ -296,13 +336,18 @@ def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], lrows: list
                  "encoder-quantised position (eq. 3.1): at rest it reads exactly 0 and any single encoder count is "
                  "a 100 % change, so velocity rates are high.\n")
     L.append("## The LSTM transmit-flag codec against PD (α = 0.1)\n")
-    L.append("The shipped models (docs/lstm.md) were trained on the first 70 % of each simulated dataset with "
-             "seed 0; the datasets here use seed + i, so the whole signal is new to them. PD (reference) is the "
-             "codec of the rest of this report; PD (current) is the labelling rule the LSTM learned (Table 2.2). "
-             "*Differs* is the fraction of ticks where the LSTM's decision differs from PD (current) on the same "
-             "input. *Skipped outside* counts skipped samples that leave the deadband of what the receiver shows "
-             "(‖x − x̂‖ > α‖x̂‖, the errors PD would not let through); *worst* is the largest ‖x − x̂‖/‖x̂‖ "
-             "among skipped samples.\n")
+    L.append("The shipped models (docs/lstm.md) learnt PD's decisions (current magnitude, Table 2.2) on the first "
+             "70 % of the eight simulated datasets generated with seed 0. Here dataset i uses seed + i: with "
+             f"seed {seed}, " + ("the first dataset (marble_tap) is a training recording (70 % of it seen in "
+                                 "training) and the other seven are new to the models. " if seed == 0 else
+                                 "every dataset is new to the models. ") +
+             "*window* re-runs the LSTM over the last 100 samples each tick (the thesis); *streaming* carries "
+             "(h, c) and costs one step per tick. PD (reference) is the codec of the rest of this report; "
+             "PD (current) is the labelling rule the LSTM learned. *Differs* is the fraction of ticks where the "
+             "LSTM's decision differs from PD (current) on the same input. *Skipped outside* counts skipped "
+             "samples that leave the deadband of what the receiver shows (‖x − x̂‖ > α‖x̂‖, errors PD would not "
+             "let through); *worst* is the largest ‖x − x̂‖/‖x̂‖ among skipped samples (∞: the receiver shows "
+             "exactly 0 while the signal is not).\n")
     L.append("| dataset | signal | mode | LSTM rate | LSTM HPW-PSNR | PD rate | PD HPW-PSNR | PD (current) rate | "
              "differs | skipped outside | worst |")
     L.append("|---|---|---|---|---|---|---|---|---|---|---|")
@@ -312,7 +357,48 @@ def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], lrows: list
                  f"{_pct(r['pd_rate'])} | {_db(r['pd_hpw_psnr_mean'])} | {_pct(r['pd_current_rate'])} | "
                  f"{_pct(r['disagree_pd_current'])} | {_pct(r['skipped_outside_deadband'])} | "
                  f"{'∞' if isinstance(worst, str) else f'{worst:.2f}'} |")
-    L.append("\nThe α sweep of Fig. 3.8/3.9 for the LSTM needs one model per α; only α = 0.1 ships so far.\n")
+    L.append("")
+    L.append("### Tapping against dragging (§3.6), LSTM and PD at α = 0.1\n")
+    L.append("Means over the four materials (rates weighted by samples; HPW-PSNR the mean of the per-dataset "
+             "means, +∞ counted as 100 dB).\n")
+    L.append("| signal | mode | motion | LSTM rate | LSTM HPW-PSNR | PD rate | PD HPW-PSNR | differs | "
+             "skipped outside |")
+    L.append("|---|---|---|---|---|---|---|---|---|")
+    for sig in ("velocity", "force"):
+        for mode in LSTM_MODES:
+            for motion in ("tap", "drag"):
+                rs = pick(lrows, signal=sig, mode=mode, motion=motion)
+                if not rs:
+                    continue
+                n = sum(r["n"] for r in rs)
+
+                def wavg(key: str, rs: list[dict[str, Any]] = rs, n: int = n) -> float:
+                    return sum(r[key] * r["n"] for r in rs) / n
+
+                def dbavg(key: str, rs: list[dict[str, Any]] = rs) -> float:
+                    return float(np.mean([_finite(r[key]) for r in rs]))
+
+                L.append(f"| {sig} | {mode} | {motion} | {_pct(wavg('rate'))} | {dbavg('hpw_psnr_mean'):.1f} | "
+                         f"{_pct(wavg('pd_rate'))} | {dbavg('pd_hpw_psnr_mean'):.1f} | "
+                         f"{_pct(wavg('disagree_pd_current'))} | {_pct(wavg('skipped_outside_deadband'))} |")
+    L.append("")
+    L.append("### The α sweep on foam tapping (Fig. 3.8/3.9)\n")
+    L.append("One model per α and mode, each trained like the default with only α changed (docs/lstm.md); PD at "
+             "the same α on the same recording.\n")
+    L.append("| signal | α | window rate | window HPW-PSNR | streaming rate | streaming HPW-PSNR | PD rate | "
+             "PD HPW-PSNR |")
+    L.append("|---|---|---|---|---|---|---|---|")
+    for sig in ("velocity", "force"):
+        for a in LSTM_ALPHAS:
+            w = _row(lsweep, signal=sig, mode="window", alpha=a)
+            st = _row(lsweep, signal=sig, mode="streaming", alpha=a)
+            ref = w or st
+            if ref is None:
+                continue
+            L.append(f"| {sig} | {a:g} | {_pct(w['rate']) if w else '—'} | {_db(w['hpw_psnr_mean']) if w else '—'} | "
+                     f"{_pct(st['rate']) if st else '—'} | {_db(st['hpw_psnr_mean']) if st else '—'} | "
+                     f"{_pct(ref['pd_rate'])} | {_db(ref['pd_hpw_psnr_mean'])} |")
+    L.append("")
     L.append("## Tapping against dragging (§3.6), PD + ZOH at k = 0.1\n")
     L.append("| material | velocity rate tap | drag | velocity HPW-PSNR tap | drag | force rate tap | drag | "
              "force HPW-PSNR tap | drag |")
