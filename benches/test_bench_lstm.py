@@ -32,8 +32,8 @@ dtype (built before the timing); kinred_rs gets the raw sample and normalises it
 timed call. Each peer returns the model's output as a Python float (the decision is output >
 0; the first sample is always sent, as the binding's rule). Speed is reported, never
 asserted; after the timing every peer's outputs are asserted equal to kinred_rs's: to 1e-5
-for float64 torch, 1e-4 for float32 torch and onnxruntime (float32 weights and arithmetic
-against kinred's float64).
+for float64 torch (kinred computes in float32 with the cell state in float64: docs/lstm.md),
+1e-4 for float32 torch and onnxruntime.
 """
 
 import itertools
@@ -59,7 +59,7 @@ STREAM_CHECK = 2_000
 #: Full windows of the window correctness stretch and of the peers' timed walk.
 WINDOW_CHECK = 200
 WINDOW_WALK = 2_000
-#: Tolerances against kinred_rs's float64 outputs.
+#: Tolerances against kinred_rs's outputs.
 TOL_FLOAT64 = 1e-5
 TOL_FLOAT32 = 1e-4
 #: Calls per round and rounds: a step is 5–60 µs, a window decision 0.2–1 ms; the median is

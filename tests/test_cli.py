@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import kinred_rs as kr
-from kinred_rs.lstm import default_model
+from kinred_rs.lstm import default_model, model_for
 
 from reference import pd_flags_and_zoh
 
@@ -172,6 +172,20 @@ def test_lstm_codec_through_the_cli(tmp_path, codec):
     flags, _ = kr.LstmEncoder(kr.LstmModel.load(model)).encode(kr.read_recording(src).velocity)
     np.testing.assert_array_equal(z["flags"], flags)
     assert z["reconstruction"].shape == (2000, 3)
+
+
+def test_shipped_lstm_models_through_the_cli(tmp_path):
+    src = tmp_path / "s.txt"
+    run("simulate", "--material", "wood", "--motion", "drag", "--seconds", "2", "--seed", "5", "-o", src)
+    x = kr.read_recording(src).force
+    for mode, k in (("window", "0.1"), ("streaming", "0.05")):
+        p = run("evaluate", src, "--codec", "lstm", "--lstm-mode", mode, "--k", k, "--json")
+        d = json.loads(p.stdout)
+        flags, _ = kr.LstmEncoder(model_for("force", mode, float(k))).encode(x)
+        assert d["k"] == float(k) and d["rate"] == pytest.approx(np.mean(flags), abs=1e-12)
+    bad = subprocess.run([*KINRED, "evaluate", str(src), "--codec", "lstm", "--k", "0.07"], capture_output=True,
+                         text=True)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "shipped: 0.02, 0.05, 0.1" in bad.stderr
 
 
 def test_bad_weights_file_through_the_cli(tmp_path):

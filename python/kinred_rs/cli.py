@@ -52,7 +52,10 @@ def _add_input(p: argparse.ArgumentParser) -> None:
                    help="strict '>' with the first sample sent (default), or TUM-library compatible")
     p.add_argument("--floor", type=float, default=0.0, help="absolute lower bound on the deadband radius")
     p.add_argument("--model", type=Path, default=None,
-                   help="LSTM codecs: weights file (default: the shipped model for the signal)")
+                   help="LSTM codecs: weights file (default: the shipped model for the signal, --lstm-mode and "
+                        "alpha = --k)")
+    p.add_argument("--lstm-mode", choices=["window", "streaming"], default="window",
+                   help="LSTM codecs without --model: which shipped model (default window, the thesis's)")
     p.add_argument("--recovery", choices=list(RECOVERIES), default="hold",
                    help="position only: 'velocity' recovers position by eq. 2.7")
     p.add_argument("--columns", help='CSV column mapping, e.g. "time=time_s,force=F_e_Nm,position=pos_slave_rad"')
@@ -66,7 +69,7 @@ def _run_codec(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     rec = _read(args)
     return encode(rec, signal=args.signal, codec=args.codec, k=args.k, magnitude=args.magnitude,
                   comparison=args.comparison, floor=args.floor, recovery=args.recovery, t=args.t, c=args.c,
-                  model=args.model)
+                  model=args.model, lstm_mode=args.lstm_mode)
 
 
 def cmd_encode(args: argparse.Namespace) -> int:

@@ -109,14 +109,16 @@ def encode(
     window: Optional[int] = None,
     bits_per_value: int = 8,
     model: Any = None,
+    lstm_mode: str = "window",
 ) -> CodecResult:
     """Run ``codec`` over one signal of ``source`` (a Recording or an ``(N, D)`` array).
 
     ``recovery="velocity"`` (position only) sends position and velocity together when the
     velocity leaves its deadband and recovers position between packets by eq. 2.7.
     HPW-PSNR uses the original signal as the reference, with ``t``, ``c`` and ``window``.
-    The LSTM codecs take ``model`` (an :class:`LstmModel` or a path; default: the shipped model
-    for the signal) and ignore ``k`` (the model's own α is reported).
+    The LSTM codecs take ``model`` (an :class:`LstmModel` or a path); without one they use the
+    shipped model for the signal, ``lstm_mode`` (window or streaming) and α = ``k`` (0.1, or
+    one of the α-sweep models; ConfigError lists the α that ship). The model's own α is reported.
     """
     if codec not in CODECS:
         raise _rs.ConfigError(f"unknown codec {codec!r} (expected one of {', '.join(CODECS)})")
@@ -131,11 +133,14 @@ def encode(
     if len(x) == 0:
         raise _rs.InputError("the signal is empty")
     if codec in LSTM_CODECS:
-        from .lstm import default_model, load, lstm_codec
+        from .lstm import load, lstm_codec, model_for
 
         if recovery != "hold":
             raise _rs.ConfigError("the LSTM codecs support recovery='hold' only")
-        m = default_model(signal) if model is None else (model if isinstance(model, _rs.LstmModel) else load(model))
+        if model is None:
+            m = model_for(signal, lstm_mode, k)
+        else:
+            m = model if isinstance(model, _rs.LstmModel) else load(model)
         if m.input_size != x.shape[1]:
             raise _rs.ConfigError(f"the model takes {m.input_size}-DoF samples, the {signal} signal has {x.shape[1]}")
         flags, _, recon = lstm_codec(x, m, CODECS[codec])
