@@ -320,16 +320,25 @@ def test_cli_trains(tmp_path, capsys):
 
 
 SHIPPED = [f"lstm_{s}_{m}.json" for s in ("velocity", "force") for m in ("window", "streaming")]
+SWEEP = [f"sweep/lstm_{s}_{m}_a{a}.json" for s in ("velocity", "force") for m in ("window", "streaming")
+         for a in ("0.02", "0.05", "0.15", "0.2")]
 
 
-@pytest.mark.parametrize("name", SHIPPED)
+@pytest.mark.parametrize("name", SHIPPED + SWEEP)
 def test_shipped_models(name):
+    """Every shipped model: the schema, torch (float64) reproducing its golden outputs, the Rust
+    kernel matching them to the golden tolerance, and what it was trained on."""
     d = check_golden(MODELS / name, numpy_too=False)
     check_schema(d)
-    signal, mode = name[5:-5].split("_")
-    assert d["signal"] == signal and d["mode"] == mode and d["labels"]["alpha"] == 0.1
+    stem = Path(name).stem
+    signal, mode = stem.split("_")[1:3]
+    alpha = 0.1 if "_a" not in stem else float(stem.rsplit("_a", 1)[1])
+    assert d["signal"] == signal and d["mode"] == mode and d["labels"]["alpha"] == alpha
     assert d["trainer"]["datasets"] == [f"{a}-{b}" for a in kr.MATERIALS for b in kr.MOTIONS]
-    assert len(json.loads(export.golden_path(MODELS / name).read_text())["outputs"]) == 300
+    g = json.loads(export.golden_path(MODELS / name).read_text())
+    assert len(g["outputs"]) == 300
+    _, got, _ = lstm_codec(np.array(g["inputs"]), kr_lstm.load(MODELS / name), "zoh")
+    assert np.max(np.abs(got - np.array(g["outputs"]))) < 1e-5
 
 
 @pytest.mark.parametrize("name", SHIPPED)

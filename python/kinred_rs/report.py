@@ -120,54 +120,44 @@ def fig_lstm_labels(ds: Dataset, signal: str, mode: str, alpha: float, arrays: A
     plt.close(fig)
 
 
-def fig_lstm_sweep(lsweep: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]], dataset: str, signal: str,
-                   path: Path) -> None:
-    """Rate and HPW-PSNR against α: the LSTM models (one per α and mode) beside PD (Fig. 3.8/3.9)."""
+def _rate_psnr_figure(curves: Sequence[tuple[str, str, dict[str, Any], Sequence[dict[str, Any]]]], xkey: str,
+                      xlabel: str, title: str, path: Path) -> None:
+    """Rate (left) and HPW-PSNR (right) against ``xkey``: one curve per (label, style, plot
+    keywords, rows)."""
     plt = _plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
-    pd = pick(rows, dataset=dataset, signal=signal, codec="pd")
-    a.plot([r["k"] for r in pd], [100 * r["rate"] for r in pd], "-", color="0.5", label="PD + ZOH")
-    b.plot([r["k"] for r in pd], [_finite(r["hpw_psnr_mean"]) for r in pd], "-", color="0.5", label="PD + ZOH")
-    for mode, style in zip(LSTM_MODES, ("o-", "s--"), strict=True):
-        rs = sorted(pick(lsweep, dataset=dataset, signal=signal, mode=mode), key=lambda r: r["alpha"])
-        a.plot([r["alpha"] for r in rs], [100 * r["rate"] for r in rs], style, ms=4, label=f"LSTM ({mode})")
-        b.plot([r["alpha"] for r in rs], [_finite(r["hpw_psnr_mean"]) for r in rs], style, ms=4,
-               label=f"LSTM ({mode})")
-    a.set_xlabel("deadband parameter α (= k)")
-    a.set_ylabel("transmission rate [%]")
-    b.set_xlabel("deadband parameter α (= k)")
-    b.set_ylabel("HPW-PSNR [dB]")
+    for label, style, kw, rs in curves:
+        xs = [r[xkey] for r in rs]
+        a.plot(xs, [100 * r["rate"] for r in rs], style, label=label, **kw)
+        b.plot(xs, [_finite(r["hpw_psnr_mean"]) for r in rs], style, label=label, **kw)
+    for ax, ylabel in ((a, "transmission rate [%]"), (b, "HPW-PSNR [dB]")):
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
     _cap_axis(b)
     a.legend(fontsize=8)
-    for ax in (a, b):
-        ax.grid(alpha=0.3)
-    fig.suptitle(f"{dataset}: {signal}, LSTM against PD")
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def fig_lstm_sweep(lsweep: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]], dataset: str, signal: str,
+                   path: Path) -> None:
+    """Rate and HPW-PSNR against α: the LSTM models (one per α and mode) beside PD (Fig. 3.8/3.9)."""
+    curves: list[tuple[str, str, dict[str, Any], Sequence[dict[str, Any]]]] = [
+        ("PD + ZOH", "-", {"color": "0.5"}, pick(rows, dataset=dataset, signal=signal, codec="pd"))]
+    for mode, style in zip(LSTM_MODES, ("o-", "s--"), strict=True):
+        rs = sorted(pick(lsweep, dataset=dataset, signal=signal, mode=mode), key=lambda r: r["alpha"])
+        curves.append((f"LSTM ({mode})", style, {"ms": 4}, [{**r, "k": r["alpha"]} for r in rs]))
+    _rate_psnr_figure(curves, "k", "deadband parameter α (= k)", f"{dataset}: {signal}, LSTM against PD", path)
 
 
 def fig_sweep(rows: Sequence[dict[str, Any]], dataset: str, signal: str, path: Path) -> None:
     """Rate and HPW-PSNR against k for each codec (Fig. 3.8/3.9)."""
-    plt = _plt()
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
-    for codec in CODEC_NAMES:
-        rs = pick(rows, dataset=dataset, signal=signal, codec=codec)
-        ks = [r["k"] for r in rs]
-        a.plot(ks, [100 * r["rate"] for r in rs], "o-", ms=3, label=CODEC_LABEL[codec])
-        b.plot(ks, [_finite(r["hpw_psnr_mean"]) for r in rs], "o-", ms=3, label=CODEC_LABEL[codec])
-    a.set_xlabel("deadband parameter k")
-    a.set_ylabel("transmission rate [%]")
-    b.set_xlabel("deadband parameter k")
-    b.set_ylabel("HPW-PSNR [dB]")
-    _cap_axis(b)
-    a.legend()
-    for ax in (a, b):
-        ax.grid(alpha=0.3)
-    fig.suptitle(f"{dataset}: {signal}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    curves = [(CODEC_LABEL[c], "o-", {"ms": 3}, pick(rows, dataset=dataset, signal=signal, codec=c))
+              for c in CODEC_NAMES]
+    _rate_psnr_figure(curves, "k", "deadband parameter k", f"{dataset}: {signal}", path)
 
 
 def fig_datasets(rows: Sequence[dict[str, Any]], signal: str, names: Sequence[str], path: Path) -> None:
