@@ -55,6 +55,7 @@ SECTION_OF = {
 }
 
 REFERENCE_SIGNAL = "force"
+SIGNALS = ("force", "velocity", "position")
 
 
 @dataclass
@@ -82,16 +83,22 @@ def criterion_rows(root: Path, build: Optional[str] = None) -> list[Row]:
         est = json.loads((bench.parent / "estimates.json").read_text())
         parts = meta["full_id"].split("/")
         group = parts[0]
-        signal = parts[1] if len(parts) > 2 else None
-        variant = "/".join(parts[2:]) if len(parts) > 2 else "/".join(parts[1:])
+        # group/signal/variant, group/variant, or group/variant/isa (the LSTM kernels per
+        # instruction set: lstm_window/2x64_t100/avx2+fma)
+        isa = None
+        if len(parts) > 2 and parts[1] not in SIGNALS:
+            signal, variant, isa = None, parts[1], "/".join(parts[2:])
+        else:
+            signal = parts[1] if len(parts) > 2 else None
+            variant = "/".join(parts[2:]) if len(parts) > 2 else "/".join(parts[1:])
         thr = meta.get("throughput") or {}
         rows.append(
             Row(
                 section=SECTION_OF.get((group, variant), f"{group}/{variant}"),
                 impl=f"{CORE_LABELS.get(group, group)} (Rust, criterion{f', {build}' if build else ''})"
-                + (f", {signal}" if signal else ""),
+                + (f", {signal}" if signal else "") + (f", {isa} kernel forced" if isa else ""),
                 short=("core" if signal in (None, REFERENCE_SIGNAL) else f"core {signal}")
-                + (f" {build}" if build else ""),
+                + (f" {build}" if build else "") + (f" {isa}" if isa else ""),
                 median_ns=float(est["median"]["point_estimate"]),
                 elements=thr.get("Elements"),
                 core=True,
