@@ -58,8 +58,8 @@ def _db(v: Any) -> str:
     return f"{v:.1f}"
 
 
-def _pct(v: Optional[float]) -> str:
-    return "—" if v is None else f"{100 * v:.1f} %"
+def _pct(v: Optional[float], digits: int = 1) -> str:
+    return "—" if v is None else f"{100 * v:.{digits}f} %"
 
 
 def fig_transmitted(ds: Dataset, signal: str, k: float, path: Path, length: int = 500) -> None:
@@ -339,14 +339,19 @@ def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], lrows: list
              "let through); *worst* is the largest ‖x − x̂‖/‖x̂‖ among skipped samples (∞: the receiver shows "
              "exactly 0 while the signal is not).\n")
     L.append("| dataset | signal | mode | LSTM rate | LSTM HPW-PSNR | PD rate | PD HPW-PSNR | PD (current) rate | "
-             "differs | skipped outside | worst |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+             "PD (current) HPW-PSNR | differs | skipped outside | worst |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in lrows:
         worst = r["worst_skipped_ratio"]
         L.append(f"| {r['dataset']} | {r['signal']} | {r['mode']} | {_pct(r['rate'])} | {_db(r['hpw_psnr_mean'])} | "
                  f"{_pct(r['pd_rate'])} | {_db(r['pd_hpw_psnr_mean'])} | {_pct(r['pd_current_rate'])} | "
-                 f"{_pct(r['disagree_pd_current'])} | {_pct(r['skipped_outside_deadband'])} | "
-                 f"{'∞' if isinstance(worst, str) else f'{worst:.2f}'} |")
+                 f"{_db(r['pd_current_hpw_psnr_mean'])} | {_pct(r['disagree_pd_current'], 2)} | "
+                 f"{_pct(r['skipped_outside_deadband'], 2)} | {'∞' if isinstance(worst, str) else f'{worst:.2f}'} |")
+    L.append("")
+    L.append("A few wrong decisions cost much HPW-PSNR: a skipped send leaves the receiver on a stale sample "
+             "until the model sends again, and the squared error of those spans dominates the mean (e.g. a "
+             "streaming velocity model that differs from PD on a few hundredths of a percent of ticks can lose "
+             "15 dB). docs/lstm.md discusses why the model lets such errors through (it never sees what it sent).")
     L.append("")
     L.append("### Tapping against dragging (§3.6), LSTM and PD at α = 0.1\n")
     L.append("Means over the four materials (rates weighted by samples; HPW-PSNR the mean of the per-dataset "
@@ -370,7 +375,7 @@ def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], lrows: list
 
                 L.append(f"| {sig} | {mode} | {motion} | {_pct(wavg('rate'))} | {dbavg('hpw_psnr_mean'):.1f} | "
                          f"{_pct(wavg('pd_rate'))} | {dbavg('pd_hpw_psnr_mean'):.1f} | "
-                         f"{_pct(wavg('disagree_pd_current'))} | {_pct(wavg('skipped_outside_deadband'))} |")
+                         f"{_pct(wavg('disagree_pd_current'), 2)} | {_pct(wavg('skipped_outside_deadband'), 2)} |")
     L.append("")
     L.append("### The α sweep on foam tapping (Fig. 3.8/3.9)\n")
     L.append("One model per α and mode, each trained like the default with only α changed (docs/lstm.md); PD at "
