@@ -2,7 +2,8 @@
 
 Streaming codecs (:class:`DeadbandEncoder`, :class:`DeadbandDecoder`,
 :class:`PositionRecovery`, :class:`LstmEncoder` with an :class:`LstmModel`, see
-:mod:`kinred_rs.lstm`), whole-signal runs (:func:`deadband_codec`, :func:`encode`),
+:mod:`kinred_rs.lstm`), tree ensembles (:class:`TreeEnsemble`, a LightGBM model dump),
+whole-signal runs (:func:`deadband_codec`, :func:`encode`),
 metrics (:func:`hpw_psnr`, :func:`transmission_rate`, :func:`bits`), recordings
 (:func:`read_recording`, :func:`write_recording`, :func:`simulate`).
 
@@ -23,6 +24,7 @@ from ._kinred_rs import (
     LstmModel,
     PositionRecovery,
     RecordingError,
+    TreeEnsemble,
     WeightsError,
     __version__,
     bits,
@@ -63,6 +65,7 @@ __all__ = [
     "PositionRecovery",
     "Recording",
     "RecordingError",
+    "TreeEnsemble",
     "WeightsError",
     "__version__",
     "bits",

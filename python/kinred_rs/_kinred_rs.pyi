@@ -16,6 +16,7 @@ __all__ = [
     "LstmModel",
     "PositionRecovery",
     "RecordingError",
+    "TreeEnsemble",
     "WeightsError",
     "__version__",
     "bits",
@@ -80,6 +81,34 @@ class LstmModel:
     @property
     def alpha(self) -> float:
         """The deadband parameter of the PD labels it was trained on."""
+
+@final
+class TreeEnsemble:
+    """A LightGBM regression model read from its JSON dump, evaluated with LightGBM's decision
+    semantics; immutable, shareable."""
+
+    @staticmethod
+    def load_lightgbm(path: Union[str, PathLike[str]]) -> TreeEnsemble:
+        """Load a ``Booster.dump_model()`` JSON file (WeightsError names the field that is wrong)."""
+    @staticmethod
+    def from_lightgbm_json(text: str, name: str = "<string>") -> TreeEnsemble:
+        """Parse a LightGBM JSON model dump held in memory."""
+    @property
+    def num_features(self) -> int: ...
+    @property
+    def num_trees(self) -> int: ...
+    @property
+    def num_nodes(self) -> int: ...
+    @property
+    def num_leaves(self) -> int: ...
+    @property
+    def objective(self) -> str: ...
+    @property
+    def feature_names(self) -> list[str]: ...
+    def predict_one(self, sample: _Sample) -> float:
+        """One sample of num_features values (NaN is a missing value)."""
+    def predict(self, samples: _Matrix) -> npt.NDArray[np.float64]:
+        """(N, num_features) float64 in, N predictions out."""
 
 @final
 class LstmEncoder:

@@ -4,6 +4,7 @@
 mod arrays;
 mod deadband;
 mod errors;
+mod gbdt;
 mod lstm;
 mod metrics;
 mod recording;
@@ -18,6 +19,7 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<deadband::PositionRecovery>()?;
     m.add_class::<lstm::LstmModel>()?;
     m.add_class::<lstm::LstmEncoder>()?;
+    m.add_class::<gbdt::TreeEnsemble>()?;
     m.add_function(wrap_pyfunction!(deadband::deadband_codec, m)?)?;
     m.add_function(wrap_pyfunction!(deadband::position_velocity_codec, m)?)?;
     m.add_function(wrap_pyfunction!(deadband::reconstruct, m)?)?;

@@ -1,0 +1,300 @@
+//! Gradient-boosted tree ensembles (the thesis's §2.6 and §5.5 force predictor): evaluation of
+//! a LightGBM regression model with LightGBM's own decision semantics, loaded from its JSON
+//! model dump (`Booster.dump_model()`, [`lightgbm`]).
+//!
+//! A prediction is the sum of one leaf value per tree, in tree order, in f64 (as LightGBM's
+//! `Booster.predict` sums them; divided by the number of trees for an averaged, random-forest
+//! model). At a numerical split on feature j with threshold θ (LightGBM's `NumericalDecision`):
+//!
+//! 1. a NaN value becomes 0 unless the split's missing type is `NaN`;
+//! 2. if the missing type is `Zero` and the value is within ±1e-35 (LightGBM's
+//!    `kZeroThreshold`, an f32 constant), or the missing type is `NaN` and the value is NaN, the
+//!    sample goes to the split's default side (`default_left`);
+//! 3. otherwise it goes left iff value ≤ θ.
+//!
+//! **Layout.** All trees' split nodes live in one array, each node 24 bytes (threshold, feature,
+//! flags, two child links), in depth-first order with the left child next to its parent, and
+//! all leaf values in a second array; a child link is either a node index or, with the top bit
+//! set, a leaf index. A tree is the link of its root (a one-leaf tree's root is a leaf link).
+
+pub mod lightgbm;
+
+use crate::{Error, Result};
+
+pub use lightgbm::{LightGbmInfo, GBDT_MAX_FEATURES};
+
+/// LightGBM's `kZeroThreshold` (declared `1e-35f`: an f32 value, compared in f64).
+pub const ZERO_THRESHOLD: f64 = 1e-35f32 as f64;
+
+/// A child link with this bit set is a leaf index.
+const LEAF: u32 = 1 << 31;
+
+/// How a split treats missing values (LightGBM's `missing_type`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MissingType {
+    /// NaN is read as 0; no value is missing.
+    None,
+    /// 0 (|x| ≤ 1e-35) and NaN go to the default side.
+    Zero,
+    /// NaN goes to the default side.
+    NaN,
+}
+
+impl MissingType {
+    pub fn name(self) -> &'static str {
+        match self {
+            MissingType::None => "None",
+            MissingType::Zero => "Zero",
+            MissingType::NaN => "NaN",
+        }
+    }
+}
+
+/// One numerical split.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Node {
+    pub threshold: f64,
+    pub feature: u32,
+    pub default_left: bool,
+    pub missing: MissingType,
+    pub left: u32,
+    pub right: u32,
+}
+
+impl Node {
+    /// The child a sample with `value` at this node's feature goes to.
+    #[inline(always)]
+    fn child(&self, value: f64) -> u32 {
+        let value = if value.is_nan() && self.missing != MissingType::NaN { 0.0 } else { value };
+        let to_default = match self.missing {
+            MissingType::None => false,
+            MissingType::Zero => (-ZERO_THRESHOLD..=ZERO_THRESHOLD).contains(&value),
+            MissingType::NaN => value.is_nan(),
+        };
+        let left = if to_default { self.default_left } else { value <= self.threshold };
+        if left {
+            self.left
+        } else {
+            self.right
+        }
+    }
+}
+
+/// A checked regression tree ensemble, immutable once built; share it behind an `Arc`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TreeEnsemble {
+    num_features: usize,
+    nodes: Vec<Node>,
+    leaves: Vec<f64>,
+    /// The root link of each tree, in LightGBM's order.
+    roots: Vec<u32>,
+    /// Divide the sum by the number of trees (random-forest mode).
+    average: bool,
+}
+
+/// Builds a [`TreeEnsemble`] tree by tree (used by the loader; links are checked at `finish`).
+#[derive(Debug, Default)]
+pub(crate) struct Builder {
+    nodes: Vec<Node>,
+    leaves: Vec<f64>,
+    roots: Vec<u32>,
+}
+
+impl Builder {
+    pub fn leaf(&mut self, value: f64) -> u32 {
+        self.leaves.push(value);
+        (self.leaves.len() - 1) as u32 | LEAF
+    }
+    /// Reserves a node (its children are set by [`Builder::set_children`]) and returns its link.
+    pub fn node(&mut self, threshold: f64, feature: u32, default_left: bool, missing: MissingType) -> u32 {
+        self.nodes.push(Node { threshold, feature, default_left, missing, left: u32::MAX, right: u32::MAX });
+        (self.nodes.len() - 1) as u32
+    }
+    pub fn set_children(&mut self, node: u32, left: u32, right: u32) {
+        let n = &mut self.nodes[node as usize];
+        n.left = left;
+        n.right = right;
+    }
+    pub fn push_root(&mut self, root: u32) {
+        self.roots.push(root);
+    }
+    pub fn counts(&self) -> (usize, usize) {
+        (self.nodes.len(), self.leaves.len())
+    }
+    pub fn finish(self, num_features: usize, average: bool) -> Result<TreeEnsemble> {
+        if self.nodes.len() >= LEAF as usize || self.leaves.len() >= LEAF as usize {
+            return Err(Error::Shape("tree ensemble: more than 2^31 nodes or leaves".into()));
+        }
+        for (i, n) in self.nodes.iter().enumerate() {
+            for link in [n.left, n.right] {
+                let ok = if link & LEAF != 0 {
+                    ((link & !LEAF) as usize) < self.leaves.len()
+                } else {
+                    // children come after their parent in depth-first order: no cycles
+                    (link as usize) < self.nodes.len() && link as usize > i
+                };
+                if !ok {
+                    return Err(Error::Shape(format!("tree ensemble: node {i} has a dangling child link")));
+                }
+            }
+            if n.feature as usize >= num_features || !n.threshold.is_finite() {
+                return Err(Error::Shape(format!("tree ensemble: node {i} has a bad feature or threshold")));
+            }
+        }
+        if self.leaves.iter().any(|v| !v.is_finite()) {
+            return Err(Error::NonFinite { what: "leaf values", index: 0 });
+        }
+        Ok(TreeEnsemble { num_features, nodes: self.nodes, leaves: self.leaves, roots: self.roots, average })
+    }
+}
+
+impl TreeEnsemble {
+    /// Features a sample must have (LightGBM's `max_feature_idx + 1`).
+    pub fn num_features(&self) -> usize {
+        self.num_features
+    }
+    pub fn num_trees(&self) -> usize {
+        self.roots.len()
+    }
+    /// Split nodes over all trees.
+    pub fn num_nodes(&self) -> usize {
+        self.nodes.len()
+    }
+    pub fn num_leaves(&self) -> usize {
+        self.leaves.len()
+    }
+    pub fn is_average(&self) -> bool {
+        self.average
+    }
+
+    /// The prediction for one sample of `num_features` values (NaN allowed: a missing value).
+    ///
+    /// # Panics
+    /// When `x` has fewer than `num_features` values (checked calls: [`TreeEnsemble::predict`]).
+    #[inline]
+    pub fn predict_unchecked(&self, x: &[f64]) -> f64 {
+        let x = &x[..self.num_features];
+        let mut sum = 0.0;
+        for &root in &self.roots {
+            sum += self.leaf_value(root, x);
+        }
+        if self.average && !self.roots.is_empty() {
+            sum / self.roots.len() as f64
+        } else {
+            sum
+        }
+    }
+
+    /// [`TreeEnsemble::predict_unchecked`] after checking the sample's length.
+    pub fn predict(&self, x: &[f64]) -> Result<f64> {
+        if x.len() != self.num_features {
+            return Err(Error::Shape(format!(
+                "the model takes {} features, the sample has {}",
+                self.num_features,
+                x.len()
+            )));
+        }
+        Ok(self.predict_unchecked(x))
+    }
+
+    /// Predictions for N samples (row-major N × `num_features`), appended to `out`.
+    pub fn predict_into(&self, samples: &[f64], out: &mut Vec<f64>) -> Result<()> {
+        let f = self.num_features;
+        if f == 0 || !samples.len().is_multiple_of(f) {
+            return Err(Error::Shape(format!("{} values are not whole samples of {f} features", samples.len())));
+        }
+        out.reserve(samples.len() / f);
+        for x in samples.chunks_exact(f) {
+            out.push(self.predict_unchecked(x));
+        }
+        Ok(())
+    }
+
+    #[inline(always)]
+    fn leaf_value(&self, mut link: u32, x: &[f64]) -> f64 {
+        while link & LEAF == 0 {
+            let n = &self.nodes[link as usize];
+            link = n.child(x[n.feature as usize]);
+        }
+        self.leaves[(link & !LEAF) as usize]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn node(b: &mut Builder, threshold: f64, feature: u32, default_left: bool, missing: MissingType) -> u32 {
+        b.node(threshold, feature, default_left, missing)
+    }
+
+    /// x0 ≤ 0.5 ? (x1 ≤ -1 ? 1 : 2) : 3, plus a one-leaf tree of 10.
+    fn small(missing: MissingType, default_left: bool) -> TreeEnsemble {
+        let mut b = Builder::default();
+        let root = node(&mut b, 0.5, 0, default_left, missing);
+        let inner = node(&mut b, -1.0, 1, false, MissingType::None);
+        let (l1, l2, l3) = (b.leaf(1.0), b.leaf(2.0), b.leaf(3.0));
+        b.set_children(inner, l1, l2);
+        b.set_children(root, inner, l3);
+        b.push_root(root);
+        let single = b.leaf(10.0);
+        b.push_root(single);
+        b.finish(2, false).unwrap()
+    }
+
+    #[test]
+    fn decisions_follow_lightgbm() {
+        let m = small(MissingType::None, false);
+        assert_eq!(m.predict(&[0.5, -1.0]).unwrap(), 11.0); // ≤ goes left, both levels
+        assert_eq!(m.predict(&[0.5, -0.9]).unwrap(), 12.0);
+        assert_eq!(m.predict(&[0.51, 0.0]).unwrap(), 13.0);
+        // missing type None: NaN reads as 0 (left at the root, right at x1 ≤ -1), default ignored
+        assert_eq!(m.predict(&[f64::NAN, f64::NAN]).unwrap(), 12.0);
+        let m = small(MissingType::NaN, false);
+        assert_eq!(m.predict(&[f64::NAN, -5.0]).unwrap(), 13.0); // NaN to the default (right)
+        assert_eq!(m.predict(&[0.0, -5.0]).unwrap(), 11.0); // 0 is not missing here
+        let m = small(MissingType::Zero, false);
+        assert_eq!(m.predict(&[0.0, -5.0]).unwrap(), 13.0); // 0 to the default (right)
+        assert_eq!(m.predict(&[1e-36, -5.0]).unwrap(), 13.0);
+        assert_eq!(m.predict(&[-ZERO_THRESHOLD, -5.0]).unwrap(), 13.0);
+        assert_eq!(m.predict(&[1e-34, -5.0]).unwrap(), 11.0); // beyond kZeroThreshold: compared
+        assert_eq!(m.predict(&[f64::NAN, -5.0]).unwrap(), 13.0); // NaN → 0 → missing
+        let m = small(MissingType::Zero, true);
+        assert_eq!(m.predict(&[0.0, -5.0]).unwrap(), 11.0);
+    }
+
+    #[test]
+    fn average_and_batch() {
+        let mut b = Builder::default();
+        let (a, c) = (b.leaf(1.0), b.leaf(4.0));
+        b.push_root(a);
+        b.push_root(c);
+        let m = b.finish(1, true).unwrap();
+        assert_eq!(m.predict(&[0.0]).unwrap(), 2.5);
+        let mut out = Vec::new();
+        small(MissingType::None, false).predict_into(&[0.0, -2.0, 1.0, 1.0], &mut out).unwrap();
+        assert_eq!(out, [11.0, 13.0]);
+        assert!(matches!(small(MissingType::None, false).predict(&[1.0]), Err(Error::Shape(_))));
+        assert!(matches!(small(MissingType::None, false).predict_into(&[1.0; 3], &mut out), Err(Error::Shape(_))));
+    }
+
+    #[test]
+    fn finish_rejects_dangling_links_cycles_and_bad_features() {
+        let mut b = Builder::default();
+        let r = node(&mut b, 0.0, 0, false, MissingType::None);
+        let l = b.leaf(1.0);
+        b.set_children(r, l, LEAF | 7); // leaf 7 does not exist
+        b.push_root(r);
+        assert!(matches!(b.finish(1, false), Err(Error::Shape(m)) if m.contains("dangling")));
+        let mut b = Builder::default();
+        let r = node(&mut b, 0.0, 0, false, MissingType::None);
+        let l = b.leaf(1.0);
+        b.set_children(r, l, r); // a cycle
+        assert!(matches!(b.finish(1, false), Err(Error::Shape(m)) if m.contains("dangling")));
+        let mut b = Builder::default();
+        let r = node(&mut b, 0.0, 3, false, MissingType::None);
+        let (l, rr) = (b.leaf(1.0), b.leaf(2.0));
+        b.set_children(r, l, rr);
+        assert!(matches!(b.finish(2, false), Err(Error::Shape(m)) if m.contains("feature")));
+    }
+}

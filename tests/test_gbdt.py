@@ -1,0 +1,144 @@
+"""The tree-ensemble evaluation (core `gbdt`) against LightGBM's own `Booster.predict`, on
+models trained here: the prediction of every sample agrees to 1e-9 relative (in practice
+exactly: the same comparisons and the same f64 sum in the same order).
+
+lightgbm is imported plainly: without it this module fails to import and the run fails."""
+
+import json
+
+import lightgbm as lgb
+import numpy as np
+import pytest
+
+import kinred_rs as kr
+
+PARAMS = {"objective": "regression", "verbose": -1, "seed": 0, "num_threads": 1, "deterministic": True}
+
+
+def features(rec: kr.Recording) -> np.ndarray:
+    return np.ascontiguousarray(np.hstack([rec.position, rec.velocity]))
+
+
+def train(x, y, rounds=50, **params):
+    return lgb.train({**PARAMS, **params}, lgb.Dataset(x, y), num_boost_round=rounds)
+
+
+def ours(booster: lgb.Booster) -> kr.TreeEnsemble:
+    return kr.TreeEnsemble.from_lightgbm_json(json.dumps(booster.dump_model()), "dump.json")
+
+
+def assert_parity(booster, model, x):
+    want = booster.predict(x, num_threads=1)
+    got = model.predict(np.ascontiguousarray(x, dtype=np.float64))
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=0)
+    # one sample at a time as well
+    for row, w in zip(x[:50], want[:50], strict=True):
+        assert model.predict_one(row) == pytest.approx(w, rel=1e-9, abs=0)
+    return float(np.mean(got == want))
+
+
+@pytest.fixture(scope="module")
+def force_data():
+    train_rec = kr.simulate("foam", "tap", 20.0, seed=11)
+    later = kr.simulate("foam", "tap", 10.0, seed=12)
+    other = kr.simulate("wood", "drag", 10.0, seed=13)
+    return features(train_rec), train_rec.force, features(later), features(other)
+
+
+def test_force_regressors_match_lightgbm(force_data):
+    x, f, x_later, x_other = force_data
+    for axis in range(3):
+        b = train(x, f[:, axis], rounds=200, num_leaves=31)
+        m = ours(b)
+        assert (m.num_features, m.num_trees) == (6, 200) and m.objective == "regression"
+        assert m.num_leaves == sum(t["num_leaves"] for t in b.dump_model()["tree_info"])
+        for xs in (x[:5000], x_later, x_other):
+            exact = assert_parity(b, m, xs)
+            assert exact > 0.99  # the same sum in the same order: bit-identical but for rare ties
+
+
+@pytest.mark.parametrize("params", [{"use_missing": True}, {"zero_as_missing": True}, {"use_missing": False}],
+                         ids=["nan-missing", "zero-as-missing", "no-missing"])
+def test_missing_values_follow_lightgbm(params, rng):
+    x = rng.normal(size=(4000, 4))
+    x[rng.random(x.shape) < 0.1] = np.nan
+    x[rng.random(x.shape) < 0.1] = 0.0
+    y = np.nan_to_num(x[:, 0]) * 2 + np.sin(np.nan_to_num(x[:, 1])) + np.isnan(x[:, 2]) + 0.1 * rng.normal(size=4000)
+    b = train(x, y, rounds=60, num_leaves=15, **params)
+    dump = b.dump_model()
+    kinds = {n for t in dump["tree_info"] for n in _missing_types(t["tree_structure"])}
+    m = ours(b)
+    probe = rng.normal(size=(3000, 4))
+    probe[rng.random(probe.shape) < 0.2] = np.nan
+    probe[rng.random(probe.shape) < 0.2] = 0.0
+    probe[rng.random(probe.shape) < 0.05] = 1e-36  # within kZeroThreshold
+    assert_parity(b, m, probe)
+    assert kinds  # the model has splits
+    if params.get("zero_as_missing"):
+        assert "Zero" in kinds
+    elif params.get("use_missing", True):
+        assert "NaN" in kinds
+
+
+def _missing_types(node):
+    if "split_feature" in node:
+        yield node["missing_type"]
+        yield from _missing_types(node["left_child"])
+        yield from _missing_types(node["right_child"])
+
+
+def test_random_forest_and_constant_trees(rng):
+    x = rng.normal(size=(3000, 3))
+    y = x[:, 0] - x[:, 1] ** 2 + 0.1 * rng.normal(size=3000)
+    rf = train(x, y, rounds=30, boosting="rf", bagging_fraction=0.6, bagging_freq=1, feature_fraction=0.8)
+    assert rf.dump_model()["average_output"] is True
+    assert_parity(rf, ours(rf), rng.normal(size=(2000, 3)))
+    # min_data_in_leaf beyond the data: every tree is a single leaf
+    const = train(x, y, rounds=5, min_data_in_leaf=10_000, min_data_in_bin=1)
+    m = ours(const)
+    assert m.num_nodes == 0 and m.num_trees == const.num_trees() >= 1  # LightGBM stops once nothing splits
+    assert_parity(const, m, x[:100])
+
+
+def test_bad_models_and_inputs(tmp_path, rng):
+    x = rng.normal(size=(2000, 3))
+    y = x[:, 0] + 0.1 * rng.normal(size=2000)
+    good = json.dumps(train(x, y, rounds=5).dump_model())
+    # truncated file
+    p = tmp_path / "cut.json"
+    p.write_text(good[: len(good) // 3])
+    with pytest.raises(kr.WeightsError, match="truncated"):
+        kr.TreeEnsemble.load_lightgbm(p)
+    with pytest.raises(FileNotFoundError):
+        kr.TreeEnsemble.load_lightgbm(tmp_path / "missing.json")
+    # a categorical split: an unknown decision type
+    xc = x.copy()
+    xc[:, 2] = rng.integers(0, 5, size=2000)
+    yc = y + (xc[:, 2] == 3) * 5
+    cat = lgb.train({**PARAMS, "min_data_per_group": 5, "cat_smooth": 1}, lgb.Dataset(xc, yc, categorical_feature=[2]),
+                    num_boost_round=5)
+    with pytest.raises(kr.WeightsError, match="categorical|decision type"):
+        ours(cat)
+    # a link function (binary) and several trees per iteration (multiclass)
+    binary = train(x, (y > 0).astype(float), rounds=3, objective="binary")
+    with pytest.raises(kr.WeightsError, match="objective"):
+        ours(binary)
+    multi = train(x, np.digitize(y, [-0.5, 0.5]).astype(float), rounds=3, objective="multiclass", num_class=3)
+    with pytest.raises(kr.WeightsError, match="num_tree_per_iteration"):
+        ours(multi)
+    # a split on a feature the model does not have
+    d = json.loads(good)
+    d["tree_info"][0]["tree_structure"]["split_feature"] = 7
+    with pytest.raises(kr.WeightsError, match=r"tree_info\[0\].tree_structure.split_feature"):
+        kr.TreeEnsemble.from_lightgbm_json(json.dumps(d))
+    # a dangling child
+    d = json.loads(good)
+    d["tree_info"][1]["tree_structure"]["left_child"] = {"leaf_weight": 3}
+    with pytest.raises(kr.WeightsError, match="dangling"):
+        kr.TreeEnsemble.from_lightgbm_json(json.dumps(d))
+    # inputs of the wrong width
+    m = kr.TreeEnsemble.from_lightgbm_json(good)
+    with pytest.raises(kr.InputError, match="3 features"):
+        m.predict(np.zeros((4, 2)))
+    with pytest.raises(kr.InputError, match="3 features"):
+        m.predict_one([1.0, 2.0])
