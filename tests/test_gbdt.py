@@ -142,3 +142,86 @@ def test_bad_models_and_inputs(tmp_path, rng):
         m.predict(np.zeros((4, 2)))
     with pytest.raises(kr.InputError, match="3 features"):
         m.predict_one([1.0, 2.0])
+
+
+# ---------------------------------------------------------------------------------------------
+# the predictive scheme, eq. 2.64–2.66, and the predictive rate, eq. 5.15–5.16
+
+
+def scheme_reference(force, op_pred, top_pred, alpha_f, kind):
+    """An independent loop: updates, felt force. op_pred/top_pred are LightGBM's predictions
+    (gbdt) or None (zoh, folp: the model is the samples sent so far)."""
+    n = len(force)
+    updates = np.zeros(n, bool)
+    felt = np.zeros_like(force)
+    sent = []  # (tick, force)
+    for i in range(n):
+        f = force[i]
+        if kind == "gbdt":
+            p_top, p_op = top_pred[i], op_pred[i]
+        elif not sent:
+            p_top = p_op = None
+        elif kind == "zoh" or len(sent) == 1:
+            p_top = p_op = sent[-1][1]
+        else:
+            (ta, a), (tb, b) = sent[-2], sent[-1]
+            p_top = p_op = b + (b - a) * (i - tb) / (tb - ta)
+        updates[i] = p_top is None or np.linalg.norm(f - p_top) > alpha_f * np.linalg.norm(f)
+        felt[i] = f if updates[i] else p_op
+        if updates[i]:
+            sent.append((i, f.copy()))
+    return updates, felt
+
+
+@pytest.fixture(scope="module")
+def force_models(force_data):
+    x, f, _, _ = force_data
+    boosters = [train(x, f[:, a], rounds=100, num_leaves=31) for a in range(3)]
+    return boosters, [ours(b) for b in boosters]
+
+
+@pytest.mark.parametrize("kind", ["gbdt", "zoh", "folp"])
+def test_predictive_scheme_against_an_independent_loop(kind, force_models):
+    from kinred_rs import predictive
+
+    boosters, models = force_models
+    rec = kr.simulate("foam", "tap", 3.0, seed=21)  # unseen by the models
+    top, _ = predictive.command_features(rec, 0.1)
+    op = predictive.features(rec.position, rec.velocity)
+    force = np.ascontiguousarray(rec.force)
+    if kind == "gbdt":
+        op_pred = np.stack([b.predict(op, num_threads=1) for b in boosters], axis=1)
+        top_pred = np.stack([b.predict(top, num_threads=1) for b in boosters], axis=1)
+    else:
+        op_pred = top_pred = None
+    for alpha_f in (0.02, 0.1, 0.2):
+        want_updates, want_felt = scheme_reference(force, op_pred, top_pred, alpha_f, kind)
+        r = predictive.run(rec, kind, alpha_f, 0.1, models if kind == "gbdt" else None)
+        # LightGBM's predictions and ours agree to 1e-9, so the comparisons only differ at ties
+        assert np.mean(r.updates == want_updates) > 0.999
+        same = r.updates == want_updates
+        np.testing.assert_allclose(r.felt[same], want_felt[same], rtol=1e-9, atol=1e-12)
+        err = np.linalg.norm(r.felt - force, axis=1)
+        assert r.predictive_rate == pytest.approx(np.mean(err <= alpha_f * np.linalg.norm(force, axis=1)), abs=1e-12)
+        assert r.num_updates == int(np.sum(r.updates)) and r.updates.shape == (len(rec),)
+    # a larger alpha_f never needs more updates for the classic predictors' first ticks
+    assert predictive.run(rec, kind, 0.2, 0.1, models if kind == "gbdt" else None).num_updates <= \
+        predictive.run(rec, kind, 0.02, 0.1, models if kind == "gbdt" else None).num_updates
+
+
+def test_predictive_inputs_are_checked(force_models):
+    from kinred_rs import predictive
+
+    _, models = force_models
+    rec = kr.simulate("foam", "tap", 0.5, seed=2)
+    with pytest.raises(kr.ConfigError, match="one per force axis"):
+        predictive.run(rec, "gbdt", 0.1, 0.1, models[:2])
+    with pytest.raises(kr.ConfigError, match="unknown predictor"):
+        predictive.run(rec, "lstm")
+    with pytest.raises(kr.ConfigError, match="alpha_f"):
+        predictive.run(rec, "zoh", -1.0)
+    z = np.zeros((4, 3))
+    with pytest.raises(kr.InputError):
+        kr.predictive_scheme(z, np.zeros((4, 5)), np.zeros((4, 6)), "zoh")
+    with pytest.raises(kr.InputError):
+        kr.predictive_rate(z, np.zeros((3, 3)))

@@ -32,6 +32,8 @@ from ._kinred_rs import (
     hpw_psnr,
     hpw_psnr_mean,
     position_velocity_codec,
+    predictive_rate,
+    predictive_scheme,
     reconstruct,
     transmission_rate,
 )
@@ -77,6 +79,8 @@ __all__ = [
     "lever_log_path",
     "parse_recording",
     "position_velocity_codec",
+    "predictive_rate",
+    "predictive_scheme",
     "read_lever_log",
     "read_recording",
     "reconstruct",

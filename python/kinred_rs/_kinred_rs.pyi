@@ -27,6 +27,8 @@ __all__ = [
     "motions",
     "parse_recording_raw",
     "position_velocity_codec",
+    "predictive_rate",
+    "predictive_scheme",
     "read_recording_raw",
     "reconstruct",
     "simulate_raw",
@@ -228,6 +230,19 @@ def hpw_psnr(
 
 def hpw_psnr_mean(series: npt.NDArray[np.float64]) -> float:
     """Mean of a per-sample series: -inf if any -inf, +inf if any +inf, else the mean."""
+
+def predictive_scheme(
+    force: _Matrix,
+    op_features: _Matrix,
+    top_features: _Matrix,
+    predictor: str,
+    alpha_f: float = 0.1,
+    models: Optional[Sequence[TreeEnsemble]] = None,
+) -> tuple[_Flags, _Matrix, _Matrix]:
+    """Eq. 2.64–2.66 over N ticks: (updates, felt force, TOP prediction); predictor gbdt (3 models), zoh, folp."""
+
+def predictive_rate(felt: _Matrix, reference: _Matrix, alpha_f: float = 0.1) -> float:
+    """Eq. 5.15–5.16: fraction of samples with ||felt - reference|| <= alpha_f ||reference||."""
 
 def transmission_rate(flags: _Flags) -> float:
     """Fraction of samples transmitted (eq. 3.5)."""

@@ -20,6 +20,7 @@ pub mod metrics;
 pub mod nn;
 pub mod norm;
 pub mod predict;
+pub mod predictive;
 pub mod recording;
 pub mod recovery;
 pub mod sim;

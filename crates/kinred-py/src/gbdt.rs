@@ -1,15 +1,17 @@
 //! Binding of the tree-ensemble evaluation (core `gbdt`): a LightGBM regression model loaded
-//! from its JSON dump, evaluated with LightGBM's decision semantics.
+//! from its JSON dump, evaluated with LightGBM's decision semantics, and the predictive scheme
+//! it drives (eq. 2.64–2.66) with its predictive rate (eq. 5.15–5.16).
 
 use std::path::PathBuf;
 use std::sync::Arc;
 
 use kinred_core::gbdt::{LightGbmInfo, TreeEnsemble as CoreEnsemble};
-use numpy::{PyArray1, PyReadonlyArray2};
+use kinred_core::predictive::{self, ForcePredictor};
+use numpy::{PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
 
-use crate::arrays::{matrix, sample_into, MAX_DOF};
-use crate::errors::IntoPy;
+use crate::arrays::{matrix, sample_into, to_matrix, MAX_DOF};
+use crate::errors::{ConfigError, IntoPy};
 
 /// A validated tree ensemble (a LightGBM `dump_model()` JSON), immutable and shareable.
 #[pyclass(module = "kinred_rs._kinred_rs", frozen)]
@@ -98,4 +100,61 @@ impl TreeEnsemble {
             self.inner.num_leaves()
         )
     }
+}
+
+/// (updates, felt, TOP prediction) of a predictive-scheme run.
+type PredictiveOut<'py> = (Bound<'py, PyArray1<bool>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
+
+/// The predictive scheme of eq. 2.64–2.66 over N ticks (core `predictive`): the OP's true
+/// features and the TOP's reconstructed ones (N × 6: position, velocity), the true force
+/// (N × 3); predictor "gbdt" (with one model per force axis), "zoh" or "folp".
+#[pyfunction]
+#[pyo3(signature = (force, op_features, top_features, predictor, alpha_f=0.1, models=None))]
+pub fn predictive_scheme<'py>(
+    py: Python<'py>,
+    force: PyReadonlyArray2<'py, f64>,
+    op_features: PyReadonlyArray2<'py, f64>,
+    top_features: PyReadonlyArray2<'py, f64>,
+    predictor: &str,
+    alpha_f: f64,
+    models: Option<Vec<PyRef<'py, TreeEnsemble>>>,
+) -> PyResult<PredictiveOut<'py>> {
+    let (f, n, d) = matrix(&force, "force")?;
+    if d != predictive::AXES {
+        return Err(crate::errors::InputError::new_err(format!("force must be (N, 3), got (N, {d})")));
+    }
+    let (xo, _, _) = matrix(&op_features, "op_features")?;
+    let (xt, _, _) = matrix(&top_features, "top_features")?;
+    let held: Vec<Arc<CoreEnsemble>> = models.iter().flatten().map(|m| m.inner.clone()).collect();
+    let kind = match (predictor, held.len()) {
+        ("gbdt", 3) => ForcePredictor::Gbdt([&*held[0], &*held[1], &*held[2]]),
+        ("gbdt", k) => {
+            return Err(ConfigError::new_err(format!("predictor 'gbdt' needs models: one per force axis (3), got {k}")))
+        }
+        ("zoh", _) => ForcePredictor::Zoh,
+        ("folp", _) => ForcePredictor::Folp,
+        (other, _) => {
+            return Err(ConfigError::new_err(format!("unknown predictor {other:?} (expected gbdt, zoh or folp)")))
+        }
+    };
+    let run = py.detach(|| predictive::run_predictive(kind, alpha_f, xo, xt, f)).py_err()?;
+    Ok((PyArray1::from_vec(py, run.updates), to_matrix(py, run.felt, n, 3)?, to_matrix(py, run.top_prediction, n, 3)?))
+}
+
+/// Eq. 5.15–5.16: the fraction of samples of `felt` within alpha_f of `reference` (both (N, D)).
+#[pyfunction]
+#[pyo3(signature = (felt, reference, alpha_f=0.1))]
+pub fn predictive_rate(
+    felt: PyReadonlyArray2<'_, f64>,
+    reference: PyReadonlyArray2<'_, f64>,
+    alpha_f: f64,
+) -> PyResult<f64> {
+    let (p, n, d) = matrix(&felt, "felt")?;
+    let (r, n2, d2) = matrix(&reference, "reference")?;
+    if (n, d) != (n2, d2) {
+        return Err(crate::errors::InputError::new_err(format!(
+            "felt is ({n}, {d}), reference ({n2}, {d2}): the same shape is needed"
+        )));
+    }
+    kinred_core::metrics::predictive_rate(p, r, d, alpha_f).py_err()
 }

@@ -27,6 +27,8 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(metrics::hpw_psnr_mean, m)?)?;
     m.add_function(wrap_pyfunction!(metrics::transmission_rate, m)?)?;
     m.add_function(wrap_pyfunction!(metrics::bits, m)?)?;
+    m.add_function(wrap_pyfunction!(gbdt::predictive_scheme, m)?)?;
+    m.add_function(wrap_pyfunction!(gbdt::predictive_rate, m)?)?;
     m.add_function(wrap_pyfunction!(recording::read_recording_raw, m)?)?;
     m.add_function(wrap_pyfunction!(recording::parse_recording_raw, m)?)?;
     m.add_function(wrap_pyfunction!(recording::write_recording_raw, m)?)?;

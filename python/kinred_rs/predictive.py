@@ -1,0 +1,90 @@
+"""The GBDT force predictor's predictive scheme (thesis §2.6.2, eq. 2.64–2.66) on a recording.
+
+The operator (OP) side predicts the force from its own position and velocity and feels the
+prediction; the teleoperator (TOP) side predicts it from the command it reconstructed (PD on
+velocity with eq. 2.7 position recovery, deadband ``k_command``) and triggers an update when
+its prediction is noticeably off the measured force (‖F − F″‖ > α_f ‖F‖). At an update the true
+sample is sent back and felt (the thesis's accounting). ZOH and FOLP run under the same rule.
+The loop itself runs in the Rust core (``crates/kinred-core/src/predictive.rs``).
+
+The recording's force stands for the force the TOP measures: a recording is open loop, so it is
+the force of the true motion, not of the reconstructed command (the closed loop is issue 7).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from . import _kinred_rs as _rs
+from ._kinred_rs import TreeEnsemble
+from .recording import Recording
+
+PREDICTORS = ("gbdt", "zoh", "folp")
+
+
+def features(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    """The force model's 6 features per tick: position (3) then velocity (3), float64 (N, 6)."""
+    return np.ascontiguousarray(np.hstack([np.asarray(position, float), np.asarray(velocity, float)]))
+
+
+def command_features(rec: Recording, k_command: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """What the TOP reconstructs of the OP's command, as features (N, 6), and the command's
+    transmit flags: the velocity deadband decides (k_command), position and velocity travel
+    together, position is recovered between packets by eq. 2.7 and velocity held (ZOH)."""
+    if rec.position is None or rec.velocity is None:
+        raise _rs.ConfigError("the predictive scheme needs a recording with position and velocity")
+    p = np.ascontiguousarray(rec.position, dtype=np.float64)
+    v = np.ascontiguousarray(rec.velocity, dtype=np.float64)
+    flags, p_rec = _rs.position_velocity_codec(p, v, k_command, rec.sample_interval)
+    v_rec = _rs.reconstruct(v, flags, "zoh")
+    return features(p_rec, v_rec), flags
+
+
+@dataclass
+class PredictiveResult:
+    predictor: str
+    alpha_f: float
+    k_command: float
+    #: eq. 2.66 per tick: an update (the true force sent back)
+    updates: np.ndarray
+    #: what the OP feels (N, 3)
+    felt: np.ndarray
+    #: the TOP's prediction F″ (N, 3)
+    top_prediction: np.ndarray
+    #: the forward channel's transmit flags (the command)
+    command_flags: np.ndarray
+    #: eq. 5.15–5.16 of the felt force against the true force
+    predictive_rate: float
+    hpw_psnr_mean: float
+
+    @property
+    def num_updates(self) -> int:
+        return int(np.count_nonzero(self.updates))
+
+    def to_dict(self) -> dict:
+        return {"predictor": self.predictor, "alpha_f": self.alpha_f, "k_command": self.k_command,
+                "n": int(len(self.updates)), "updates": self.num_updates,
+                "update_rate": float(np.mean(self.updates)) if len(self.updates) else 0.0,
+                "command_rate": float(np.mean(self.command_flags)) if len(self.command_flags) else 0.0,
+                "predictive_rate": self.predictive_rate, "hpw_psnr_mean": self.hpw_psnr_mean}
+
+
+def run(rec: Recording, predictor: str = "gbdt", alpha_f: float = 0.1, k_command: float = 0.1,
+        models: Optional[Sequence[TreeEnsemble]] = None) -> PredictiveResult:
+    """The scheme over the whole recording with one predictor (gbdt needs ``models``: one
+    :class:`TreeEnsemble` per force axis on the 6 features)."""
+    if predictor not in PREDICTORS:
+        raise _rs.ConfigError(f"unknown predictor {predictor!r} (expected {', '.join(PREDICTORS)})")
+    if rec.force is None:
+        raise _rs.ConfigError("the predictive scheme needs a recording with force")
+    force = np.ascontiguousarray(rec.force, dtype=np.float64)
+    top, cmd_flags = command_features(rec, k_command)
+    op = features(rec.position, rec.velocity)
+    updates, felt, top_pred = _rs.predictive_scheme(force, op, top, predictor, alpha_f,
+                                                    list(models) if models is not None else None)
+    hpw = _rs.hpw_psnr(force, felt)
+    return PredictiveResult(predictor, alpha_f, k_command, updates, felt, top_pred, cmd_flags,
+                            _rs.predictive_rate(felt, force, alpha_f), _rs.hpw_psnr_mean(hpw))
