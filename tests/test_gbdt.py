@@ -154,6 +154,7 @@ def scheme_reference(force, op_pred, top_pred, alpha_f, kind):
     n = len(force)
     updates = np.zeros(n, bool)
     felt = np.zeros_like(force)
+    predicted = np.zeros_like(force)
     sent = []  # (tick, force)
     for i in range(n):
         f = force[i]
@@ -168,9 +169,10 @@ def scheme_reference(force, op_pred, top_pred, alpha_f, kind):
             p_top = p_op = b + (b - a) * (i - tb) / (tb - ta)
         updates[i] = p_top is None or np.linalg.norm(f - p_top) > alpha_f * np.linalg.norm(f)
         felt[i] = f if updates[i] else p_op
+        predicted[i] = 0.0 if p_op is None else p_op
         if updates[i]:
             sent.append((i, f.copy()))
-    return updates, felt
+    return updates, felt, predicted
 
 
 @pytest.fixture(scope="module")
@@ -195,7 +197,7 @@ def test_predictive_scheme_against_an_independent_loop(kind, force_models):
     else:
         op_pred = top_pred = None
     for alpha_f in (0.02, 0.1, 0.2):
-        want_updates, want_felt = scheme_reference(force, op_pred, top_pred, alpha_f, kind)
+        want_updates, want_felt, want_pred = scheme_reference(force, op_pred, top_pred, alpha_f, kind)
         r = predictive.run(rec, kind, alpha_f, 0.1, models if kind == "gbdt" else None)
         # LightGBM's predictions and ours agree to 1e-9, so the comparisons only differ at ties
         assert np.mean(r.updates == want_updates) > 0.999
@@ -204,6 +206,10 @@ def test_predictive_scheme_against_an_independent_loop(kind, force_models):
         err = np.linalg.norm(r.felt - force, axis=1)
         assert r.predictive_rate == pytest.approx(np.mean(err <= alpha_f * np.linalg.norm(force, axis=1)), abs=1e-12)
         assert r.num_updates == int(np.sum(r.updates)) and r.updates.shape == (len(rec),)
+        if kind == "gbdt":  # the OP's prediction alone (for zoh/folp it depends on the updates)
+            np.testing.assert_allclose(r.op_prediction, want_pred, rtol=1e-9, atol=1e-12)
+        err = np.linalg.norm(r.op_prediction - force, axis=1)
+        assert r.prediction_rate == pytest.approx(np.mean(err <= alpha_f * np.linalg.norm(force, axis=1)), abs=1e-12)
     # a larger alpha_f never needs more updates for the classic predictors' first ticks
     assert predictive.run(rec, kind, 0.2, 0.1, models if kind == "gbdt" else None).num_updates <= \
         predictive.run(rec, kind, 0.02, 0.1, models if kind == "gbdt" else None).num_updates

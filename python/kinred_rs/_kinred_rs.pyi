@@ -238,11 +238,12 @@ def predictive_scheme(
     predictor: str,
     alpha_f: float = 0.1,
     models: Optional[Sequence[TreeEnsemble]] = None,
-) -> tuple[_Flags, _Matrix, _Matrix]:
-    """Eq. 2.64–2.66 over N ticks: (updates, felt force, TOP prediction); predictor gbdt (3 models), zoh, folp."""
+    floor: float = 0.0,
+) -> tuple[_Flags, _Matrix, _Matrix, _Matrix]:
+    """Eq. 2.64–2.66 over N ticks: (updates, felt, TOP prediction, OP prediction); gbdt (3 models), zoh, folp."""
 
-def predictive_rate(felt: _Matrix, reference: _Matrix, alpha_f: float = 0.1) -> float:
-    """Eq. 5.15–5.16: fraction of samples with ||felt - reference|| <= alpha_f ||reference||."""
+def predictive_rate(felt: _Matrix, reference: _Matrix, alpha_f: float = 0.1, floor: float = 0.0) -> float:
+    """Eq. 5.15–5.16: fraction of samples with ||felt - reference|| <= max(alpha_f ||reference||, floor)."""
 
 def transmission_rate(flags: _Flags) -> float:
     """Fraction of samples transmitted (eq. 3.5)."""

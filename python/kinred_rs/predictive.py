@@ -54,11 +54,17 @@ class PredictiveResult:
     felt: np.ndarray
     #: the TOP's prediction F″ (N, 3)
     top_prediction: np.ndarray
+    #: the OP's prediction F′ (N, 3), before an update replaces it
+    op_prediction: np.ndarray
     #: the forward channel's transmit flags (the command)
     command_flags: np.ndarray
-    #: eq. 5.15–5.16 of the felt force against the true force
+    #: eq. 5.15–5.16 of the felt force (updates shown) against the true force
     predictive_rate: float
+    #: eq. 5.15–5.16 of the OP's prediction alone, every tick (the quality of the predictor;
+    #: about 1 − the update rate, which is how the thesis's figures behave)
+    prediction_rate: float
     hpw_psnr_mean: float
+    floor: float = 0.0
 
     @property
     def num_updates(self) -> int:
@@ -69,13 +75,15 @@ class PredictiveResult:
                 "n": int(len(self.updates)), "updates": self.num_updates,
                 "update_rate": float(np.mean(self.updates)) if len(self.updates) else 0.0,
                 "command_rate": float(np.mean(self.command_flags)) if len(self.command_flags) else 0.0,
-                "predictive_rate": self.predictive_rate, "hpw_psnr_mean": self.hpw_psnr_mean}
+                "floor": self.floor, "predictive_rate": self.predictive_rate,
+                "prediction_rate": self.prediction_rate, "hpw_psnr_mean": self.hpw_psnr_mean}
 
 
 def run(rec: Recording, predictor: str = "gbdt", alpha_f: float = 0.1, k_command: float = 0.1,
-        models: Optional[Sequence[TreeEnsemble]] = None) -> PredictiveResult:
+        models: Optional[Sequence[TreeEnsemble]] = None, floor: float = 0.0) -> PredictiveResult:
     """The scheme over the whole recording with one predictor (gbdt needs ``models``: one
-    :class:`TreeEnsemble` per force axis on the 6 features)."""
+    :class:`TreeEnsemble` per force axis on the 6 features). ``floor`` (N, default 0 as the
+    thesis) is an absolute tolerance in the update rule and the rates: max(α_f‖F‖, floor)."""
     if predictor not in PREDICTORS:
         raise _rs.ConfigError(f"unknown predictor {predictor!r} (expected {', '.join(PREDICTORS)})")
     if rec.force is None:
@@ -83,8 +91,9 @@ def run(rec: Recording, predictor: str = "gbdt", alpha_f: float = 0.1, k_command
     force = np.ascontiguousarray(rec.force, dtype=np.float64)
     top, cmd_flags = command_features(rec, k_command)
     op = features(rec.position, rec.velocity)
-    updates, felt, top_pred = _rs.predictive_scheme(force, op, top, predictor, alpha_f,
-                                                    list(models) if models is not None else None)
+    updates, felt, top_pred, op_pred = _rs.predictive_scheme(
+        force, op, top, predictor, alpha_f, list(models) if models is not None else None, floor)
     hpw = _rs.hpw_psnr(force, felt)
-    return PredictiveResult(predictor, alpha_f, k_command, updates, felt, top_pred, cmd_flags,
-                            _rs.predictive_rate(felt, force, alpha_f), _rs.hpw_psnr_mean(hpw))
+    return PredictiveResult(predictor, alpha_f, k_command, updates, felt, top_pred, op_pred, cmd_flags,
+                            _rs.predictive_rate(felt, force, alpha_f, floor),
+                            _rs.predictive_rate(op_pred, force, alpha_f, floor), _rs.hpw_psnr_mean(hpw), floor)

@@ -9,7 +9,9 @@
 //! - **TOP** (eq. 2.65): F″_i = Λ(x̃_i, x̃̇_i), from the command it reconstructed (what crossed
 //!   the forward channel, e.g. PD with eq. 2.7 recovery);
 //! - **update control** (eq. 2.66): an update happens iff ‖F_i − F″_i‖ > α_f ‖F_i‖ (strict; with
-//!   F_i = 0 that is any error). This is the thesis's accounting: the update is counted, and the
+//!   F_i = 0 that is any error), or, with an absolute `floor` (0 in the thesis), iff
+//!   ‖F_i − F″_i‖ > max(α_f ‖F_i‖, floor): a force resting at exactly 0 (free air) then tolerates
+//!   prediction errors up to the floor, as PD's `floor` does. This is the thesis's accounting: the update is counted, and the
 //!   true sample crosses the backward channel and is what the OP feels at that tick. Otherwise
 //!   the OP feels F′_i.
 //!
@@ -59,6 +61,9 @@ pub struct PredictiveRun {
     pub felt: Vec<f64>,
     /// The TOP's prediction F″, N × 3 (for ZOH and FOLP the same as the OP's).
     pub top_prediction: Vec<f64>,
+    /// The OP's prediction F′, N × 3, before an update replaces it (what the predictor alone
+    /// would have given the operator; zeros where ZOH / FOLP had nothing yet).
+    pub op_prediction: Vec<f64>,
 }
 
 impl PredictiveRun {
@@ -71,11 +76,11 @@ fn sq_norm(a: &[f64]) -> f64 {
     a.iter().map(|v| v * v).sum()
 }
 
-/// Eq. 2.66: ‖f − p‖ > α‖f‖ (squared, so no square root; α ≥ 0).
+/// Eq. 2.66: ‖f − p‖ > max(α‖f‖, floor) (squared, so no square root; α, floor ≥ 0).
 #[inline]
-pub fn noticeable(f: &[f64], p: &[f64], alpha: f64) -> bool {
+pub fn noticeable(f: &[f64], p: &[f64], alpha: f64, floor: f64) -> bool {
     let err: f64 = f.iter().zip(p).map(|(a, b)| (a - b) * (a - b)).sum();
-    err > alpha * alpha * sq_norm(f)
+    err > (alpha * alpha * sq_norm(f)).max(floor * floor)
 }
 
 /// Runs the scheme over N ticks. `op_features` and `top_features` are N × 6 row-major (the
@@ -84,12 +89,16 @@ pub fn noticeable(f: &[f64], p: &[f64], alpha: f64) -> bool {
 pub fn run_predictive(
     predictor: ForcePredictor<'_>,
     alpha_f: f64,
+    floor: f64,
     op_features: &[f64],
     top_features: &[f64],
     force: &[f64],
 ) -> Result<PredictiveRun> {
     if !(alpha_f.is_finite() && alpha_f >= 0.0) {
         return Err(Error::config("alpha_f", format!("must be a finite number >= 0, got {alpha_f}")));
+    }
+    if !(floor.is_finite() && floor >= 0.0) {
+        return Err(Error::config("floor", format!("must be a finite number >= 0, got {floor}")));
     }
     if !force.len().is_multiple_of(AXES) {
         return Err(Error::Shape(format!("force: {} values are not whole 3-axis samples", force.len())));
@@ -115,6 +124,7 @@ pub fn run_predictive(
         updates: Vec::with_capacity(n),
         felt: Vec::with_capacity(n * AXES),
         top_prediction: Vec::with_capacity(n * AXES),
+        op_prediction: Vec::with_capacity(n * AXES),
     };
     // ZOH / FOLP: the sent samples (tick, force), the last two
     let mut last: Option<(usize, [f64; AXES])> = None;
@@ -144,11 +154,12 @@ pub fn run_predictive(
             },
         };
         let update = match &top {
-            Some(p) => noticeable(f, p, alpha_f),
+            Some(p) => noticeable(f, p, alpha_f, floor),
             None => true,
         };
         run.updates.push(update);
         run.top_prediction.extend_from_slice(&top.unwrap_or([0.0; AXES]));
+        run.op_prediction.extend_from_slice(&op);
         if update {
             run.felt.extend_from_slice(f);
             before = last;
@@ -172,7 +183,7 @@ mod tests {
     fn zoh_updates_when_the_held_sample_is_noticeably_off() {
         let f = cols(&[[1.0, 0.0, 0.0], [1.05, 0.0, 0.0], [1.2, 0.0, 0.0], [1.25, 0.0, 0.0], [0.0, 0.0, 0.0]]);
         let x = vec![0.0; 5 * FEATURES];
-        let r = run_predictive(ForcePredictor::Zoh, 0.1, &x, &x, &f).unwrap();
+        let r = run_predictive(ForcePredictor::Zoh, 0.1, 0.0, &x, &x, &f).unwrap();
         // tick 0: nothing to hold; 1: |0.05| ≤ 0.105; 2: 0.2 > 0.12; 3: 0.05 ≤ 0.125; 4: 1.2 > 0
         assert_eq!(r.updates, [true, false, true, false, true]);
         assert_eq!(
@@ -187,7 +198,7 @@ mod tests {
         // a ramp 1, 2, 3, …: after two updates FOLP predicts it exactly
         let f: Vec<f64> = (0..6).flat_map(|i| [1.0 + i as f64, 0.0, 0.0]).collect();
         let x = vec![0.0; 6 * FEATURES];
-        let r = run_predictive(ForcePredictor::Folp, 0.1, &x, &x, &f).unwrap();
+        let r = run_predictive(ForcePredictor::Folp, 0.1, 0.0, &x, &x, &f).unwrap();
         // tick 0 update; tick 1 holds 1 against 2 → update; then 3, 4, 5, 6 predicted exactly
         assert_eq!(r.updates, [true, true, false, false, false, false]);
         assert_eq!(r.felt, f);
@@ -197,12 +208,18 @@ mod tests {
     fn zero_force_is_matched_only_exactly_and_bad_input_is_refused() {
         let f = vec![0.0; 6];
         let x = vec![0.0; 2 * FEATURES];
-        assert_eq!(run_predictive(ForcePredictor::Zoh, 0.1, &x, &x, &f).unwrap().updates, [true, false]);
-        assert!(matches!(run_predictive(ForcePredictor::Zoh, -0.1, &x, &x, &f), Err(Error::Config { .. })));
-        assert!(matches!(run_predictive(ForcePredictor::Zoh, 0.1, &x[..6], &x, &f), Err(Error::Shape(_))));
+        assert_eq!(run_predictive(ForcePredictor::Zoh, 0.1, 0.0, &x, &x, &f).unwrap().updates, [true, false]);
+        assert!(matches!(run_predictive(ForcePredictor::Zoh, -0.1, 0.0, &x, &x, &f), Err(Error::Config { .. })));
+        assert!(matches!(run_predictive(ForcePredictor::Zoh, 0.1, f64::NAN, &x, &x, &f), Err(Error::Config { .. })));
+        // with a floor, a zero force tolerates a small error
+        let g = [0.0, 0.0, 0.0, 0.01, 0.0, 0.0];
+        let r = run_predictive(ForcePredictor::Zoh, 0.1, 0.02, &x, &x, &g).unwrap();
+        assert_eq!(r.updates, [true, false]);
+        assert_eq!(r.op_prediction, [0.0; 6]);
+        assert!(matches!(run_predictive(ForcePredictor::Zoh, 0.1, 0.0, &x[..6], &x, &f), Err(Error::Shape(_))));
         let bad = [0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0];
         assert!(matches!(
-            run_predictive(ForcePredictor::Zoh, 0.1, &x, &x, &bad),
+            run_predictive(ForcePredictor::Zoh, 0.1, 0.0, &x, &x, &bad),
             Err(Error::NonFinite { index: 0, .. })
         ));
     }

@@ -102,14 +102,16 @@ impl TreeEnsemble {
     }
 }
 
-/// (updates, felt, TOP prediction) of a predictive-scheme run.
-type PredictiveOut<'py> = (Bound<'py, PyArray1<bool>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
+/// (updates, felt, TOP prediction, OP prediction) of a predictive-scheme run.
+type PredictiveOut<'py> =
+    (Bound<'py, PyArray1<bool>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
 
 /// The predictive scheme of eq. 2.64–2.66 over N ticks (core `predictive`): the OP's true
 /// features and the TOP's reconstructed ones (N × 6: position, velocity), the true force
 /// (N × 3); predictor "gbdt" (with one model per force axis), "zoh" or "folp".
 #[pyfunction]
-#[pyo3(signature = (force, op_features, top_features, predictor, alpha_f=0.1, models=None))]
+#[pyo3(signature = (force, op_features, top_features, predictor, alpha_f=0.1, models=None, floor=0.0))]
+#[allow(clippy::too_many_arguments)] // a Python signature: keyword arguments with defaults
 pub fn predictive_scheme<'py>(
     py: Python<'py>,
     force: PyReadonlyArray2<'py, f64>,
@@ -118,6 +120,7 @@ pub fn predictive_scheme<'py>(
     predictor: &str,
     alpha_f: f64,
     models: Option<Vec<PyRef<'py, TreeEnsemble>>>,
+    floor: f64,
 ) -> PyResult<PredictiveOut<'py>> {
     let (f, n, d) = matrix(&force, "force")?;
     if d != predictive::AXES {
@@ -137,17 +140,23 @@ pub fn predictive_scheme<'py>(
             return Err(ConfigError::new_err(format!("unknown predictor {other:?} (expected gbdt, zoh or folp)")))
         }
     };
-    let run = py.detach(|| predictive::run_predictive(kind, alpha_f, xo, xt, f)).py_err()?;
-    Ok((PyArray1::from_vec(py, run.updates), to_matrix(py, run.felt, n, 3)?, to_matrix(py, run.top_prediction, n, 3)?))
+    let run = py.detach(|| predictive::run_predictive(kind, alpha_f, floor, xo, xt, f)).py_err()?;
+    Ok((
+        PyArray1::from_vec(py, run.updates),
+        to_matrix(py, run.felt, n, 3)?,
+        to_matrix(py, run.top_prediction, n, 3)?,
+        to_matrix(py, run.op_prediction, n, 3)?,
+    ))
 }
 
 /// Eq. 5.15–5.16: the fraction of samples of `felt` within alpha_f of `reference` (both (N, D)).
 #[pyfunction]
-#[pyo3(signature = (felt, reference, alpha_f=0.1))]
+#[pyo3(signature = (felt, reference, alpha_f=0.1, floor=0.0))]
 pub fn predictive_rate(
     felt: PyReadonlyArray2<'_, f64>,
     reference: PyReadonlyArray2<'_, f64>,
     alpha_f: f64,
+    floor: f64,
 ) -> PyResult<f64> {
     let (p, n, d) = matrix(&felt, "felt")?;
     let (r, n2, d2) = matrix(&reference, "reference")?;
@@ -156,5 +165,5 @@ pub fn predictive_rate(
             "felt is ({n}, {d}), reference ({n2}, {d2}): the same shape is needed"
         )));
     }
-    kinred_core::metrics::predictive_rate(p, r, d, alpha_f).py_err()
+    kinred_core::metrics::predictive_rate(p, r, d, alpha_f, floor).py_err()
 }
