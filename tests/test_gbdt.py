@@ -231,3 +231,119 @@ def test_predictive_inputs_are_checked(force_models):
         kr.predictive_scheme(z, np.zeros((4, 5)), np.zeros((4, 6)), "zoh")
     with pytest.raises(kr.InputError):
         kr.predictive_rate(z, np.zeros((3, 3)))
+
+
+# ---------------------------------------------------------------------------------------------
+# training, the force-model files, the shipped model, the CLI
+
+
+def test_train_export_and_load(tmp_path):
+    from kinred_rs.gbdt import load_force_model
+    from kinred_rs.predictive import features as force_features
+    from kinred_rs.training import train_gbdt
+
+    rec = kr.simulate("wood", "tap", 3.0, seed=4)
+    out = tmp_path / "m.json"
+    path = train_gbdt.train_and_export(rec, "wood-tap", out, quiet=True, rounds=5, train_ticks=2000)
+    fm = load_force_model(path)
+    assert [m.num_trees for m in fm.models] == [5, 5, 5] and fm.trainer["train_ticks"] == 2000
+    assert fm.trainer["data_sha256"] == train_gbdt.fingerprint(
+        force_features(rec.position, rec.velocity)[:2000], rec.force[:2000])
+    # the same data and seed give the same files
+    again = train_gbdt.train_and_export(rec, "wood-tap", tmp_path / "n.json", quiet=True, rounds=5, train_ticks=2000)
+    for a in ("x", "y", "z"):
+        assert (tmp_path / f"m.{a}.json").read_bytes() == (tmp_path / f"n.{a}.json").read_bytes()
+    assert again.name == "n.json"
+    # LightGBM's own predictions (golden) are reproduced from the stripped dumps
+    g = json.loads((tmp_path / "m.golden.json").read_text())
+    x = np.array(g["inputs"], dtype=float)
+    assert np.isnan(x).any()
+    for i, a in enumerate("xyz"):
+        np.testing.assert_allclose(fm.models[i].predict(x), g["outputs"][a], rtol=1e-9, atol=0)
+
+
+def test_shipped_force_model_reproduces_lightgbm():
+    from kinred_rs.gbdt import default_force_model, default_force_model_path
+
+    fm = default_force_model()
+    g = json.loads(default_force_model_path().with_name("gbdt_force.golden.json").read_text())
+    x = np.array(g["inputs"], dtype=float)
+    for i, a in enumerate("xyz"):
+        np.testing.assert_allclose(fm.models[i].predict(x), g["outputs"][a], rtol=1e-9, atol=0)
+    assert fm.trainer["lightgbm"] == lgb.__version__ and fm.trainer["train_ticks"] == 20_000
+
+
+def test_bad_force_model_files(tmp_path):
+    import shutil
+
+    from kinred_rs.gbdt import default_force_model_path, load_force_model
+
+    src = default_force_model_path()
+    for f in src.parent.glob("gbdt_force*.json"):
+        shutil.copy(f, tmp_path / f.name)
+    m = tmp_path / "gbdt_force.json"
+    doc = json.loads(m.read_text())
+
+    def bad(mutate, match):
+        d = json.loads(json.dumps(doc))
+        mutate(d)
+        m.write_text(json.dumps(d))
+        with pytest.raises(kr.WeightsError, match=match):
+            load_force_model(m)
+
+    bad(lambda d: d.update(format_version=2), "format_version")
+    bad(lambda d: d.update(kind="kinred.lstm"), "kind")
+    bad(lambda d: d.update(features=d["features"][:5]), "features")
+    bad(lambda d: d["axes"].pop("z"), "axes")
+    m.write_text(json.dumps(doc)[:100])
+    with pytest.raises(kr.WeightsError, match="truncated|invalid"):
+        load_force_model(m)
+    # a dump cut short, and one with another feature count
+    m.write_text(json.dumps(doc))
+    y = tmp_path / "gbdt_force.y.json"
+    text = y.read_text()
+    y.write_text(text[: len(text) // 2])
+    with pytest.raises(kr.WeightsError, match="truncated"):
+        load_force_model(m)
+    d = json.loads(text)
+    d["max_feature_idx"] = 6
+    d["feature_names"].append("extra")
+    y.write_text(json.dumps(d))
+    with pytest.raises(kr.WeightsError, match=r"axes.y.*7 features"):
+        load_force_model(m)
+    (tmp_path / "gbdt_force.x.json").unlink()
+    with pytest.raises(FileNotFoundError):
+        load_force_model(m)
+
+
+def test_cli_predictor_and_train(tmp_path):
+    import subprocess
+    import sys
+
+    kinred = [sys.executable, "-m", "kinred_rs.cli"]
+    src = tmp_path / "r.txt"
+    subprocess.run([*kinred, "simulate", "--material", "marble", "--motion", "tap", "--seconds", "2", "--seed", "3",
+                    "-o", src, "--quiet"], check=True)
+    out = {}
+    for p in ("gbdt", "zoh", "folp"):
+        r = subprocess.run([*kinred, "evaluate", src, "--predictor", p, "--alpha", "0.1", "--json"],
+                           capture_output=True, text=True, check=True)
+        out[p] = json.loads(r.stdout)
+        assert out[p]["predictor"] == p and out[p]["n"] == 2000 and 0 <= out[p]["prediction_rate"] <= 1
+    from kinred_rs import predictive
+    from kinred_rs.gbdt import default_force_model
+
+    want = predictive.run(kr.read_recording(src), "gbdt", 0.1, 0.1, default_force_model().models)
+    assert out["gbdt"]["updates"] == want.num_updates
+    m = tmp_path / "cli.json"
+    r = subprocess.run([*kinred, "train", "gbdt", "-o", m, "--rounds", "3", "--train-ticks", "1000", "--quiet", src],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([*kinred, "evaluate", src, "--predictor", "gbdt", "--model", m, "--json"],
+                       capture_output=True, text=True, check=True)
+    assert json.loads(r.stdout)["n"] == 2000
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    r = subprocess.run([*kinred, "evaluate", src, "--predictor", "gbdt", "--model", bad],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "kinred: error:" in r.stderr

@@ -50,10 +50,11 @@ def _add_input(p: argparse.ArgumentParser) -> None:
                    help="deadband radius scales with the reference (default) or the current sample")
     p.add_argument("--comparison", choices=["strict", "tum"], default="strict",
                    help="strict '>' with the first sample sent (default), or TUM-library compatible")
-    p.add_argument("--floor", type=float, default=0.0, help="absolute lower bound on the deadband radius")
+    p.add_argument("--floor", type=float, default=0.0,
+                   help="absolute lower bound on the deadband radius (--predictor: on the update tolerance)")
     p.add_argument("--model", type=Path, default=None,
                    help="LSTM codecs: weights file (default: the shipped model for the signal, --lstm-mode and "
-                        "alpha = --k)")
+                        "alpha = --k); --predictor gbdt: a force-model manifest (default: the shipped one)")
     p.add_argument("--lstm-mode", choices=["window", "streaming"], default="window",
                    help="LSTM codecs without --model: which shipped model (default window, the thesis's)")
     p.add_argument("--recovery", choices=list(RECOVERIES), default="hold",
@@ -81,8 +82,20 @@ def cmd_encode(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_predictive(args: argparse.Namespace) -> dict:
+    from .gbdt import default_force_model, load_force_model
+    from .predictive import run
+
+    rec = _read(args)
+    models = None
+    if args.predictor == "gbdt":
+        fm = default_force_model() if args.model is None else load_force_model(args.model)
+        models = fm.models
+    return run(rec, args.predictor, args.alpha, args.k, models, args.floor).to_dict()
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    d = _run_codec(args).to_dict()
+    d = _run_predictive(args) if args.predictor else _run_codec(args).to_dict()
     if args.json:
         print(json.dumps(d))
     else:
@@ -100,6 +113,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    if args.what == "gbdt":
+        try:
+            import lightgbm  # noqa: F401  (the `train` extra)
+        except ImportError as e:
+            raise _rs.ConfigError(f"kinred train gbdt needs lightgbm: pip install 'kinred-rs[train]' ({e})") from e
+        from .training import train_gbdt
+
+        return int(train_gbdt.main(args.rest))
     try:
         import torch  # noqa: F401  (the `train` extra)
     except ImportError as e:
@@ -131,6 +152,11 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("evaluate", help="run a codec over a recording; print rate, bits and HPW-PSNR")
     _add_input(v)
     v.add_argument("--json", action="store_true", help="print one JSON object")
+    v.add_argument("--predictor", choices=["gbdt", "zoh", "folp"],
+                   help="instead of a codec: the force predictive scheme (eq. 2.64-2.66) with this predictor; "
+                        "the command crosses by PD with eq. 2.7 recovery at --k; gbdt uses --model "
+                        "(a force-model manifest; default: the shipped one)")
+    v.add_argument("--alpha", type=float, default=0.1, help="predictive scheme: the force JND alpha_f (default 0.1)")
     v.set_defaults(func=cmd_evaluate)
 
     s = sub.add_parser("simulate", help="simulate a probe on a material; write a recording")
@@ -143,12 +169,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_simulate)
 
-    t = sub.add_parser("train", help="train a learned codec (needs the `train` extra: torch)")
+    t = sub.add_parser("train", help="train a learned codec (needs the `train` extra: torch, lightgbm)")
     tsub = t.add_subparsers(dest="what", required=True)
     tl = tsub.add_parser("lstm", help="the LSTM transmit-flag codec; `kinred train lstm --help` for options",
                          add_help=False)
     tl.add_argument("rest", nargs=argparse.REMAINDER)
     tl.set_defaults(func=cmd_train)
+    tg = tsub.add_parser("gbdt", help="the GBDT force predictor (lightgbm); `kinred train gbdt --help` for options",
+                         add_help=False)
+    tg.add_argument("rest", nargs=argparse.REMAINDER)
+    tg.set_defaults(func=cmd_train)
 
     r = sub.add_parser("reproduce", help="the main job: simulate the 8 datasets, run every codec, write the report")
     r.add_argument("--out", default="out/report", help="report directory (default out/report)")
@@ -162,9 +192,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:2] == ["train", "lstm"]:
+    if argv[:2] in (["train", "lstm"], ["train", "gbdt"]):
         # the trainer parses its own options (argparse cannot pass "--x" through a subparser)
-        args = argparse.Namespace(func=cmd_train, rest=argv[2:])
+        args = argparse.Namespace(func=cmd_train, what=argv[1], rest=argv[2:])
     else:
         args = parser.parse_args(argv)
     try:
