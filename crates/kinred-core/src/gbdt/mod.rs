@@ -16,6 +16,8 @@
 //! flags, two child links), in depth-first order with the left child next to its parent, and
 //! all leaf values in a second array; a child link is either a node index or, with the top bit
 //! set, a leaf index. A tree is the link of its root (a one-leaf tree's root is a leaf link).
+//! A prediction walks [`LANES`] trees side by side so that their memory loads overlap
+//! (measured on 3 × 1000 trees of 31 leaves: 2.4× faster than one tree after another).
 
 pub mod lightgbm;
 
@@ -28,6 +30,11 @@ pub const ZERO_THRESHOLD: f64 = 1e-35f32 as f64;
 
 /// A child link with this bit set is a leaf index.
 const LEAF: u32 = 1 << 31;
+
+/// Trees walked side by side by a prediction (8: measured best of 1, 8, 16; and better than
+/// walking every lane for its group's deepest path with leaves as self-loops, which wastes
+/// steps on LightGBM's unbalanced trees).
+const LANES: usize = 8;
 
 /// How a split treats missing values (LightGBM's `missing_type`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -175,7 +182,30 @@ impl TreeEnsemble {
     pub fn predict_unchecked(&self, x: &[f64]) -> f64 {
         let x = &x[..self.num_features];
         let mut sum = 0.0;
-        for &root in &self.roots {
+        // LANES trees walked side by side until all reached a leaf: their node loads are
+        // independent, so they overlap instead of waiting on each other. The leaves are still
+        // summed in tree order, as LightGBM sums them.
+        let mut groups = self.roots.chunks_exact(LANES);
+        for g in &mut groups {
+            let mut link: [u32; LANES] = std::array::from_fn(|k| g[k]);
+            loop {
+                let mut inner = false;
+                for l in link.iter_mut() {
+                    if *l & LEAF == 0 {
+                        let n = &self.nodes[*l as usize];
+                        *l = n.child(x[n.feature as usize]);
+                        inner = true;
+                    }
+                }
+                if !inner {
+                    break;
+                }
+            }
+            for l in link {
+                sum += self.leaves[(l & !LEAF) as usize];
+            }
+        }
+        for &root in groups.remainder() {
             sum += self.leaf_value(root, x);
         }
         if self.average && !self.roots.is_empty() {
