@@ -31,6 +31,9 @@ pub const ZERO_THRESHOLD: f64 = 1e-35f32 as f64;
 /// A child link with this bit set is a leaf index.
 const LEAF: u32 = 1 << 31;
 
+/// Rows per block of a batch prediction.
+const BLOCK: usize = 64;
+
 /// Trees walked side by side by a prediction (8: measured best of 1, 8, 16; and better than
 /// walking every lane for its group's deepest path with leaves as self-loops, which wastes
 /// steps on LightGBM's unbalanced trees).
@@ -187,23 +190,7 @@ impl TreeEnsemble {
         // summed in tree order, as LightGBM sums them.
         let mut groups = self.roots.chunks_exact(LANES);
         for g in &mut groups {
-            let mut link: [u32; LANES] = std::array::from_fn(|k| g[k]);
-            loop {
-                let mut inner = false;
-                for l in link.iter_mut() {
-                    if *l & LEAF == 0 {
-                        let n = &self.nodes[*l as usize];
-                        *l = n.child(x[n.feature as usize]);
-                        inner = true;
-                    }
-                }
-                if !inner {
-                    break;
-                }
-            }
-            for l in link {
-                sum += self.leaves[(l & !LEAF) as usize];
-            }
+            self.group_add(g, x, &mut sum);
         }
         for &root in groups.remainder() {
             sum += self.leaf_value(root, x);
@@ -233,11 +220,53 @@ impl TreeEnsemble {
         if f == 0 || !samples.len().is_multiple_of(f) {
             return Err(Error::Shape(format!("{} values are not whole samples of {f} features", samples.len())));
         }
-        out.reserve(samples.len() / f);
-        for x in samples.chunks_exact(f) {
-            out.push(self.predict_unchecked(x));
+        // blocks of rows, tree group by tree group: a group's nodes stay in L1 across the
+        // block; each row still sums its trees in tree order (the same result as one by one)
+        let start = out.len();
+        out.resize(start + samples.len() / f, 0.0);
+        for (rows, sums) in samples.chunks(BLOCK * f).zip(out[start..].chunks_mut(BLOCK)) {
+            let mut groups = self.roots.chunks_exact(LANES);
+            for g in &mut groups {
+                for (x, sum) in rows.chunks_exact(f).zip(sums.iter_mut()) {
+                    self.group_add(g, x, sum);
+                }
+            }
+            for &root in groups.remainder() {
+                for (x, sum) in rows.chunks_exact(f).zip(sums.iter_mut()) {
+                    *sum += self.leaf_value(root, x);
+                }
+            }
+            if self.average && !self.roots.is_empty() {
+                let n = self.roots.len() as f64;
+                for sum in sums.iter_mut() {
+                    *sum /= n;
+                }
+            }
         }
         Ok(())
+    }
+
+    /// Adds the leaves of the [`LANES`] trees `g` for `x` to `sum` one by one, in tree order
+    /// (as LightGBM accumulates them: a pre-summed group would round differently).
+    #[inline(always)]
+    fn group_add(&self, g: &[u32], x: &[f64], sum: &mut f64) {
+        let mut link: [u32; LANES] = std::array::from_fn(|k| g[k]);
+        loop {
+            let mut inner = false;
+            for l in link.iter_mut() {
+                if *l & LEAF == 0 {
+                    let n = &self.nodes[*l as usize];
+                    *l = n.child(x[n.feature as usize]);
+                    inner = true;
+                }
+            }
+            if !inner {
+                break;
+            }
+        }
+        for l in link {
+            *sum += self.leaves[(l & !LEAF) as usize];
+        }
     }
 
     #[inline(always)]
