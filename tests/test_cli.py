@@ -101,6 +101,18 @@ def test_reproduce_writes_a_report(tmp_path):
     pd_cur, _ = kr.deadband_codec(x, 0.1, magnitude="current")
     assert row["n"] == len(x) and row["rate"] == pytest.approx(np.mean(flags), abs=1e-12)
     assert row["disagree_pd_current"] == pytest.approx(np.mean(flags != pd_cur), abs=1e-12)
+    # the force predictive scheme: 2 recordings × 10 α_f × 3 predictors, one row recomputed
+    assert len(res["predictive"]) == 2 * 10 * 3 and "The GBDT force predictor" in text
+    assert (tmp_path / "r" / "figures" / "predictive_marble_tap.png").stat().st_size > 5000
+    row = next(r for r in res["predictive"] if r["dataset"] == "foam_tap" and r["predictor"] == "zoh"
+               and r["alpha_f"] == 0.1)
+    rec = kr.read_recording(tmp_path / "r" / "data" / "foam_tap.txt")
+    f = rec.force
+    held, updates = None, 0
+    for x in f:  # ZOH under eq. 2.66, independently
+        if held is None or np.linalg.norm(x - held) > 0.1 * np.linalg.norm(x):
+            held, updates = x, updates + 1
+    assert row["updates"] == updates
 
 
 @pytest.mark.parametrize(

@@ -157,6 +157,29 @@ def _json(v: float) -> Any:
     return float(v)
 
 
+#: The force JNDs of the predictive-scheme sweep (thesis Fig. 5.8–5.12): 0.02, 0.04, …, 0.20.
+ALPHA_F_SWEEP: tuple[float, ...] = tuple(round(0.02 * i, 2) for i in range(1, 11))
+PREDICTORS = ("gbdt", "folp", "zoh")
+
+
+def predictive_rows(datasets: Sequence[Dataset], alphas: Iterable[float] = ALPHA_F_SWEEP,
+                    k_command: float = 0.1, quiet: bool = False) -> list[dict[str, Any]]:
+    """The force predictive scheme (eq. 2.64–2.66) with the shipped GBDT model, FOLP and ZOH,
+    at each α_f, per dataset."""
+    from .gbdt import default_force_model
+    from .predictive import run
+
+    models = default_force_model().models
+    jobs = [(d, p, a) for d in datasets for a in alphas for p in PREDICTORS]
+    rows = []
+    for d, p, a in progress(jobs, len(jobs), "predictive", quiet):
+        r = run(d.recording, p, a, k_command, models if p == "gbdt" else None)
+        row = r.to_dict()
+        row["hpw_psnr_mean"] = _json(row["hpw_psnr_mean"])
+        rows.append({"dataset": d.name, **row})
+    return rows
+
+
 def pick(rows: Sequence[dict[str, Any]], **where: Any) -> list[dict[str, Any]]:
     """The rows whose fields equal ``where`` (k and alpha compared to 1e-9)."""
     out = []

@@ -21,6 +21,7 @@ from .experiments import (
     K_SWEEP,
     LSTM_ALPHAS,
     LSTM_MODES,
+    PREDICTORS,
     Dataset,
     busiest_window,
     lever_datasets,
@@ -28,10 +29,11 @@ from .experiments import (
     lstm_sweep_rows,
     pick,
     position_rows,
+    predictive_rows,
     simulated_datasets,
     sweep,
 )
-from .recording import write_recording
+from .recording import simulate, write_recording
 
 UNITS = {"force": "N", "velocity": "m/s", "position": "m"}
 CODEC_LABEL = {"pd": "PD + ZOH", "pd-folp": "PD + FOLP"}
@@ -160,6 +162,57 @@ def fig_sweep(rows: Sequence[dict[str, Any]], dataset: str, signal: str, path: P
     _rate_psnr_figure(curves, "k", "deadband parameter k", f"{dataset}: {signal}", path)
 
 
+def fig_predictive(prows: Sequence[dict[str, Any]], dataset: str, path: Path) -> None:
+    """Model updates, prediction rate and HPW-PSNR of what is felt against α_f (Fig. 5.8–5.12)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for p, style in zip(PREDICTORS, ("o-", "s--", "^:"), strict=True):
+        rs = sorted(pick(prows, dataset=dataset, predictor=p), key=lambda r: r["alpha_f"])
+        a = [r["alpha_f"] for r in rs]
+        axes[0].plot(a, [r["updates"] for r in rs], style, ms=4, label=p.upper())
+        axes[1].plot(a, [100 * r["prediction_rate"] for r in rs], style, ms=4, label=p.upper())
+        axes[2].plot(a, [_finite(r["hpw_psnr_mean"]) for r in rs], style, ms=4, label=p.upper())
+    for ax, ylabel in zip(axes, ("model updates", "prediction rate [%] (eq. 5.15)", "HPW-PSNR of what is felt [dB]"),
+                          strict=True):
+        ax.set_xlabel("force JND α_f")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    _cap_axis(axes[2])
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{dataset}: force predictive scheme (eq. 2.64–2.66), command by PD k = 0.1 with eq. 2.7")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _predictive_markdown(prows: Sequence[dict[str, Any]]) -> str:
+    L = ["## The GBDT force predictor against ZOH and FOLP (§2.6, §5.5)\n",
+         "Both sides predict the force; the TOP predicts from the command it reconstructed (PD on velocity at "
+         "k = 0.1, position by eq. 2.7) and triggers an update when ‖F − F″‖ > α_f ‖F‖ (eq. 2.66); at an update "
+         "the true sample is felt. GBDT is the shipped model (3 × 100 trees, trained on the first 20 s of marble "
+         "tapping, seed 0; docs/gbdt.md); ZOH and FOLP hold or extrapolate the samples sent. *Prediction rate* is "
+         "eq. 5.15–5.16 of the OP's prediction alone (the thesis's kind of figure); what is felt is within the JND "
+         "on every tick by construction. Nothing here replaces predictions by the true value, which the "
+         "thesis's scripts did for some of theirs.\n",
+         "| dataset | α_f | predictor | updates | update rate | prediction rate | HPW-PSNR (felt) | thesis |",
+         "|---|---|---|---|---|---|---|---|"]
+    thesis = {"gbdt": "92.3 %, 77 updates / 1000, −21.2 dB", "folp": "83.4 %, 171 / 1000, −23.48 dB",
+              "zoh": "76.0 %, 271 / 1000, −24.50 dB"}
+    for r in prows:
+        if abs(r["alpha_f"] - 0.1) > 1e-9 and abs(r["alpha_f"] - 0.02) > 1e-9 and abs(r["alpha_f"] - 0.2) > 1e-9:
+            continue
+        note = thesis[r["predictor"]] if abs(r["alpha_f"] - 0.1) < 1e-9 and r["dataset"].startswith("marble") else ""
+        L.append(f"| {r['dataset']} | {r['alpha_f']:g} | {r['predictor'].upper()} | {r['updates']} | "
+                 f"{_pct(r['update_rate'])} | {_pct(r['prediction_rate'])} | {_db(r['hpw_psnr_mean'])} | {note} |")
+    L.append("")
+    L.append("Every α_f from 0.02 to 0.2 is in `results.json` (`predictive`) and the figure. On these simulated "
+             "recordings position and velocity do not determine the force (stick-slip friction, penetration "
+             "history), and free air (force exactly 0) makes any nonzero prediction an update: the GBDT predictor "
+             "needs far more updates than holding the last sample, the opposite of the thesis's claim "
+             "(docs/gbdt.md).\n")
+    return "\n".join(L)
+
+
 def fig_datasets(rows: Sequence[dict[str, Any]], signal: str, names: Sequence[str], path: Path) -> None:
     """PD rate and HPW-PSNR against k on every dataset."""
     plt = _plt()
@@ -224,6 +277,11 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
     rows = sweep(sim, quiet=quiet, label="simulated sweep")
     rows += sweep(real, signals=("force",), quiet=quiet, label="lever-log sweep")
     pos = position_rows(sim)
+    # the GBDT predictive scheme: marble tapping as the thesis (a recording the model never saw:
+    # it was trained on the first 20 s of seed 0) and foam tapping, another material
+    pred_sets = [Dataset("marble_tap_unseen", "simulated", simulate("marble", "tap", seconds, seed + 100),
+                         "marble", "tap"), next(d for d in sim if d.name == "foam_tap")]
+    prows = predictive_rows(pred_sets, quiet=quiet)
     kept: dict[tuple[str, str, str, float], Any] = {}
     lrows = lstm_rows(sim, quiet=quiet, keep=kept)
     # the α sweep on foam tapping, the thesis's Fig. 3.8/3.9 (α = 0.1 is in lrows already)
@@ -257,6 +315,10 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
         fig_lstm_sweep(lsweep, rows, "foam_tap", sig, out / "figures" / name)
         figs.append((name, f"LSTM against PD: rate and HPW-PSNR against α, {sig}, foam tapping "
                            f"(cf. thesis Fig. {fig})"))
+    name = "predictive_marble_tap.png"
+    fig_predictive(prows, "marble_tap_unseen", out / "figures" / name)
+    figs.append((name, "Force predictive scheme: updates, prediction rate and HPW-PSNR against α_f, marble tapping "
+                       "(cf. thesis Fig. 5.8–5.12)"))
     fig_datasets(rows, "force", [d.name for d in real], out / "figures" / "sweep_lever_force.png")
     figs.append(("sweep_lever_force.png", "PD on the real 1-DoF lever logs (force = F_e_Nm)"))
     fig_transmitted(real[0], "force", 0.1, out / "figures" / "transmitted_lever_foam_force.png", length=2000)
@@ -264,9 +326,10 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
 
     elapsed = time.monotonic() - t0
     results = {"version": __version__, "seconds": seconds, "seed": seed, "rows": rows, "position": pos,
-               "lstm": lrows, "lstm_sweep": lsweep, "elapsed_s": elapsed}
+               "lstm": lrows, "lstm_sweep": lsweep, "predictive": prows, "elapsed_s": elapsed}
     (out / "results.json").write_text(json.dumps(results, indent=1))
     md = _markdown(rows, pos, lrows, lsweep, sim, real, figs, seconds, seed, elapsed)
+    md = md.replace("## Position: own deadband", _predictive_markdown(prows) + "## Position: own deadband", 1)
     path = out / "report.md"
     path.write_text(md)
     return path
