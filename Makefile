@@ -49,10 +49,21 @@ test-python: build ## pytest, the stub check and ruff
 
 test: test-rust test-python wheel ## everything CI runs (wheel: checks the abi3 wheel in a clean venv)
 
-bench: build ## criterion benches and pytest-benchmark with the peers; prints the table
-	cargo bench -p kinred-benches --bench hot_path --bench lstm -- --noplot
-	$(BIN)/pytest -q benches --benchmark-only --benchmark-json=target/pybench.json -p no:cacheprovider
-	$(BIN)/python benches/table.py target/criterion target/pybench.json
+LLEAVES_REQS := benches/requirements-lleaves.txt
+LLEAVES_VENV := $(HOME)/.cache/kinred/venv-lleaves-$(shell cat $(LLEAVES_REQS) | sha256sum | cut -c1-12)
+
+$(LLEAVES_VENV)/.installed:
+	rm -rf $(LLEAVES_VENV)
+	$(PYTHON) -m venv $(LLEAVES_VENV)
+	$(LLEAVES_VENV)/bin/pip install -q -r $(LLEAVES_REQS)
+	touch $@
+
+bench: build $(LLEAVES_VENV)/.installed ## criterion and pytest-benchmark with the peers; prints the table
+	$(BIN)/python benches/make_gbdt_fixture.py target/gbdt_fixture
+	KINRED_GBDT_FIXTURE=$(abspath target/gbdt_fixture) cargo bench -p kinred-benches --bench hot_path --bench lstm --bench gbdt -- --noplot
+	$(BIN)/pytest -q benches --ignore=benches/test_bench_lleaves.py --benchmark-only --benchmark-json=target/pybench.json -p no:cacheprovider
+	cd benches && $(LLEAVES_VENV)/bin/pytest -q test_bench_lleaves.py --noconftest --benchmark-only --benchmark-json=../target/pybench_lleaves.json -p no:cacheprovider -o addopts=""
+	$(BIN)/python benches/table.py target/criterion target/pybench.json target/pybench_lleaves.json
 
 wheel: env ## build an abi3 wheel and check it in a clean virtual environment
 	rm -rf dist && $(BIN)/maturin build --release -q -o dist

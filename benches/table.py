@@ -33,6 +33,10 @@ SECTIONS = {
     "hpw_psnr/3dof_60k": "HPW-PSNR series, eq. 3.2–3.4 (60 000 × 3)",
     "lstm_streaming/2x64": "LSTM 2 × 64, streaming: one decision = one step, (h, c) carried (velocity)",
     "lstm_window/2x64_t100": "LSTM 2 × 64, window 100: one decision = 100 steps from a zero state (velocity)",
+    "gbdt_single/fixture": "GBDT force, 3 × 1000 trees × 31 leaves: one sample, 3 axes",
+    "gbdt_batch/fixture": "GBDT force, 3 × 1000 trees × 31 leaves: 10 000 samples, 3 axes (per sample)",
+    "gbdt_single/shipped": "GBDT force, shipped model (3 × 100 trees): one sample, 3 axes",
+    "gbdt_batch/shipped": "GBDT force, shipped model (3 × 100 trees): 10 000 samples, 3 axes (per sample)",
 }
 
 #: What each criterion group calls in kinred-core.
@@ -46,6 +50,8 @@ CORE_LABELS = {
     "hpw_psnr": "kinred-core `metrics::hpw_psnr`",
     "lstm_streaming": "kinred-core `LstmEncoder::push_unchecked`, streaming",
     "lstm_window": "kinred-core `LstmEncoder::push_unchecked`, window (full)",
+    "gbdt_single": "kinred-core `TreeEnsemble::predict_unchecked` × 3",
+    "gbdt_batch": "kinred-core `TreeEnsemble::predict_into` × 3",
 }
 
 #: criterion (group, variant) whose section is not "group/variant".

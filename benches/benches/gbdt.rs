@@ -1,0 +1,85 @@
+//! Criterion benches of the tree-ensemble evaluation (`kinred_core::gbdt`): the force predictor
+//! of §2.6, three regressors (one per force axis) on 6 features.
+//!
+//! - `gbdt_single/{fixture,shipped}`: one sample, all three axes (`TreeEnsemble::predict` × 3),
+//!   walking through 10 000 unseen rows (one per iteration);
+//! - `gbdt_batch/{fixture,shipped}`: the 10 000 rows at once (`predict_into` × 3),
+//!   `Throughput::Elements(10 000)`, so the per-element time is per sample.
+//!
+//! `fixture` is the size (3 × 1000 trees × 31 leaves), made by
+//! `benches/make_gbdt_fixture.py` into `$KINRED_GBDT_FIXTURE` (default `target/gbdt_fixture`);
+//! `shipped` is the package's default model (3 × 100 trees). The rows are ticks 30 000–40 000 of
+//! the simulated marble tapping (seed 0) the models were trained on the first 20 000 ticks of.
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use kinred_core::gbdt::TreeEnsemble;
+use kinred_core::sim::{simulate, Material, Motion, SimConfig};
+
+fn rows() -> Vec<f64> {
+    let out = simulate(&SimConfig::new(Material::Marble, Motion::Tap, 60.0, 0)).expect("simulate");
+    let mut x = Vec::with_capacity(10_000 * 6);
+    for i in 30_000..40_000 {
+        x.extend_from_slice(&out.position[3 * i..3 * i + 3]);
+        x.extend_from_slice(&out.velocity[3 * i..3 * i + 3]);
+    }
+    x
+}
+
+fn load(dir: &Path, stem: &str) -> [TreeEnsemble; 3] {
+    ["x", "y", "z"].map(|a| {
+        let p = dir.join(format!("{stem}.{a}.json"));
+        TreeEnsemble::load_lightgbm(&p)
+            .unwrap_or_else(|e| panic!("{}: {e} (run benches/make_gbdt_fixture.py)", p.display()))
+            .0
+    })
+}
+
+fn models() -> Vec<(&'static str, [TreeEnsemble; 3])> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let fixture =
+        std::env::var_os("KINRED_GBDT_FIXTURE").map(PathBuf::from).unwrap_or(root.join("target/gbdt_fixture"));
+    vec![("fixture", load(&fixture, "force")), ("shipped", load(&root.join("python/kinred_rs/models"), "gbdt_force"))]
+}
+
+fn single(c: &mut Criterion) {
+    let x = rows();
+    for (id, m) in models() {
+        let mut g = c.benchmark_group("gbdt_single");
+        g.throughput(Throughput::Elements(1));
+        let mut i = 0;
+        g.bench_function(id, |b| {
+            b.iter(|| {
+                let row = black_box(&x[i * 6..i * 6 + 6]);
+                i = if i + 1 == 10_000 { 0 } else { i + 1 };
+                [m[0].predict_unchecked(row), m[1].predict_unchecked(row), m[2].predict_unchecked(row)]
+            })
+        });
+        g.finish();
+    }
+}
+
+fn batch(c: &mut Criterion) {
+    let x = rows();
+    for (id, m) in models() {
+        let mut g = c.benchmark_group("gbdt_batch");
+        g.throughput(Throughput::Elements(10_000));
+        g.sample_size(20);
+        let mut out: [Vec<f64>; 3] = Default::default();
+        g.bench_function(id, |b| {
+            b.iter(|| {
+                for (o, e) in out.iter_mut().zip(&m) {
+                    o.clear();
+                    e.predict_into(black_box(&x), o).unwrap();
+                }
+                out[0][0]
+            })
+        });
+        g.finish();
+    }
+}
+
+criterion_group!(benches, single, batch);
+criterion_main!(benches);
