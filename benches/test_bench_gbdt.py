@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import kinred_rs as kr
+
 from gbdt_common import MODELS, info, rows, time_batch, time_single
 
 IDS = list(MODELS)
@@ -38,6 +39,11 @@ def fixture_pair():
     d, stem = MODELS["fixture"]
     ours = [kr.TreeEnsemble.load_lightgbm(d / f"{stem}.{a}.json") for a in "xyz"]
     return ours, [lgb.Booster(model_file=str(d / f"{stem}.{a}.txt")) for a in "xyz"]
+
+
+def both(benchmark, ours, bs, xs):
+    want = np.stack([b.predict(xs, num_threads=1) for b in bs], 1)
+    check(benchmark, np.stack([m.predict(xs) for m in ours], 1), want)
 
 
 def check(benchmark, got, want):
@@ -66,7 +72,7 @@ def test_lightgbm_single(benchmark, fixture_pair, xs):
     info(benchmark, "LightGBM Booster.predict((1, 6), num_threads=1) × 3 axes", "LightGBM", 1)
     one = [np.ascontiguousarray(xs[i : i + 1]) for i in range(2000)]
     time_single(benchmark, lambda r: [b.predict(r, num_threads=1) for b in bs], one)
-    check(benchmark, np.stack([m.predict(xs) for m in ours], 1), np.stack([b.predict(xs, num_threads=1) for b in bs], 1))
+    both(benchmark, ours, bs, xs)
 
 
 def test_lightgbm_batch(benchmark, fixture_pair, xs):
@@ -74,4 +80,4 @@ def test_lightgbm_batch(benchmark, fixture_pair, xs):
     benchmark.group = "gbdt_batch/fixture"
     info(benchmark, "LightGBM Booster.predict((10 000, 6), num_threads=1) × 3 axes", "LightGBM", len(xs))
     time_batch(benchmark, lambda x: [b.predict(x, num_threads=1) for b in bs], xs)
-    check(benchmark, np.stack([m.predict(xs) for m in ours], 1), np.stack([b.predict(xs, num_threads=1) for b in bs], 1))
+    both(benchmark, ours, bs, xs)
