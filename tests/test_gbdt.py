@@ -347,3 +347,29 @@ def test_cli_predictor_and_train(tmp_path):
     r = subprocess.run([*kinred, "evaluate", src, "--predictor", "gbdt", "--model", bad],
                        capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "kinred: error:" in r.stderr
+
+
+def test_model_updates_ship_new_trees_and_the_op_matches_the_top(force_models):
+    from kinred_rs import predictive
+    from kinred_rs.training import gbdt_updates, train_gbdt
+
+    boosters, models = force_models
+    rec = kr.simulate("marble", "tap", 3.0, seed=31)
+    plain = predictive.run(rec, "gbdt", 0.1, 0.1, models)
+    r = gbdt_updates.run_with_updates(rec, boosters, 0.1, 0.1, refresh_every=50, rounds=3)
+    # one refresh per 50 updates, each shipping 3 new trees per axis
+    assert len(r.refresh_ticks) == r.num_updates // 50 > 0
+    assert [m.num_trees for m in r.op_models] == [b.num_trees() + 3 * len(r.refresh_ticks) for b in boosters]
+    assert all(b > 0 for b in r.refresh_bytes) and all(0 < c < b for c, b in zip(r.refresh_binary_bytes,
+                                                                                r.refresh_bytes, strict=True))
+    # the OP's appended model is exactly the TOP's model after the updates
+    for op, top in zip(r.op_models, r.top_boosters, strict=True):
+        assert op == kr.TreeEnsemble.from_lightgbm_json(json.dumps(train_gbdt.stripped_dump(top)))
+        x = np.ascontiguousarray(predictive.features(rec.position, rec.velocity))
+        np.testing.assert_allclose(op.predict(x), top.predict(x, num_threads=1), rtol=1e-9, atol=0)
+    # until the first refresh the run is the plain scheme's; an update shows the true sample
+    first = r.refresh_ticks[0]
+    np.testing.assert_array_equal(r.updates[:first], plain.updates[:first])
+    np.testing.assert_array_equal(r.felt[r.updates], rec.force[r.updates])
+    # the starting boosters were not changed
+    assert [b.num_trees() for b in boosters] == [100, 100, 100]

@@ -111,6 +111,9 @@ class TreeEnsemble:
         """One sample of num_features values (NaN is a missing value)."""
     def predict(self, samples: _Matrix) -> npt.NDArray[np.float64]:
         """(N, num_features) float64 in, N predictions out."""
+    def extended(self, delta: TreeEnsemble) -> TreeEnsemble:
+        """This ensemble with the trees of ``delta`` appended (an update that shipped new trees)."""
+    def __eq__(self, value: object, /) -> bool: ...
 
 @final
 class LstmEncoder:

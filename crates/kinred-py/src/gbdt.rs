@@ -91,6 +91,18 @@ impl TreeEnsemble {
         Ok(PyArray1::from_vec(py, out))
     }
 
+    /// This ensemble with the trees of `delta` appended (a model update that shipped only the
+    /// new trees); the metadata stays this one's.
+    fn extended(&self, delta: &TreeEnsemble) -> PyResult<Self> {
+        let inner = self.inner.extended(&delta.inner).py_err()?;
+        Ok(TreeEnsemble { inner: Arc::new(inner), info: self.info.clone() })
+    }
+
+    /// The same trees, splits and leaves (not the metadata).
+    fn __eq__(&self, other: &TreeEnsemble) -> bool {
+        *self.inner == *other.inner
+    }
+
     fn __repr__(&self) -> String {
         format!(
             "TreeEnsemble(objective={:?}, num_features={}, num_trees={}, num_leaves={})",

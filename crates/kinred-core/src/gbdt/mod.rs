@@ -177,6 +177,34 @@ impl TreeEnsemble {
         self.average
     }
 
+    /// This ensemble with the trees of `delta` appended after its own: what the OP side holds
+    /// after a model update that shipped only the new trees (LightGBM's continued training adds
+    /// trees, it never changes old ones). Both must take the same features; averaged
+    /// (random-forest) models are refused, since appending would change their normalisation.
+    pub fn extended(&self, delta: &TreeEnsemble) -> Result<TreeEnsemble> {
+        if delta.num_features != self.num_features {
+            return Err(Error::Shape(format!(
+                "the delta takes {} features, the model {}",
+                delta.num_features, self.num_features
+            )));
+        }
+        if self.average || delta.average {
+            return Err(Error::config("average_output", "averaged (random-forest) models cannot be extended"));
+        }
+        let (n0, l0) = (self.nodes.len() as u32, self.leaves.len() as u32);
+        let shift = |link: u32| if link & LEAF != 0 { link + l0 } else { link + n0 };
+        let mut nodes = self.nodes.clone();
+        nodes.extend(delta.nodes.iter().map(|n| Node { left: shift(n.left), right: shift(n.right), ..*n }));
+        let mut leaves = self.leaves.clone();
+        leaves.extend_from_slice(&delta.leaves);
+        let mut roots = self.roots.clone();
+        roots.extend(delta.roots.iter().map(|&r| shift(r)));
+        if nodes.len() >= LEAF as usize || leaves.len() >= LEAF as usize {
+            return Err(Error::Shape("tree ensemble: more than 2^31 nodes or leaves".into()));
+        }
+        Ok(TreeEnsemble { num_features: self.num_features, nodes, leaves, roots, average: false })
+    }
+
     /// The prediction for one sample of `num_features` values (NaN allowed: a missing value).
     ///
     /// # Panics
@@ -335,6 +363,21 @@ mod tests {
         assert_eq!(out, [11.0, 13.0]);
         assert!(matches!(small(MissingType::None, false).predict(&[1.0]), Err(Error::Shape(_))));
         assert!(matches!(small(MissingType::None, false).predict_into(&[1.0; 3], &mut out), Err(Error::Shape(_))));
+    }
+
+    #[test]
+    fn extended_appends_the_trees_of_a_delta() {
+        let a = small(MissingType::None, false);
+        let b = small(MissingType::Zero, true);
+        let ab = a.extended(&b).unwrap();
+        assert_eq!(ab.num_trees(), 4);
+        for x in [[0.0, -2.0], [0.6, 0.0], [0.0, 5.0]] {
+            assert_eq!(ab.predict(&x).unwrap(), a.predict(&x).unwrap() + b.predict(&x).unwrap());
+        }
+        let mut one = Builder::default();
+        let l = one.leaf(1.0);
+        one.push_root(l);
+        assert!(matches!(a.extended(&one.finish(3, false).unwrap()), Err(Error::Shape(_))));
     }
 
     #[test]
