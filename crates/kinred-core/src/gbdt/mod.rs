@@ -88,6 +88,50 @@ impl Node {
             self.right
         }
     }
+
+    /// [`Node::child`] for a value known not to be NaN: one comparison unless the split treats
+    /// zeros as missing.
+    #[inline(always)]
+    fn child_of_number(&self, value: f64) -> u32 {
+        let zero_missing = self.missing == MissingType::Zero && (-ZERO_THRESHOLD..=ZERO_THRESHOLD).contains(&value);
+        let left = if zero_missing { self.default_left } else { value <= self.threshold };
+        if left {
+            self.left
+        } else {
+            self.right
+        }
+    }
+
+    /// The child for `value`; `NUMBERS`: the sample has no NaN (the common case, a cheaper test).
+    #[inline(always)]
+    fn next<const NUMBERS: bool>(&self, value: f64) -> u32 {
+        if NUMBERS {
+            self.child_of_number(value)
+        } else {
+            self.child(value)
+        }
+    }
+}
+
+/// A sample's feature values as the walk reads them.
+trait Features {
+    fn at(&self, feature: u32) -> f64;
+}
+
+impl Features for &[f64] {
+    #[inline(always)]
+    fn at(&self, feature: u32) -> f64 {
+        self[feature as usize]
+    }
+}
+
+/// Up to 8 features in a fixed array: the index is masked, so no bounds check (the features of
+/// the splits were checked against the model's feature count when it was built).
+impl Features for [f64; 8] {
+    #[inline(always)]
+    fn at(&self, feature: u32) -> f64 {
+        self[(feature & 7) as usize]
+    }
 }
 
 /// A checked regression tree ensemble, immutable once built; share it behind an `Arc`.
@@ -212,22 +256,41 @@ impl TreeEnsemble {
     #[inline]
     pub fn predict_unchecked(&self, x: &[f64]) -> f64 {
         let x = &x[..self.num_features];
-        let mut sum = 0.0;
-        // LANES trees walked side by side until all reached a leaf: their node loads are
-        // independent, so they overlap instead of waiting on each other. The leaves are still
-        // summed in tree order, as LightGBM sums them.
-        let mut groups = self.roots.chunks_exact(LANES);
-        for g in &mut groups {
-            self.group_add(g, x, &mut sum);
-        }
-        for &root in groups.remainder() {
-            sum += self.leaf_value(root, x);
-        }
+        let numbers = !x.iter().any(|v| v.is_nan());
+        let sum = if x.len() <= 8 {
+            let mut x8 = [0.0; 8];
+            x8[..x.len()].copy_from_slice(x);
+            if numbers {
+                self.sum::<true, _>(&x8)
+            } else {
+                self.sum::<false, _>(&x8)
+            }
+        } else if numbers {
+            self.sum::<true, _>(&x)
+        } else {
+            self.sum::<false, _>(&x)
+        };
         if self.average && !self.roots.is_empty() {
             sum / self.roots.len() as f64
         } else {
             sum
         }
+    }
+
+    /// The leaves of every tree for `x`, added in tree order. LANES trees are walked side by
+    /// side until all reached a leaf: their node loads are independent, so they overlap
+    /// instead of waiting on each other.
+    #[inline(always)]
+    fn sum<const NUMBERS: bool, X: Features>(&self, x: &X) -> f64 {
+        let mut sum = 0.0;
+        let mut groups = self.roots.chunks_exact(LANES);
+        for g in &mut groups {
+            self.group_add::<NUMBERS, X>(g, x, &mut sum);
+        }
+        for &root in groups.remainder() {
+            sum += self.leaf_value::<NUMBERS, X>(root, x);
+        }
+        sum
     }
 
     /// [`TreeEnsemble::predict_unchecked`] after checking the sample's length.
@@ -253,16 +316,10 @@ impl TreeEnsemble {
         let start = out.len();
         out.resize(start + samples.len() / f, 0.0);
         for (rows, sums) in samples.chunks(BLOCK * f).zip(out[start..].chunks_mut(BLOCK)) {
-            let mut groups = self.roots.chunks_exact(LANES);
-            for g in &mut groups {
-                for (x, sum) in rows.chunks_exact(f).zip(sums.iter_mut()) {
-                    self.group_add(g, x, sum);
-                }
-            }
-            for &root in groups.remainder() {
-                for (x, sum) in rows.chunks_exact(f).zip(sums.iter_mut()) {
-                    *sum += self.leaf_value(root, x);
-                }
+            if rows.iter().any(|v| v.is_nan()) {
+                self.block::<false>(rows, sums);
+            } else {
+                self.block::<true>(rows, sums);
             }
             if self.average && !self.roots.is_empty() {
                 let n = self.roots.len() as f64;
@@ -274,17 +331,34 @@ impl TreeEnsemble {
         Ok(())
     }
 
+    /// A block of rows, tree group by tree group (a group's nodes stay in L1 across the block).
+    #[inline(always)]
+    fn block<const NUMBERS: bool>(&self, rows: &[f64], sums: &mut [f64]) {
+        let f = self.num_features;
+        let mut groups = self.roots.chunks_exact(LANES);
+        for g in &mut groups {
+            for (x, sum) in rows.chunks_exact(f).zip(sums.iter_mut()) {
+                self.group_add::<NUMBERS, _>(g, &x, sum);
+            }
+        }
+        for &root in groups.remainder() {
+            for (x, sum) in rows.chunks_exact(f).zip(sums.iter_mut()) {
+                *sum += self.leaf_value::<NUMBERS, _>(root, &x);
+            }
+        }
+    }
+
     /// Adds the leaves of the [`LANES`] trees `g` for `x` to `sum` one by one, in tree order
     /// (as LightGBM accumulates them: a pre-summed group would round differently).
     #[inline(always)]
-    fn group_add(&self, g: &[u32], x: &[f64], sum: &mut f64) {
+    fn group_add<const NUMBERS: bool, X: Features>(&self, g: &[u32], x: &X, sum: &mut f64) {
         let mut link: [u32; LANES] = std::array::from_fn(|k| g[k]);
         loop {
             let mut inner = false;
             for l in link.iter_mut() {
                 if *l & LEAF == 0 {
                     let n = &self.nodes[*l as usize];
-                    *l = n.child(x[n.feature as usize]);
+                    *l = n.next::<NUMBERS>(x.at(n.feature));
                     inner = true;
                 }
             }
@@ -298,10 +372,10 @@ impl TreeEnsemble {
     }
 
     #[inline(always)]
-    fn leaf_value(&self, mut link: u32, x: &[f64]) -> f64 {
+    fn leaf_value<const NUMBERS: bool, X: Features>(&self, mut link: u32, x: &X) -> f64 {
         while link & LEAF == 0 {
             let n = &self.nodes[link as usize];
-            link = n.child(x[n.feature as usize]);
+            link = n.next::<NUMBERS>(x.at(n.feature));
         }
         self.leaves[(link & !LEAF) as usize]
     }
