@@ -328,15 +328,14 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
     results = {"version": __version__, "seconds": seconds, "seed": seed, "rows": rows, "position": pos,
                "lstm": lrows, "lstm_sweep": lsweep, "predictive": prows, "elapsed_s": elapsed}
     (out / "results.json").write_text(json.dumps(results, indent=1))
-    md = _markdown(rows, pos, lrows, lsweep, sim, real, figs, seconds, seed, elapsed)
-    md = md.replace("## Position: own deadband", _predictive_markdown(prows) + "## Position: own deadband", 1)
+    md = _markdown(rows, pos, lrows, lsweep, prows, sim, real, figs, seconds, seed, elapsed)
     path = out / "report.md"
     path.write_text(md)
     return path
 
 
 def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], lrows: list[dict[str, Any]],
-              lsweep: list[dict[str, Any]], sim: list[Dataset], real: list[Dataset],
+              lsweep: list[dict[str, Any]], prows: list[dict[str, Any]], sim: list[Dataset], real: list[Dataset],
               figs: list[tuple[str, str]], seconds: float, seed: int, elapsed: float) -> str:
     L: list[str] = []
     L.append("# kinred reproduce — report\n")
@@ -487,6 +486,7 @@ def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], lrows: list
             L.append(f"| {name} | {r['n']} | {r['rate']:.4f} | {want:.3f} | {_db(r['hpw_psnr_mean'])} |")
     L.append("")
 
+    L.append(_predictive_markdown(prows))
     L.append("## Position: own deadband against velocity-assisted recovery (eq. 2.7), k = 0.1\n")
     L.append("`pd` sends position when it leaves its own deadband and holds it; `pd+velocity-recovery` sends "
              "position and velocity together when the velocity leaves its deadband and moves the position "

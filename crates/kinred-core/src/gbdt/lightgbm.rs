@@ -16,6 +16,7 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use super::{Builder, MissingType, TreeEnsemble};
+use crate::error::read_weights_text;
 use crate::{Error, Result};
 
 /// The most features a model may split on (a sanity bound: the force predictor has 6).
@@ -72,22 +73,13 @@ struct RawNode {
 impl TreeEnsemble {
     /// Reads a LightGBM JSON model dump; I/O problems are [`Error::Io`].
     pub fn load_lightgbm(path: impl AsRef<Path>) -> Result<(Self, LightGbmInfo)> {
-        let path = path.as_ref();
-        let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: shown.clone(), source })?;
+        let (text, shown) = read_weights_text(path.as_ref())?;
         Self::from_lightgbm_json(&text, &shown)
     }
 
     /// Parses and checks the text of a LightGBM JSON model dump; `path` only names it in errors.
     pub fn from_lightgbm_json(text: &str, path: &str) -> Result<(Self, LightGbmInfo)> {
-        let raw: RawDump = serde_json::from_str(text).map_err(|e| {
-            let what = match e.classify() {
-                serde_json::error::Category::Eof => "truncated JSON",
-                serde_json::error::Category::Syntax => "invalid JSON",
-                _ => "unexpected JSON content",
-            };
-            Error::weights(path, "(document)", format!("{what}: {e}"))
-        })?;
+        let raw: RawDump = serde_json::from_str(text).map_err(|e| Error::weights_json(path, "(document)", e))?;
         raw.check(path)
     }
 }

@@ -15,6 +15,7 @@ use serde_json::Value;
 
 use super::lstm::{Isa, LstmNet, LstmState, Scratch, TorchLstmLayer};
 use crate::deadband::{Comparison, Magnitude, MAX_DOF};
+use crate::error::read_weights_text;
 use crate::{Error, Result};
 
 /// `kind` of an LSTM weights file.
@@ -99,9 +100,7 @@ impl std::fmt::Debug for LstmModel {
 impl LstmModel {
     /// Reads and validates a weights file; I/O problems are [`Error::Io`].
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref();
-        let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: shown.clone(), source })?;
+        let (text, shown) = read_weights_text(path.as_ref())?;
         Self::from_json_str(&text, &shown)
     }
 
@@ -169,8 +168,7 @@ impl LstmModel {
     }
     /// Working memory for [`LstmModel::step`].
     pub fn new_scratch(&self) -> Scratch {
-        let window = if self.mode == LstmMode::Window { self.timestep } else { 0 };
-        self.net.new_scratch(window)
+        self.net.new_scratch(0)
     }
     /// One LSTM step on a *normalised* sample; see [`LstmNet::step`].
     #[inline]
@@ -191,9 +189,7 @@ pub struct Golden {
 
 impl Golden {
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref();
-        let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: shown.clone(), source })?;
+        let (text, shown) = read_weights_text(path.as_ref())?;
         Self::from_json_str(&text, &shown)
     }
 
@@ -333,14 +329,7 @@ const DOCUMENT: &str = "(json)";
 
 fn parse_json<T: for<'de> Deserialize<'de>>(text: &str, path: &str) -> Result<T> {
     let text = quote_non_finite(text);
-    serde_json::from_str(&text).map_err(|e| {
-        let what = match e.classify() {
-            serde_json::error::Category::Eof => "truncated JSON",
-            serde_json::error::Category::Syntax => "invalid JSON",
-            _ => "unexpected JSON content",
-        };
-        Error::weights(path, DOCUMENT, format!("{what}: {e}"))
-    })
+    serde_json::from_str(&text).map_err(|e| Error::weights_json(path, DOCUMENT, e))
 }
 
 /// Puts the bare tokens `NaN`, `Infinity` and `-Infinity` (outside strings) in quotes, so
