@@ -20,6 +20,7 @@
 //! (measured on 3 × 1000 trees of 31 leaves: 2.4× faster than one tree after another).
 
 pub mod lightgbm;
+mod fast;
 
 use crate::{Error, Result};
 
@@ -144,6 +145,8 @@ pub struct TreeEnsemble {
     roots: Vec<u32>,
     /// Divide the sum by the number of trees (random-forest mode).
     average: bool,
+    /// The AVX-512 copy of the trees, when the CPU and the model allow it ([`fast`]).
+    fast: Option<fast::Fast>,
 }
 
 /// Builds a [`TreeEnsemble`] tree by tree (used by the loader; links are checked at `finish`).
@@ -198,7 +201,8 @@ impl Builder {
         if self.leaves.iter().any(|v| !v.is_finite()) {
             return Err(Error::NonFinite { what: "leaf values", index: 0 });
         }
-        Ok(TreeEnsemble { num_features, nodes: self.nodes, leaves: self.leaves, roots: self.roots, average })
+        let fast = fast::Fast::build(num_features, &self.nodes, &self.leaves, &self.roots);
+        Ok(TreeEnsemble { num_features, nodes: self.nodes, leaves: self.leaves, roots: self.roots, average, fast })
     }
 }
 
@@ -246,7 +250,8 @@ impl TreeEnsemble {
         if nodes.len() >= LEAF as usize || leaves.len() >= LEAF as usize {
             return Err(Error::Shape("tree ensemble: more than 2^31 nodes or leaves".into()));
         }
-        Ok(TreeEnsemble { num_features: self.num_features, nodes, leaves, roots, average: false })
+        let fast = fast::Fast::build(self.num_features, &nodes, &leaves, &roots);
+        Ok(TreeEnsemble { num_features: self.num_features, nodes, leaves, roots, average: false, fast })
     }
 
     /// The prediction for one sample of `num_features` values (NaN allowed: a missing value).
@@ -256,8 +261,17 @@ impl TreeEnsemble {
     #[inline]
     pub fn predict_unchecked(&self, x: &[f64]) -> f64 {
         let x = &x[..self.num_features];
+        if let Some(r) = self.fast.as_ref().and_then(|f| f.ranks(x).map(|r| (f, r))) {
+            return self.finish(r.0.sum_one(&r.1));
+        }
+        self.finish(self.portable_sum(x))
+    }
+
+    /// The portable walk's sum for one sample (any model, any values).
+    #[inline]
+    fn portable_sum(&self, x: &[f64]) -> f64 {
         let numbers = !x.iter().any(|v| v.is_nan());
-        let sum = if x.len() <= 8 {
+        if x.len() <= 8 {
             let mut x8 = [0.0; 8];
             x8[..x.len()].copy_from_slice(x);
             if numbers {
@@ -269,12 +283,29 @@ impl TreeEnsemble {
             self.sum::<true, _>(&x)
         } else {
             self.sum::<false, _>(&x)
-        };
+        }
+    }
+
+    /// A sum of leaves → the prediction (divided by the number of trees for an averaged model).
+    #[inline(always)]
+    fn finish(&self, sum: f64) -> f64 {
         if self.average && !self.roots.is_empty() {
             sum / self.roots.len() as f64
         } else {
             sum
         }
+    }
+
+    /// Whether predictions run the AVX-512 kernels ([`fast`]); false on CPUs without AVX-512,
+    /// for models outside that layout's limits, or after [`TreeEnsemble::portable`].
+    pub fn uses_avx512(&self) -> bool {
+        self.fast.is_some()
+    }
+
+    /// This ensemble evaluated by the portable walk only (the same results; for comparisons).
+    pub fn portable(mut self) -> Self {
+        self.fast = None;
+        self
     }
 
     /// The leaves of every tree for `x`, added in tree order. LANES trees are walked side by
@@ -311,21 +342,42 @@ impl TreeEnsemble {
         if f == 0 || !samples.len().is_multiple_of(f) {
             return Err(Error::Shape(format!("{} values are not whole samples of {f} features", samples.len())));
         }
-        // blocks of rows, tree group by tree group: a group's nodes stay in L1 across the
-        // block; each row still sums its trees in tree order (the same result as one by one)
         let start = out.len();
         out.resize(start + samples.len() / f, 0.0);
-        for (rows, sums) in samples.chunks(BLOCK * f).zip(out[start..].chunks_mut(BLOCK)) {
+        let out = &mut out[start..];
+        if let Some(fast) = &self.fast {
+            // blocks of 16 samples in vector lanes; a sample that needs the missing-value rules
+            // is left out of its block and walked on its own
+            let mut stack = fast.new_stack();
+            let mut ranks: fast::Block = [[0; fast::BLOCK_ROWS]; 16];
+            for (rows, sums) in samples.chunks(fast::BLOCK_ROWS * f).zip(out.chunks_mut(fast::BLOCK_ROWS)) {
+                let mut active = 0u128;
+                for (k, x) in rows.chunks_exact(f).enumerate() {
+                    if let Some(r) = fast.ranks(x) {
+                        active |= 1 << k;
+                        for (column, &v) in ranks.iter_mut().zip(&r) {
+                            column[k] = v as u16;
+                        }
+                    }
+                }
+                let block = fast.sum_block(&ranks, active, &mut stack);
+                for (k, (sum, x)) in sums.iter_mut().zip(rows.chunks_exact(f)).enumerate() {
+                    let raw = if active >> k & 1 != 0 { block[k] } else { self.portable_sum(x) };
+                    *sum = self.finish(raw);
+                }
+            }
+            return Ok(());
+        }
+        // blocks of rows, tree group by tree group: a group's nodes stay in L1 across the
+        // block; each row still sums its trees in tree order (the same result as one by one)
+        for (rows, sums) in samples.chunks(BLOCK * f).zip(out.chunks_mut(BLOCK)) {
             if rows.iter().any(|v| v.is_nan()) {
                 self.block::<false>(rows, sums);
             } else {
                 self.block::<true>(rows, sums);
             }
-            if self.average && !self.roots.is_empty() {
-                let n = self.roots.len() as f64;
-                for sum in sums.iter_mut() {
-                    *sum /= n;
-                }
+            for sum in sums.iter_mut() {
+                *sum = self.finish(*sum);
             }
         }
         Ok(())
