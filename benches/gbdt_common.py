@@ -23,6 +23,11 @@ def rows() -> np.ndarray:
     return np.load(path)
 
 
+def shuffled(xs: np.ndarray) -> np.ndarray:
+    """The rows in a fixed random order (consecutive samples no longer close)."""
+    return np.ascontiguousarray(xs[np.random.default_rng(1).permutation(len(xs))])
+
+
 def info(benchmark, impl: str, short: str, elements: int, reference: bool = False) -> None:
     benchmark.extra_info.update(impl=impl, short=short, elements=elements, reference=reference)
 

@@ -5,8 +5,12 @@ older llvmlite than numba here, runs in its own environment: benches/test_bench_
 Models: the issue's size (`fixture`: 3 × 1000 trees × 31 leaves, benches/make_gbdt_fixture.py)
 and the shipped default (`shipped`: 3 × 100 trees). A call predicts all three force axes: one
 row (a (6,) float64 array for kinred, a (1, 6) array for LightGBM, built before the timing) or
-the 10 000 unseen rows at once. LightGBM runs with `num_threads=1`. After the timing the outputs
-are asserted equal (kinred is bit-identical to LightGBM; asserted to 1e-9 relative).
+the 10 000 unseen rows at once, in time order (`gbdt_batch`) and shuffled
+(`gbdt_batch_shuffled`: consecutive samples no longer close, which the block kernel and branch
+predictors gain from). LightGBM runs with `num_threads=1`. kinred runs its default evaluation
+(the AVX-512 kernels on this CPU) and, on the fixture, the portable walk
+(`TreeEnsemble.portable()`). After the timing the outputs are asserted equal (kinred is
+bit-identical to LightGBM; asserted to 1e-9 relative).
 """
 
 import lightgbm as lgb
@@ -15,7 +19,7 @@ import pytest
 
 import kinred_rs as kr
 
-from gbdt_common import MODELS, info, rows, time_batch, time_single
+from gbdt_common import MODELS, info, rows, shuffled, time_batch, time_single
 
 IDS = list(MODELS)
 
@@ -52,18 +56,53 @@ def check(benchmark, got, want):
     assert rel <= 1e-9
 
 
+def _kind(ours) -> str:
+    return "AVX-512" if ours[0].uses_avx512 else "portable walk (no AVX-512)"
+
+
 def test_kinred_single(benchmark, model, xs):
     name, _, _, ours = model
     benchmark.group = f"gbdt_single/{name}"
-    info(benchmark, "kinred_rs TreeEnsemble.predict_one × 3 axes", "kinred_rs", 1, reference=True)
+    info(benchmark, f"kinred_rs TreeEnsemble.predict_one × 3 axes ({_kind(ours)})", "kinred_rs", 1, reference=True)
     time_single(benchmark, lambda r: [m.predict_one(r) for m in ours], xs[:2000])
 
 
 def test_kinred_batch(benchmark, model, xs):
     name, _, _, ours = model
     benchmark.group = f"gbdt_batch/{name}"
-    info(benchmark, "kinred_rs TreeEnsemble.predict (10 000 × 6) × 3 axes", "kinred_rs", len(xs), reference=True)
+    info(benchmark, f"kinred_rs TreeEnsemble.predict (10 000 × 6) × 3 axes ({_kind(ours)})", "kinred_rs", len(xs),
+         reference=True)
     time_batch(benchmark, lambda x: [m.predict(x) for m in ours], xs)
+
+
+def test_kinred_portable_single(benchmark, fixture_pair, xs):
+    ours = [m.portable() for m in fixture_pair[0]]
+    benchmark.group = "gbdt_single/fixture"
+    info(benchmark, "kinred_rs TreeEnsemble.portable().predict_one × 3 axes", "kinred_rs portable", 1)
+    time_single(benchmark, lambda r: [m.predict_one(r) for m in ours], xs[:2000])
+
+
+def test_kinred_portable_batch(benchmark, fixture_pair, xs):
+    ours = [m.portable() for m in fixture_pair[0]]
+    benchmark.group = "gbdt_batch/fixture"
+    info(benchmark, "kinred_rs TreeEnsemble.portable().predict (10 000 × 6) × 3 axes", "kinred_rs portable", len(xs))
+    time_batch(benchmark, lambda x: [m.predict(x) for m in ours], xs)
+
+
+def test_kinred_batch_shuffled(benchmark, fixture_pair, xs):
+    ours = fixture_pair[0]
+    benchmark.group = "gbdt_batch_shuffled/fixture"
+    info(benchmark, f"kinred_rs TreeEnsemble.predict, shuffled rows ({_kind(ours)})", "kinred_rs", len(xs),
+         reference=True)
+    time_batch(benchmark, lambda x: [m.predict(x) for m in ours], shuffled(xs))
+
+
+def test_lightgbm_batch_shuffled(benchmark, fixture_pair, xs):
+    ours, bs = fixture_pair
+    benchmark.group = "gbdt_batch_shuffled/fixture"
+    info(benchmark, "LightGBM Booster.predict, shuffled rows, num_threads=1", "LightGBM", len(xs))
+    time_batch(benchmark, lambda x: [b.predict(x, num_threads=1) for b in bs], shuffled(xs))
+    both(benchmark, ours, bs, shuffled(xs))
 
 
 def test_lightgbm_single(benchmark, fixture_pair, xs):

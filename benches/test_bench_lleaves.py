@@ -13,7 +13,7 @@ import lleaves
 import numpy as np
 import pytest
 
-from gbdt_common import MODELS, info, rows, time_batch, time_single
+from gbdt_common import MODELS, info, rows, shuffled, time_batch, time_single
 
 
 @pytest.fixture(scope="module")
@@ -55,3 +55,11 @@ def test_lleaves_batch(benchmark, compiled, xs):
     info(benchmark, f"lleaves {version('lleaves')} predict((10 000, 6), n_jobs=1) × 3 axes", "lleaves", len(xs))
     time_batch(benchmark, lambda x: [m.predict(x, n_jobs=1) for m in models], xs)
     check(benchmark, models, bs, xs)
+
+
+def test_lleaves_batch_shuffled(benchmark, compiled, xs):
+    models, bs = compiled
+    benchmark.group = "gbdt_batch_shuffled/fixture"
+    info(benchmark, f"lleaves {version('lleaves')} predict, shuffled rows, n_jobs=1", "lleaves", len(xs))
+    time_batch(benchmark, lambda x: [m.predict(x, n_jobs=1) for m in models], shuffled(xs))
+    check(benchmark, models, bs, shuffled(xs))

@@ -34,7 +34,27 @@ def assert_parity(booster, model, x):
     # one sample at a time as well
     for row, w in zip(x[:50], want[:50], strict=True):
         assert model.predict_one(row) == pytest.approx(w, rel=1e-9, abs=0)
+    # the portable walk and the AVX-512 kernels give the same bits
+    portable = model.portable()
+    assert not portable.uses_avx512
+    np.testing.assert_array_equal(portable.predict(np.ascontiguousarray(x, dtype=np.float64)).view(np.int64),
+                                  got.view(np.int64))
+    for row in x[:50]:
+        assert portable.predict_one(row) == model.predict_one(row)
     return float(np.mean(got == want))
+
+
+def _cpu_has_avx512() -> bool:
+    with open("/proc/cpuinfo") as f:
+        flags = next((line.split() for line in f if line.startswith("flags")), [])
+    return "avx512f" in flags and "avx512bw" in flags
+
+
+def test_avx512_kernels_run_where_the_cpu_has_them(force_data):
+    x, f, _, _ = force_data
+    m = ours(train(x, f[:, 2], rounds=20))
+    assert m.uses_avx512 == _cpu_has_avx512()
+    assert m.portable() == m  # equality is about the trees
 
 
 @pytest.fixture(scope="module")

@@ -1,10 +1,16 @@
 //! Criterion benches of the tree-ensemble evaluation (`kinred_core::gbdt`): the force predictor
 //! of §2.6, three regressors (one per force axis) on 6 features.
 //!
-//! - `gbdt_single/{fixture,shipped}`: one sample, all three axes (`TreeEnsemble::predict` × 3),
-//!   walking through 10 000 unseen rows (one per iteration);
-//! - `gbdt_batch/{fixture,shipped}`: the 10 000 rows at once (`predict_into` × 3),
-//!   `Throughput::Elements(10 000)`, so the per-element time is per sample.
+//! - `gbdt_single/{fixture,shipped}/{avx512,portable}`: one sample, all three axes
+//!   (`TreeEnsemble::predict_unchecked` × 3), walking through 10 000 unseen rows (one per
+//!   iteration);
+//! - `gbdt_batch/{fixture,shipped}/{avx512,portable}`: the 10 000 rows at once
+//!   (`predict_into` × 3), `Throughput::Elements(10 000)`, so the per-element time is per sample;
+//! - `gbdt_batch_shuffled/fixture/{avx512,portable}`: the same rows in a random order (the block
+//!   kernel gains from consecutive samples staying together; this is its worse case).
+//!
+//! `avx512` is the default evaluation on this CPU (the kernels of `gbdt::fast`), `portable` the
+//! walk every CPU runs (`TreeEnsemble::portable`); both give the same bits.
 //!
 //! `fixture` is the size (3 × 1000 trees × 31 leaves), made by
 //! `benches/make_gbdt_fixture.py` into `$KINRED_GBDT_FIXTURE` (default `target/gbdt_fixture`);
@@ -37,11 +43,34 @@ fn load(dir: &Path, stem: &str) -> [TreeEnsemble; 3] {
     })
 }
 
-fn models() -> Vec<(&'static str, [TreeEnsemble; 3])> {
+/// (model/evaluation name, the three regressors), each model in both evaluations.
+fn models() -> Vec<(String, [TreeEnsemble; 3])> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let fixture =
         std::env::var_os("KINRED_GBDT_FIXTURE").map(PathBuf::from).unwrap_or(root.join("target/gbdt_fixture"));
-    vec![("fixture", load(&fixture, "force")), ("shipped", load(&root.join("python/kinred_rs/models"), "gbdt_force"))]
+    let mut out = Vec::new();
+    for (id, m) in
+        [("fixture", load(&fixture, "force")), ("shipped", load(&root.join("python/kinred_rs/models"), "gbdt_force"))]
+    {
+        let isa = if m[0].uses_avx512() { "avx512" } else { "portable (no AVX-512)" };
+        out.push((format!("{id}/{isa}"), m.clone()));
+        if m[0].uses_avx512() {
+            out.push((format!("{id}/portable"), m.map(TreeEnsemble::portable)));
+        }
+    }
+    out
+}
+
+/// The rows in a fixed pseudo-random order.
+fn shuffled(x: &[f64]) -> Vec<f64> {
+    let n = x.len() / 6;
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut state: u64 = 1;
+    for i in (1..n).rev() {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        order.swap(i, (state >> 33) as usize % (i + 1));
+    }
+    order.iter().flat_map(|&i| x[6 * i..6 * i + 6].iter().copied()).collect()
 }
 
 fn single(c: &mut Criterion) {
@@ -50,7 +79,7 @@ fn single(c: &mut Criterion) {
         let mut g = c.benchmark_group("gbdt_single");
         g.throughput(Throughput::Elements(1));
         let mut i = 0;
-        g.bench_function(id, |b| {
+        g.bench_function(&id, |b| {
             b.iter(|| {
                 let row = black_box(&x[i * 6..i * 6 + 6]);
                 i = if i + 1 == 10_000 { 0 } else { i + 1 };
@@ -63,21 +92,27 @@ fn single(c: &mut Criterion) {
 
 fn batch(c: &mut Criterion) {
     let x = rows();
+    let xs = shuffled(&x);
     for (id, m) in models() {
-        let mut g = c.benchmark_group("gbdt_batch");
-        g.throughput(Throughput::Elements(10_000));
-        g.sample_size(20);
-        let mut out: [Vec<f64>; 3] = Default::default();
-        g.bench_function(id, |b| {
-            b.iter(|| {
-                for (o, e) in out.iter_mut().zip(&m) {
-                    o.clear();
-                    e.predict_into(black_box(&x), o).unwrap();
-                }
-                out[0][0]
-            })
-        });
-        g.finish();
+        for (group, rows) in [("gbdt_batch", &x), ("gbdt_batch_shuffled", &xs)] {
+            if group == "gbdt_batch_shuffled" && !id.starts_with("fixture") {
+                continue;
+            }
+            let mut g = c.benchmark_group(group);
+            g.throughput(Throughput::Elements(10_000));
+            g.sample_size(20);
+            let mut out: [Vec<f64>; 3] = Default::default();
+            g.bench_function(&id, |b| {
+                b.iter(|| {
+                    for (o, e) in out.iter_mut().zip(&m) {
+                        o.clear();
+                        e.predict_into(black_box(rows), o).unwrap();
+                    }
+                    out[0][0]
+                })
+            });
+            g.finish();
+        }
     }
 }
 

@@ -107,6 +107,11 @@ class TreeEnsemble:
     def objective(self) -> str: ...
     @property
     def feature_names(self) -> list[str]: ...
+    @property
+    def uses_avx512(self) -> bool:
+        """Whether predictions run the AVX-512 kernels (else the portable walk; same results)."""
+    def portable(self) -> TreeEnsemble:
+        """The same model evaluated by the portable walk only (bit-identical results)."""
     def predict_one(self, sample: _Sample) -> float:
         """One sample of num_features values (NaN is a missing value)."""
     def predict(self, samples: _Matrix) -> npt.NDArray[np.float64]:

@@ -61,6 +61,17 @@ impl TreeEnsemble {
     fn feature_names(&self) -> Vec<String> {
         self.info.feature_names.clone()
     }
+    /// Whether predictions run the AVX-512 kernels (else the portable walk; same results).
+    #[getter]
+    fn uses_avx512(&self) -> bool {
+        self.inner.uses_avx512()
+    }
+
+    /// The same model evaluated by the portable walk only (bit-identical results; for
+    /// comparisons and benchmarks).
+    fn portable(&self) -> Self {
+        TreeEnsemble { inner: Arc::new((*self.inner).clone().portable()), info: self.info.clone() }
+    }
 
     /// One sample (a tuple, list or 1-D float64 array of num_features values; NaN = missing).
     fn predict_one(&self, sample: &Bound<'_, PyAny>) -> PyResult<f64> {

@@ -1,7 +1,7 @@
 //! The AVX-512 evaluation of a [`super::TreeEnsemble`]: a compact copy of the trees and two
-//! kernels, one for a single sample (trees in vector lanes) and one for blocks of 16 samples
-//! (samples in vector lanes). Both give exactly the portable walk's results: the same leaves,
-//! added in tree order.
+//! kernels, one for a single sample (trees in vector lanes) and one for blocks of 128 samples
+//! (samples in vector lanes). Both give exactly the portable walk's results, bit for bit: the
+//! same leaves, added in tree order.
 //!
 //! **Thresholds as ranks.** Per feature, the distinct thresholds of all splits, sorted:
 //! t₀ < t₁ < … < t_{m−1}. A value v gets the rank r(v) = #{j : t_j < v}; then v ≤ t_j ⟺ r(v) ≤ j
@@ -21,26 +21,31 @@
 //! order. Limits of this layout (else the portable walk runs): at most 16 features, 32 767
 //! distinct thresholds per feature, 4 096 slots per tree.
 //!
-//! **Single sample** ([`Fast::sum_one`]): 6 vectors of 16 trees each step their trees down one
-//! level per iteration with a gather, until all 96 trees reached a leaf; the leaf values are
-//! then added in tree order. Measured on 3 × 1000 trees of 31 leaves (this machine, AVX-512):
-//! 6 vectors beat 1, 2, 4 and 8; refilling finished lanes with new trees, laying trees out
+//! **Single sample** ([`Fast::sum_one`]): 6 vectors of 16 trees. The top three levels of each
+//! tree are also stored completed and side by side (`top`), so they cost 7 contiguous loads and
+//! 3 blends instead of 3 gathers; below, each iteration steps every unfinished lane down one
+//! level with a gather, until all 96 trees reached a leaf; the leaf values are then added in
+//! tree order. Measured on 3 × 1000 trees of 31 leaves (this machine): a gather of 16 lanes
+//! costs about 2.4 ns whatever its mask and locality, so the kernel is bound by the number of
+//! gathers. 6 vectors beat 1, 2, 4 and 8; the completed top of three levels beat none (−13 %)
+//! and four; refilling finished lanes with new trees (compress/expand), laying trees out
 //! breadth first, aligning them to cache lines and prefetching the next trees were all slower.
-//! A gather of 16 lanes costs about 2.4 ns here whatever its mask and locality, so the kernel is
-//! bound by the number of gathers.
 //!
-//! **Blocks of 16 samples** ([`Fast::sum_block`]): each tree is walked once per block by scalar
-//! code carrying a 16-bit mask of the samples at the node; one vector comparison of the 16
-//! samples' ranks splits the mask, and a non-empty side is visited (a small stack). A stream of
-//! 1 kHz samples mostly stays together, so a block costs little more than one walk per tree. A
-//! sample's leaf values are added lane-wise, in tree order: exactly the single-sample sum.
+//! **Blocks of 128 samples** ([`Fast::sum_block`]): each tree is walked once per block by
+//! scalar code carrying a 128-bit mask of the samples at the node; four vector comparisons of
+//! the samples' ranks (u16) split the mask, and each non-empty side is visited (a small stack).
+//! Consecutive 1 kHz samples mostly stay together, so a block costs little more than one walk
+//! per tree; samples in random order are slower but still visit each slot of a tree at most
+//! once per block. 128 samples beat 16, 32 and 64 in both orders. A sample's leaf values are
+//! added lane-wise, in tree order: exactly the single-sample sum.
 //!
 //! This is the crate's only unsafe code beside the LSTM kernels' dispatch: the loads and gathers
 //! of `std::arch`. Every index they use is a slot or value index checked when the layout was
-//! built (the layout is immutable afterwards).
+//! built (the layout is immutable afterwards). Other architectures run the portable walk.
 
 #![allow(unsafe_code)]
 
+#[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
 use super::{MissingType, Node, LEAF, ZERO_THRESHOLD};
@@ -55,6 +60,8 @@ const MAX_FEATURES: usize = 16;
 const MAX_CUTS: usize = 0x7FFF;
 /// Most slots per tree (12-bit child offsets).
 const MAX_SLOTS: usize = 0x1000;
+/// Words of a tree's completed top three levels.
+const TOP: usize = 7;
 
 /// The compact copy of an ensemble's trees (see the module's documentation).
 #[derive(Debug, Clone, PartialEq)]
@@ -70,6 +77,10 @@ pub(crate) struct Fast {
     values: Vec<f64>,
     /// The first slot of each tree, then one vector of padding (the padding leaf's slot).
     bases: Vec<u32>,
+    /// The top three levels of every 16 trees, completed (a leaf above level 2 repeated below
+    /// itself): for trees 16v … 16v + 15, word j of the breadth-first order (root 0, level one
+    /// 1–2, level two 3–6) of tree 16v + l is at `top[(7v + j)·16 + l]`.
+    top: Vec<u32>,
     num_trees: usize,
     /// Splits on the longest root-to-leaf path (bounds the stack of [`Fast::sum_block`]).
     max_depth: usize,
@@ -88,9 +99,7 @@ impl Fast {
     /// The compact copy, or None when the model is outside the layout's limits or the CPU has
     /// no AVX-512 (`avx512f`).
     pub fn build(num_features: usize, nodes: &[Node], leaves: &[f64], roots: &[u32]) -> Option<Fast> {
-        if !(std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw"))
-            || num_features > MAX_FEATURES
-        {
+        if !avx512_available() || num_features > MAX_FEATURES {
             return None;
         }
         let mut cuts = vec![Vec::new(); num_features];
@@ -149,7 +158,21 @@ impl Fast {
         }
         slots.push(LEAF | (values.len() - 1) as u32);
         bases.extend([pad; W * G]);
-        Some(Fast { cuts, zero_missing, nan_missing, slots, values, bases, num_trees: roots.len(), max_depth })
+        let vectors = roots.len().div_ceil(W * G) * G;
+        let mut top = vec![0u32; vectors * TOP * W];
+        for (t, &base) in bases[..vectors * W].iter().enumerate() {
+            // the slot at each breadth-first position; below a leaf, the leaf again
+            let mut at = [base as usize; TOP];
+            for j in 1..TOP {
+                let parent = at[(j - 1) / 2];
+                let w = slots[parent];
+                at[j] = if w & LEAF != 0 { parent } else { base as usize + (w & 0xFFF) as usize + (j - 1) % 2 };
+            }
+            for (j, &a) in at.iter().enumerate() {
+                top[(TOP * (t / W) + j) * W + t % W] = slots[a];
+            }
+        }
+        Some(Fast { cuts, zero_missing, nan_missing, slots, values, bases, top, num_trees: roots.len(), max_depth })
     }
 
     /// The ranks of sample `x` (at least as many values as features), or None when a value
@@ -176,8 +199,11 @@ impl Fast {
 
     /// The sum of every tree's leaf for one sample, in tree order.
     pub fn sum_one(&self, ranks: &Ranks) -> f64 {
-        // SAFETY: `Fast::build` returns a layout only on a CPU with AVX-512 F.
-        unsafe { sum_one_avx512(self, ranks) }
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Fast::build` returns a layout only on a CPU with AVX-512 F and BW.
+        return unsafe { sum_one_avx512(self, ranks) };
+        #[cfg(not(target_arch = "x86_64"))]
+        unreachable!("the AVX-512 layout is built on x86-64 only {ranks:?}")
     }
 
     /// The walk stack [`Fast::sum_block`] needs.
@@ -189,11 +215,23 @@ impl Fast {
     /// in `active` (the other lanes are 0); `ranks[f][k]` is sample k's rank at feature f;
     /// `stack` comes from [`Fast::new_stack`].
     pub fn sum_block(&self, ranks: &Block, active: u128, stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
+        #[cfg(target_arch = "x86_64")]
         // SAFETY: as in `sum_one`.
-        unsafe { sum_block_avx512(self, ranks, active, stack) }
+        return unsafe { sum_block_avx512(self, ranks, active, stack) };
+        #[cfg(not(target_arch = "x86_64"))]
+        unreachable!("the AVX-512 layout is built on x86-64 only {ranks:?} {active} {stack:?}")
     }
 }
 
+/// AVX-512 F and BW (the block kernel compares u16 lanes).
+fn avx512_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn sum_one_avx512(m: &Fast, ranks: &Ranks) -> f64 {
     let sp = m.slots.as_ptr() as *const i32;
@@ -212,12 +250,30 @@ fn sum_one_avx512(m: &Fast, ranks: &Ranks) -> f64 {
         let mut at = [_mm512_setzero_si512(); G];
         let mut w = [_mm512_setzero_si512(); G];
         for g in 0..G {
+            // the top three levels from contiguous words: a load per breadth-first position
+            // and a blend per level instead of a gather per level
+            let v = t / W + g;
+            let word = |j: usize| {
+                // SAFETY: `top` holds TOP·16 words for every vector of trees up to the padded
+                // count (a multiple of G vectors), so vector v < that count has all of them.
+                unsafe { _mm512_loadu_si512(m.top.as_ptr().add((TOP * v + j) * W) as *const _) }
+            };
+            let right = |w: __m512i| {
+                _mm512_cmpgt_epu32_mask(
+                    _mm512_permutexvar_epi32(_mm512_srli_epi32::<12>(w), rank),
+                    _mm512_srli_epi32::<16>(w),
+                )
+            };
+            let w0 = word(0);
+            let r0 = right(w0);
+            let w1 = _mm512_mask_blend_epi32(r0, word(1), word(2));
+            let r1 = right(w1);
+            let left2 = _mm512_mask_blend_epi32(r1, word(3), word(4));
+            let right2 = _mm512_mask_blend_epi32(r1, word(5), word(6));
+            w[g] = _mm512_mask_blend_epi32(r0, left2, right2);
             // SAFETY: `bases` has W·G padding entries after the last tree, so 16 entries from
-            // any tree index below `num_trees` exist; every base is a valid slot index.
-            unsafe {
-                base[g] = _mm512_loadu_si512(m.bases.as_ptr().add(t + W * g) as *const _);
-                w[g] = _mm512_i32gather_epi32::<4>(base[g], sp);
-            }
+            // any tree index below `num_trees` exist.
+            base[g] = unsafe { _mm512_loadu_si512(m.bases.as_ptr().add(t + W * g) as *const _) };
             at[g] = base[g];
         }
         loop {
@@ -231,15 +287,15 @@ fn sum_one_avx512(m: &Fast, ranks: &Ranks) -> f64 {
                 let right = _mm512_cmpgt_epu32_mask(r, _mm512_srli_epi32::<16>(w[g]));
                 let child = _mm512_add_epi32(base[g], _mm512_and_si512(w[g], offset_mask));
                 at[g] = _mm512_mask_mov_epi32(at[g], inner, _mm512_mask_add_epi32(child, right, child, one));
-                // SAFETY: a split's child offset stays inside its tree (checked by `build`).
+                // SAFETY: a split's child offset stays inside its tree (`build` wrote it so).
                 w[g] = unsafe { _mm512_mask_i32gather_epi32::<4>(w[g], inner, at[g], sp) };
             }
             if inner_any == 0 {
                 break;
             }
         }
-        for g in 0..G {
-            let leaf = _mm512_andnot_si512(leaf_bit, w[g]);
+        for (g, &wg) in w.iter().enumerate() {
+            let leaf = _mm512_andnot_si512(leaf_bit, wg);
             // SAFETY: a leaf word holds a valid value index; `vals` holds W·G values.
             unsafe {
                 let lo = _mm512_i32gather_pd::<8>(_mm512_castsi512_si256(leaf), vp);
@@ -256,6 +312,7 @@ fn sum_one_avx512(m: &Fast, ranks: &Ranks) -> f64 {
     sum
 }
 
+#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw")]
 fn sum_block_avx512(m: &Fast, ranks: &Block, active: u128, stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
     let mut r = [[_mm512_setzero_si512(); V]; MAX_FEATURES];

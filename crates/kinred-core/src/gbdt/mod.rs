@@ -12,15 +12,23 @@
 //!    sample goes to the split's default side (`default_left`);
 //! 3. otherwise it goes left iff value ≤ θ.
 //!
-//! **Layout.** All trees' split nodes live in one array, each node 24 bytes (threshold, feature,
-//! flags, two child links), in depth-first order with the left child next to its parent, and
-//! all leaf values in a second array; a child link is either a node index or, with the top bit
-//! set, a leaf index. A tree is the link of its root (a one-leaf tree's root is a leaf link).
-//! A prediction walks [`LANES`] trees side by side so that their memory loads overlap
-//! (measured on 3 × 1000 trees of 31 leaves: 2.4× faster than one tree after another).
+//! **Two evaluations, the same numbers.** On a CPU with AVX-512 (F and BW) and a model within
+//! its limits (16 features, 32 767 distinct thresholds per feature, 4 096 nodes and leaves per
+//! tree: LightGBM's defaults are far inside), predictions run the kernels of [`fast`]: each
+//! threshold is replaced by its rank among the feature's thresholds, so a split is an integer
+//! comparison; a single sample walks 96 trees in vector lanes, a batch walks each tree once per
+//! block of 128 samples. Elsewhere, and for samples that need the missing-value rules (2.), the
+//! portable walk below runs. Both return bit-identical sums (tested on random ensembles).
+//!
+//! **Portable layout.** All trees' split nodes live in one array, each node 24 bytes (threshold,
+//! feature, flags, two child links), in depth-first order with the left child next to its
+//! parent, and all leaf values in a second array; a child link is either a node index or, with
+//! the top bit set, a leaf index. A tree is the link of its root (a one-leaf tree's root is a
+//! leaf link). A prediction walks [`LANES`] trees side by side so that their memory loads
+//! overlap (measured on 3 × 1000 trees of 31 leaves: 2.4× faster than one tree after another).
 
-pub mod lightgbm;
 mod fast;
+pub mod lightgbm;
 
 use crate::{Error, Result};
 
@@ -136,7 +144,8 @@ impl Features for [f64; 8] {
 }
 
 /// A checked regression tree ensemble, immutable once built; share it behind an `Arc`.
-#[derive(Debug, Clone, PartialEq)]
+/// Equality compares the trees (not whether the AVX-512 copy is in use).
+#[derive(Debug, Clone)]
 pub struct TreeEnsemble {
     num_features: usize,
     nodes: Vec<Node>,
@@ -147,6 +156,13 @@ pub struct TreeEnsemble {
     average: bool,
     /// The AVX-512 copy of the trees, when the CPU and the model allow it ([`fast`]).
     fast: Option<fast::Fast>,
+}
+
+impl PartialEq for TreeEnsemble {
+    fn eq(&self, other: &Self) -> bool {
+        (self.num_features, &self.nodes, &self.leaves, &self.roots, self.average)
+            == (other.num_features, &other.nodes, &other.leaves, &other.roots, other.average)
+    }
 }
 
 /// Builds a [`TreeEnsemble`] tree by tree (used by the loader; links are checked at `finish`).
@@ -524,5 +540,111 @@ mod tests {
         let (l, rr) = (b.leaf(1.0), b.leaf(2.0));
         b.set_children(r, l, rr);
         assert!(matches!(b.finish(2, false), Err(Error::Shape(m)) if m.contains("feature")));
+    }
+
+    /// A random ensemble: `trees` trees of up to `leaves` leaves on `features` features, with
+    /// thresholds from a small shared set (so trees share them), all missing types.
+    fn random(seed: u64, trees: usize, leaves: usize, features: u32, missing: bool) -> TreeEnsemble {
+        let mut state = seed;
+        let mut next = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state >> 33
+        };
+        let mut b = Builder::default();
+        for _ in 0..trees {
+            let root = if next() % 10 == 0 { b.leaf(1.0) } else { u32::MAX };
+            if root != u32::MAX {
+                b.push_root(root);
+                continue;
+            }
+            // grow by splitting a random leaf position until `leaves` leaves
+            let mut open = vec![(u32::MAX, 0usize)]; // (parent node, side) of each open leaf
+            let mut made: Vec<u32> = Vec::new();
+            let mut count = 1;
+            let mut pending: Vec<(u32, usize, u32)> = Vec::new(); // (parent, side, child link)
+            while count < leaves && !open.is_empty() {
+                let (parent, side) = open.swap_remove((next() as usize) % open.len());
+                let missing_type = if missing {
+                    [MissingType::None, MissingType::Zero, MissingType::NaN][next() as usize % 3]
+                } else {
+                    MissingType::None
+                };
+                let threshold = [-1.5, -0.25, 0.0, 1e-36, 0.5, 0.75, 2.0][next() as usize % 7];
+                let n = b.node(threshold, (next() % features as u64) as u32, next() % 2 == 0, missing_type);
+                made.push(n);
+                pending.push((parent, side, n));
+                open.push((n, 0));
+                open.push((n, 1));
+                count += 1;
+            }
+            let mut children: std::collections::HashMap<(u32, usize), u32> = Default::default();
+            for &(parent, side, n) in &pending {
+                children.insert((parent, side), n);
+            }
+            for &(parent, side) in &open {
+                let l = b.leaf((next() % 2001) as f64 / 1000.0 - 1.0);
+                children.insert((parent, side), l);
+            }
+            for &n in &made {
+                b.set_children(n, children[&(n, 0)], children[&(n, 1)]);
+            }
+            b.push_root(children[&(u32::MAX, 0)]);
+        }
+        b.finish(features as usize, false).unwrap()
+    }
+
+    fn random_rows(seed: u64, n: usize, features: usize) -> Vec<f64> {
+        let mut state = seed;
+        (0..n * features)
+            .map(|_| {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let k = state >> 33;
+                match k % 13 {
+                    0 => f64::NAN,
+                    1 => 0.0,
+                    2 => -0.0,
+                    3 => 0.5, // a threshold exactly
+                    4 => 1e-36,
+                    5 => f64::INFINITY,
+                    _ => (k % 4001) as f64 / 1000.0 - 2.0,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn avx512_kernels_match_the_portable_walk_bit_for_bit() {
+        for (seed, trees, leaves, features, missing) in [
+            (1, 1000, 31, 6, false),
+            (2, 97, 31, 6, true),
+            (3, 5, 3, 1, true),
+            (4, 300, 64, 16, false),
+            (5, 0, 1, 2, false),
+        ] {
+            let m = random(seed, trees, leaves, features, missing);
+            let p = m.clone().portable();
+            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw") {
+                assert!(m.uses_avx512());
+            }
+            assert!(!p.uses_avx512());
+            let rows = random_rows(seed, 300, features as usize);
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            m.predict_into(&rows, &mut a).unwrap();
+            p.predict_into(&rows, &mut b).unwrap();
+            for (k, x) in rows.chunks(features as usize).enumerate() {
+                let want = p.predict(x).unwrap();
+                assert_eq!(b[k].to_bits(), want.to_bits(), "portable batch, row {k}");
+                assert_eq!(a[k].to_bits(), want.to_bits(), "batch, seed {seed} row {k}");
+                assert_eq!(m.predict(x).unwrap().to_bits(), want.to_bits(), "single, seed {seed} row {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn models_outside_the_compact_layout_use_the_portable_walk() {
+        let m = random(6, 10, 8, 17, false); // 17 features: beyond the 4-bit feature field
+        assert!(!m.uses_avx512());
+        let x = random_rows(6, 1, 17);
+        assert_eq!(m.predict(&x).unwrap(), m.clone().portable().predict(&x).unwrap());
     }
 }
