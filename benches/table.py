@@ -37,7 +37,13 @@ SECTIONS = {
     "gbdt_batch/fixture": "GBDT force, 3 × 1000 trees × 31 leaves: 10 000 samples, 3 axes (per sample)",
     "gbdt_single/shipped": "GBDT force, shipped model (3 × 100 trees): one sample, 3 axes",
     "gbdt_batch/shipped": "GBDT force, shipped model (3 × 100 trees): 10 000 samples, 3 axes (per sample)",
+    "gbdt_batch_shuffled/fixture": "GBDT force, 3 × 1000 trees × 31 leaves: the 10 000 samples shuffled, 3 axes "
+    "(per sample)",
 }
+
+#: Criterion variants that name an evaluation rather than a forced instruction set.
+EVALUATIONS = {"avx512": "AVX-512 kernels (the default on this CPU)", "portable": "portable walk forced",
+               "portable (no AVX-512)": "portable walk (no AVX-512 here)"}
 
 #: What each criterion group calls in kinred-core.
 CORE_LABELS = {
@@ -52,6 +58,7 @@ CORE_LABELS = {
     "lstm_window": "kinred-core `LstmEncoder::push_unchecked`, window (full)",
     "gbdt_single": "kinred-core `TreeEnsemble::predict_unchecked` × 3",
     "gbdt_batch": "kinred-core `TreeEnsemble::predict_into` × 3",
+    "gbdt_batch_shuffled": "kinred-core `TreeEnsemble::predict_into` × 3",
 }
 
 #: criterion (group, variant) whose section is not "group/variant".
@@ -102,7 +109,8 @@ def criterion_rows(root: Path, build: Optional[str] = None) -> list[Row]:
             Row(
                 section=SECTION_OF.get((group, variant), f"{group}/{variant}"),
                 impl=f"{CORE_LABELS.get(group, group)} (Rust, criterion{f', {build}' if build else ''})"
-                + (f", {signal}" if signal else "") + (f", {isa} kernel forced" if isa else ""),
+                + (f", {signal}" if signal else "")
+                + (f", {EVALUATIONS.get(isa, f'{isa} kernel forced')}" if isa else ""),
                 short=("core" if signal in (None, REFERENCE_SIGNAL) else f"core {signal}")
                 + (f" {build}" if build else "") + (f" {isa}" if isa else ""),
                 median_ns=float(est["median"]["point_estimate"]),
