@@ -1,0 +1,531 @@
+//! Clustering codecs (the thesis's §2.5 and §5.3–5.4): the samples of the largest clusters are
+//! sent, every other sample is stood in for by its cluster.
+//!
+//! Two forms, one receiver model:
+//!
+//! - **Block codec** ([`run_blocks`]): the signal is cut into blocks of M samples, each block is
+//!   clustered (k-means or average-linkage agglomerative, fitted in Python by scikit-learn, which
+//!   hands over each sample's cluster label), clusters are ranked by size (ties: the lower
+//!   label first), and the samples of the `sent` largest are transmitted. A block can only be
+//!   clustered once it is complete, so this form delays every sample by up to M ticks; the
+//!   thesis does not say so.
+//! - **Streaming codec** ([`Codebook`], [`ClusterEncoder`]): a codebook trained beforehand
+//!   (centroids, and which clusters are sent) is shared by both sides; each new sample is
+//!   assigned to its nearest centroid and sent iff that cluster is a sent one. Causal, one
+//!   sample per tick, nothing allocated per sample.
+//!
+//! **Receivers** ([`Receiver`]): `Centroid` shows a skipped sample's cluster centroid, so the
+//! sender must also send the cluster's index (ceil(log2 u) bits for u unsent clusters, counted
+//! by [`bits`]); in block form the unsent clusters' centroids (means of their samples) are sent
+//! once per block. `Hold` and `Folp` show the zero-order hold or the first-order prediction from
+//! the last sent samples (no index, no centroid); they need a start, so the first sample of a
+//! signal is always sent with them.
+//!
+//! **Assignment.** The nearest centroid by squared Euclidean distance Σ (x_d − c_d)², the lowest
+//! index on a tie. scikit-learn's `KMeans.predict` computes ‖c‖² − 2 x·c instead, which rounds
+//! differently, so the two can differ where two centroids are equally near to within rounding.
+
+use std::path::Path;
+use std::str::FromStr;
+
+use serde::Deserialize;
+use serde_json::Value;
+
+use crate::deadband::check_samples;
+use crate::error::read_weights_text;
+use crate::predict::{Predictor, PredictorKind};
+use crate::{Error, Result};
+
+/// `kind` of a codebook file.
+pub const CODEBOOK_KIND: &str = "kinred.codebook";
+/// The one `format_version` the loader reads.
+pub const CODEBOOK_FORMAT_VERSION: u64 = 1;
+/// Bounds beyond which a codebook is far more likely corrupt than meant.
+pub const MAX_CLUSTER_DIM: usize = 64;
+pub const MAX_CLUSTERS: usize = 4096;
+
+/// What the receiver shows for a sample that was not sent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Receiver {
+    /// The centroid of the sample's cluster (its index is sent).
+    Centroid,
+    /// The last sent sample.
+    Hold,
+    /// The line through the last two sent samples.
+    Folp,
+}
+
+impl Receiver {
+    pub fn name(self) -> &'static str {
+        match self {
+            Receiver::Centroid => "centroid",
+            Receiver::Hold => "hold",
+            Receiver::Folp => "folp",
+        }
+    }
+    fn predictor(self) -> PredictorKind {
+        if self == Receiver::Folp {
+            PredictorKind::Folp
+        } else {
+            PredictorKind::Zoh
+        }
+    }
+}
+
+impl FromStr for Receiver {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "centroid" => Ok(Receiver::Centroid),
+            "hold" => Ok(Receiver::Hold),
+            "folp" => Ok(Receiver::Folp),
+            _ => Err(Error::config("receiver", format!("unknown receiver {s:?} (expected centroid, hold or folp)"))),
+        }
+    }
+}
+
+/// Bits of the index of an unsent cluster: ceil(log2 u) for u unsent clusters (0 for one).
+pub fn index_bits(unsent: usize) -> u32 {
+    if unsent <= 1 {
+        0
+    } else {
+        usize::BITS - (unsent - 1).leading_zeros()
+    }
+}
+
+/// A checked codebook: K centroids of D values, and which clusters' samples are sent.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Codebook {
+    dim: usize,
+    /// Row-major K × D.
+    centroids: Vec<f64>,
+    sent: Vec<bool>,
+    method: String,
+    signal: String,
+}
+
+impl Codebook {
+    /// A codebook from its parts; `centroids` is row-major K × `dim`.
+    pub fn new(dim: usize, centroids: Vec<f64>, sent: Vec<bool>) -> Result<Self> {
+        if dim == 0 || dim > MAX_CLUSTER_DIM {
+            return Err(Error::config("dim", format!("{dim} is outside 1..={MAX_CLUSTER_DIM}")));
+        }
+        let k = check_samples(&centroids, dim, "centroids")?;
+        if k == 0 || k > MAX_CLUSTERS {
+            return Err(Error::config("centroids", format!("{k} clusters is outside 1..={MAX_CLUSTERS}")));
+        }
+        if sent.len() != k {
+            return Err(Error::Shape(format!("{} sent flags for {k} clusters", sent.len())));
+        }
+        Ok(Codebook { dim, centroids, sent, method: String::new(), signal: String::new() })
+    }
+
+    /// Reads a codebook file (docs/weights.md); every problem is an [`Error::Weights`] naming the
+    /// field, I/O problems [`Error::Io`].
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let (text, shown) = read_weights_text(path.as_ref())?;
+        Self::from_json(&text, &shown)
+    }
+
+    /// Parses and checks a codebook's JSON; `path` only names it in errors.
+    pub fn from_json(text: &str, path: &str) -> Result<Self> {
+        #[derive(Deserialize)]
+        struct Raw {
+            kind: Option<Value>,
+            format_version: Option<Value>,
+            method: Option<Value>,
+            signal: Option<Value>,
+            dim: Option<Value>,
+            centroids: Option<Value>,
+            sent: Option<Value>,
+        }
+        let raw: Raw = serde_json::from_str(text).map_err(|e| Error::weights_json(path, "(file)", e))?;
+        let bad = |field: &str, reason: String| Error::weights(path, field, reason);
+        let need = |field: &str, v: &Option<Value>| -> Result<Value> {
+            v.clone().ok_or_else(|| bad(field, "missing".into()))
+        };
+        if need("kind", &raw.kind)?.as_str() != Some(CODEBOOK_KIND) {
+            return Err(bad("kind", format!("expected {CODEBOOK_KIND:?}")));
+        }
+        if need("format_version", &raw.format_version)?.as_u64() != Some(CODEBOOK_FORMAT_VERSION) {
+            return Err(bad("format_version", format!("expected {CODEBOOK_FORMAT_VERSION}")));
+        }
+        let dim = need("dim", &raw.dim)?
+            .as_u64()
+            .filter(|&d| d >= 1 && d as usize <= MAX_CLUSTER_DIM)
+            .ok_or_else(|| bad("dim", format!("expected an integer in 1..={MAX_CLUSTER_DIM}")))? as usize;
+        let rows = need("centroids", &raw.centroids)?;
+        let rows = rows.as_array().ok_or_else(|| bad("centroids", "expected a list of rows".into()))?;
+        if rows.is_empty() || rows.len() > MAX_CLUSTERS {
+            return Err(bad("centroids", format!("{} rows is outside 1..={MAX_CLUSTERS}", rows.len())));
+        }
+        let mut centroids = Vec::with_capacity(rows.len() * dim);
+        for (i, row) in rows.iter().enumerate() {
+            let field = format!("centroids[{i}]");
+            let row = row.as_array().ok_or_else(|| bad(&field, "expected a list of numbers".into()))?;
+            if row.len() != dim {
+                return Err(bad(&field, format!("{} values, but dim is {dim}", row.len())));
+            }
+            for (j, v) in row.iter().enumerate() {
+                match v.as_f64() {
+                    Some(x) if x.is_finite() => centroids.push(x),
+                    _ => return Err(bad(&format!("{field}[{j}]"), "expected a finite number".into())),
+                }
+            }
+        }
+        let sent = need("sent", &raw.sent)?;
+        let sent = sent.as_array().ok_or_else(|| bad("sent", "expected a list of booleans".into()))?;
+        if sent.len() != rows.len() {
+            return Err(bad("sent", format!("{} flags for {} centroids", sent.len(), rows.len())));
+        }
+        let sent = sent
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v.as_bool().ok_or_else(|| bad(&format!("sent[{i}]"), "expected true or false".into())))
+            .collect::<Result<Vec<bool>>>()?;
+        let text_of = |v: &Option<Value>| v.as_ref().and_then(|v| v.as_str()).unwrap_or("").to_string();
+        let mut cb = Codebook::new(dim, centroids, sent)?;
+        cb.method = text_of(&raw.method);
+        cb.signal = text_of(&raw.signal);
+        Ok(cb)
+    }
+
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+    pub fn num_clusters(&self) -> usize {
+        self.sent.len()
+    }
+    /// Row-major K × D.
+    pub fn centroids(&self) -> &[f64] {
+        &self.centroids
+    }
+    pub fn centroid(&self, cluster: usize) -> &[f64] {
+        &self.centroids[cluster * self.dim..(cluster + 1) * self.dim]
+    }
+    pub fn sent(&self) -> &[bool] {
+        &self.sent
+    }
+    /// The file's `method` and `signal` (informative; empty when built by [`Codebook::new`]).
+    pub fn method(&self) -> &str {
+        &self.method
+    }
+    pub fn signal(&self) -> &str {
+        &self.signal
+    }
+    /// Clusters whose samples are not sent.
+    pub fn num_unsent(&self) -> usize {
+        self.sent.iter().filter(|&&s| !s).count()
+    }
+
+    /// The nearest centroid to `x` (at least `dim` values; the first `dim` are used).
+    ///
+    /// # Panics
+    /// When `x` has fewer than `dim` values (checked calls: [`Codebook::assign_into`]).
+    #[inline]
+    pub fn assign_unchecked(&self, x: &[f64]) -> usize {
+        match self.dim {
+            3 => nearest::<3>(&self.centroids, x),
+            6 => nearest::<6>(&self.centroids, x),
+            d => nearest_dyn(&self.centroids, d, x),
+        }
+    }
+
+    /// The nearest centroid of each of N samples (row-major N × `dim`, finite), appended to `out`.
+    pub fn assign_into(&self, samples: &[f64], out: &mut Vec<u32>) -> Result<()> {
+        check_samples(samples, self.dim, "samples")?;
+        out.reserve(samples.len() / self.dim);
+        match self.dim {
+            3 => out.extend(samples.chunks_exact(3).map(|x| nearest::<3>(&self.centroids, x) as u32)),
+            6 => out.extend(samples.chunks_exact(6).map(|x| nearest::<6>(&self.centroids, x) as u32)),
+            d => out.extend(samples.chunks_exact(d).map(|x| nearest_dyn(&self.centroids, d, x) as u32)),
+        }
+        Ok(())
+    }
+}
+
+#[inline(always)]
+fn nearest<const D: usize>(centroids: &[f64], x: &[f64]) -> usize {
+    let x: &[f64; D] = x[..D].try_into().expect("D values");
+    let (mut best, mut best_d) = (0, f64::INFINITY);
+    for (k, c) in centroids.chunks_exact(D).enumerate() {
+        let mut d = 0.0;
+        for j in 0..D {
+            let e = x[j] - c[j];
+            d += e * e;
+        }
+        if d < best_d {
+            best = k;
+            best_d = d;
+        }
+    }
+    best
+}
+
+fn nearest_dyn(centroids: &[f64], dim: usize, x: &[f64]) -> usize {
+    let x = &x[..dim];
+    let (mut best, mut best_d) = (0, f64::INFINITY);
+    for (k, c) in centroids.chunks_exact(dim).enumerate() {
+        let d: f64 = x.iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum();
+        if d < best_d {
+            best = k;
+            best_d = d;
+        }
+    }
+    best
+}
+
+/// The sending side of the streaming codec: per sample, its nearest centroid, and whether the
+/// sample is sent (its cluster is a sent one, or it is the first sample and `first_sent`).
+#[derive(Debug, Clone)]
+pub struct ClusterEncoder {
+    codebook: std::sync::Arc<Codebook>,
+    first_sent: bool,
+    started: bool,
+}
+
+impl ClusterEncoder {
+    /// `receiver` decides whether the first sample is always sent (hold and FOLP need a start).
+    pub fn new(codebook: std::sync::Arc<Codebook>, receiver: Receiver) -> Self {
+        ClusterEncoder { codebook, first_sent: receiver != Receiver::Centroid, started: false }
+    }
+
+    /// (sent, cluster) for the next sample (at least `dim` values, finite: unchecked).
+    #[inline]
+    pub fn push_unchecked(&mut self, x: &[f64]) -> (bool, usize) {
+        let c = self.codebook.assign_unchecked(x);
+        let first = !self.started && self.first_sent;
+        self.started = true;
+        (first || self.codebook.sent[c], c)
+    }
+
+    pub fn reset(&mut self) {
+        self.started = false;
+    }
+}
+
+/// Flags, clusters and what the receiver showed for a whole signal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClusterRun {
+    pub flags: Vec<bool>,
+    /// Each sample's cluster (streaming: its codebook cluster; blocks: its label in its block).
+    pub clusters: Vec<u32>,
+    /// Row-major N × D.
+    pub reconstruction: Vec<f64>,
+    /// Centroid vectors sent (block form with the centroid receiver; 0 otherwise).
+    pub centroids_sent: usize,
+    /// Bits spent on cluster indices (the centroid receiver).
+    pub index_bits: u64,
+}
+
+impl ClusterRun {
+    pub fn transmitted(&self) -> usize {
+        self.flags.iter().filter(|&&f| f).count()
+    }
+}
+
+/// Total bits of a run: `bits_per_value` per value of each sent sample and centroid, plus the
+/// index bits (eq. 4.11's 8 bits per value, extended by what the centroid receiver needs).
+pub fn bits(run: &ClusterRun, dim: usize, bits_per_value: u32) -> u64 {
+    (run.transmitted() + run.centroids_sent) as u64 * dim as u64 * bits_per_value as u64 + run.index_bits
+}
+
+/// The streaming codec over a whole signal (row-major N × `dim`), loss-free.
+pub fn run_codebook(codebook: &Codebook, samples: &[f64], receiver: Receiver) -> Result<ClusterRun> {
+    let d = codebook.dim;
+    let n = check_samples(samples, d, "samples")?;
+    let cb = std::sync::Arc::new(codebook.clone());
+    let mut enc = ClusterEncoder::new(cb, receiver);
+    let mut pred = Predictor::new(receiver.predictor(), d);
+    let zeros = vec![0.0; d];
+    let per_index = index_bits(codebook.num_unsent()) as u64;
+    let mut run = ClusterRun {
+        flags: Vec::with_capacity(n),
+        clusters: Vec::with_capacity(n),
+        reconstruction: Vec::with_capacity(samples.len()),
+        centroids_sent: 0,
+        index_bits: 0,
+    };
+    let mut shown = vec![0.0; d];
+    for (t, x) in samples.chunks_exact(d).enumerate() {
+        let (sent, c) = enc.push_unchecked(x);
+        run.flags.push(sent);
+        run.clusters.push(c as u32);
+        if sent {
+            pred.update(x, t as u64);
+            run.reconstruction.extend_from_slice(x);
+        } else if receiver == Receiver::Centroid {
+            run.index_bits += per_index;
+            run.reconstruction.extend_from_slice(codebook.centroid(c));
+        } else {
+            pred.predict_into(t as u64, &zeros, &mut shown);
+            run.reconstruction.extend_from_slice(&shown);
+        }
+    }
+    Ok(run)
+}
+
+/// The block codec: `labels[i]` is sample i's cluster within its block of `block` samples (from
+/// the clustering fitted on that block); the samples of the `sent` largest clusters of each block
+/// are transmitted. See the module's documentation for the receivers.
+pub fn run_blocks(
+    samples: &[f64],
+    dim: usize,
+    labels: &[u32],
+    block: usize,
+    sent: usize,
+    receiver: Receiver,
+) -> Result<ClusterRun> {
+    let n = check_samples(samples, dim, "samples")?;
+    if labels.len() != n {
+        return Err(Error::Shape(format!("{} labels for {n} samples", labels.len())));
+    }
+    if block == 0 {
+        return Err(Error::config("block", "must be at least 1"));
+    }
+    let mut pred = Predictor::new(receiver.predictor(), dim);
+    let zeros = vec![0.0; dim];
+    let mut run = ClusterRun {
+        flags: Vec::with_capacity(n),
+        clusters: labels.to_vec(),
+        reconstruction: Vec::with_capacity(samples.len()),
+        centroids_sent: 0,
+        index_bits: 0,
+    };
+    let mut shown = vec![0.0; dim];
+    for (b, (xs, ls)) in samples.chunks(block * dim).zip(labels.chunks(block)).enumerate() {
+        let k = ls.iter().max().map_or(0, |&m| m as usize + 1);
+        if k > MAX_CLUSTERS {
+            return Err(Error::config("labels", format!("block {b} has {k} clusters (at most {MAX_CLUSTERS})")));
+        }
+        let mut size = vec![0usize; k];
+        let mut mean = vec![0.0; k * dim];
+        for (x, &l) in xs.chunks_exact(dim).zip(ls) {
+            size[l as usize] += 1;
+            for (m, v) in mean[l as usize * dim..][..dim].iter_mut().zip(x) {
+                *m += v;
+            }
+        }
+        for (c, &s) in size.iter().enumerate() {
+            for m in &mut mean[c * dim..(c + 1) * dim] {
+                *m /= s.max(1) as f64;
+            }
+        }
+        // rank the non-empty clusters by size, the lower label first on a tie
+        let mut order: Vec<usize> = (0..k).filter(|&c| size[c] > 0).collect();
+        order.sort_by(|&a, &b| size[b].cmp(&size[a]).then(a.cmp(&b)));
+        let mut is_sent = vec![false; k];
+        for &c in order.iter().take(sent) {
+            is_sent[c] = true;
+        }
+        let unsent = order.len().saturating_sub(sent);
+        let per_index = index_bits(unsent) as u64;
+        if receiver == Receiver::Centroid {
+            run.centroids_sent += unsent;
+        }
+        for (i, (x, &l)) in xs.chunks_exact(dim).zip(ls).enumerate() {
+            let t = (b * block + i) as u64;
+            let first = t == 0 && receiver != Receiver::Centroid;
+            let s = first || is_sent[l as usize];
+            run.flags.push(s);
+            if s {
+                pred.update(x, t);
+                run.reconstruction.extend_from_slice(x);
+            } else if receiver == Receiver::Centroid {
+                run.index_bits += per_index;
+                run.reconstruction.extend_from_slice(&mean[l as usize * dim..][..dim]);
+            } else {
+                pred.predict_into(t, &zeros, &mut shown);
+                run.reconstruction.extend_from_slice(&shown);
+            }
+        }
+    }
+    Ok(run)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn book() -> Codebook {
+        Codebook::new(2, vec![0.0, 0.0, 10.0, 0.0, 0.0, 10.0], vec![true, false, false]).unwrap()
+    }
+
+    #[test]
+    fn assignment_is_the_nearest_centroid_lowest_on_ties() {
+        let b = book();
+        assert_eq!(b.assign_unchecked(&[1.0, 1.0]), 0);
+        assert_eq!(b.assign_unchecked(&[9.0, 1.0]), 1);
+        assert_eq!(b.assign_unchecked(&[6.0, 6.0]), 1); // equidistant from 1 and 2: 1
+        assert_eq!(b.assign_unchecked(&[5.0, 0.0]), 0); // equidistant from 0 and 1: 0
+        let mut out = Vec::new();
+        b.assign_into(&[1.0, 1.0, 0.0, 9.0], &mut out).unwrap();
+        assert_eq!(out, [0, 2]);
+        assert!(b.assign_into(&[1.0, f64::NAN], &mut out).is_err());
+        assert!(b.assign_into(&[1.0], &mut out).is_err());
+        for d in [3, 6, 5] {
+            let c: Vec<f64> = (0..4 * d).map(|i| (i * 7 % 11) as f64).collect();
+            let b = Codebook::new(d, c.clone(), vec![true; 4]).unwrap();
+            let x: Vec<f64> = (0..d).map(|i| i as f64).collect();
+            assert_eq!(b.assign_unchecked(&x), nearest_dyn(&c, d, &x));
+        }
+    }
+
+    #[test]
+    fn index_bits_count_the_unsent_clusters() {
+        assert_eq!([0, 1, 2, 3, 4, 5, 8, 9].map(index_bits), [0, 0, 1, 2, 2, 3, 3, 4]);
+    }
+
+    #[test]
+    fn streaming_receivers() {
+        let b = book();
+        let x = [9.0, 1.0, 1.0, 1.0, 1.0, 9.0, 2.0, 2.0];
+        let run = run_codebook(&b, &x, Receiver::Centroid).unwrap();
+        assert_eq!(run.flags, [false, true, false, true]);
+        assert_eq!(run.clusters, [1, 0, 2, 0]);
+        assert_eq!(run.reconstruction, [10.0, 0.0, 1.0, 1.0, 0.0, 10.0, 2.0, 2.0]);
+        assert_eq!(run.index_bits, 2); // two skipped samples, one bit each (2 unsent clusters)
+        assert_eq!(bits(&run, 2, 8), 2 * 2 * 8 + 2);
+        let run = run_codebook(&b, &x, Receiver::Hold).unwrap();
+        assert_eq!(run.flags, [true, true, false, true]); // the first is sent for the hold
+        assert_eq!(run.reconstruction, [9.0, 1.0, 1.0, 1.0, 1.0, 1.0, 2.0, 2.0]);
+        assert_eq!(run.index_bits, 0);
+    }
+
+    #[test]
+    fn blocks_send_the_largest_clusters() {
+        // block of 5: labels 0,1,1,2,1 -> sizes 1,3,1: sent = {1}; with sent = 2: {1, 0}
+        let x = [0.0, 1.0, 1.2, 5.0, 1.4, 7.0, 7.0];
+        let labels = [0, 1, 1, 2, 1, 0, 0];
+        let run = run_blocks(&x, 1, &labels, 5, 1, Receiver::Centroid).unwrap();
+        assert_eq!(run.flags, [false, true, true, false, true, true, true]);
+        assert_eq!(run.reconstruction, [0.0, 1.0, 1.2, 5.0, 1.4, 7.0, 7.0]); // means of singletons
+        assert_eq!((run.centroids_sent, run.index_bits), (2, 2));
+        let run = run_blocks(&x, 1, &labels, 5, 2, Receiver::Hold).unwrap();
+        assert_eq!(run.flags, [true, true, true, false, true, true, true]);
+        assert_eq!(run.reconstruction[3], 1.2);
+        let run = run_blocks(&[1.0, 3.0], 1, &[0, 0], 5, 0, Receiver::Centroid).unwrap();
+        assert_eq!(run.reconstruction, [2.0, 2.0]);
+        assert!(run_blocks(&x, 1, &labels[..3], 5, 1, Receiver::Hold).is_err());
+    }
+
+    #[test]
+    fn codebook_files_are_checked() {
+        let ok = r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,0],[1,1]],"sent":[true,false]}"#;
+        assert_eq!(Codebook::from_json(ok, "c.json").unwrap().num_clusters(), 2);
+        for (text, field) in [
+            (r#"{"kind":"kinred.codebook","format_version":1,"dim":3,"centroids":[[0,0],[1,1]],"sent":[true,false]}"#, "centroids[0]"),
+            (r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,0],[1,1]],"sent":[true]}"#, "sent"),
+            (r#"{"kind":"kinred.codebook","format_version":2,"dim":2,"centroids":[[0,0]],"sent":[true]}"#, "format_version"),
+            (r#"{"kind":"kinred.lstm","format_version":1,"dim":2,"centroids":[[0,0]],"sent":[true]}"#, "kind"),
+            (r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,"a"]],"sent":[true]}"#, "centroids[0][1]"),
+            (r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[],"sent":[]}"#, "centroids"),
+            (r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,0]]"#, "(file)"),
+        ] {
+            match Codebook::from_json(text, "c.json") {
+                Err(Error::Weights { field: f, .. }) => assert_eq!(f, field, "{text}"),
+                other => panic!("{text}: {other:?}"),
+            }
+        }
+    }
+}
