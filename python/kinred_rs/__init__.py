@@ -3,6 +3,7 @@
 Streaming codecs (:class:`DeadbandEncoder`, :class:`DeadbandDecoder`,
 :class:`PositionRecovery`, :class:`LstmEncoder` with an :class:`LstmModel`, see
 :mod:`kinred_rs.lstm`), tree ensembles (:class:`TreeEnsemble`, a LightGBM model dump),
+clustering codebooks (:class:`Codebook`; fitting and the codec objects in :mod:`kinred_rs.cluster`),
 whole-signal runs (:func:`deadband_codec`, :func:`encode`),
 metrics (:func:`hpw_psnr`, :func:`transmission_rate`, :func:`bits`), recordings
 (:func:`read_recording`, :func:`write_recording`, :func:`simulate`).
@@ -15,6 +16,7 @@ Errors: every error of kinred is a :class:`KinredError` (a ``ValueError``):
 """
 
 from ._kinred_rs import (
+    Codebook,
     ConfigError,
     DeadbandDecoder,
     DeadbandEncoder,
@@ -28,6 +30,8 @@ from ._kinred_rs import (
     WeightsError,
     __version__,
     bits,
+    block_cluster_codec,
+    codebook_codec,
     deadband_codec,
     hpw_psnr,
     hpw_psnr_mean,
@@ -56,6 +60,7 @@ __all__ = [
     "LEVER_LOGS",
     "MATERIALS",
     "MOTIONS",
+    "Codebook",
     "CodecResult",
     "ConfigError",
     "DeadbandDecoder",
@@ -71,6 +76,8 @@ __all__ = [
     "WeightsError",
     "__version__",
     "bits",
+    "block_cluster_codec",
+    "codebook_codec",
     "deadband_codec",
     "encode",
     "evaluate",

@@ -250,6 +250,46 @@ def predictive_scheme(
 ) -> tuple[_Flags, _Matrix, _Matrix, _Matrix]:
     """Eq. 2.64–2.66 over N ticks: (updates, felt, TOP prediction, OP prediction); gbdt (3 models), zoh, folp."""
 
+@final
+class Codebook:
+    """K centroids of D values and which clusters' samples are sent (the streaming clustering
+    codec); immutable."""
+
+    def __init__(self, centroids: _Matrix, sent: Sequence[bool], method: str = "", signal: str = "") -> None: ...
+    @staticmethod
+    def load(path: Union[str, PathLike[str]]) -> Codebook:
+        """Load a codebook file (WeightsError names the field that is wrong)."""
+    @staticmethod
+    def from_json(text: str, name: str = "<string>") -> Codebook:
+        """Parse a codebook document held in memory."""
+    @property
+    def dim(self) -> int: ...
+    @property
+    def num_clusters(self) -> int: ...
+    @property
+    def centroids(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def sent(self) -> list[bool]: ...
+    @property
+    def method(self) -> str: ...
+    @property
+    def signal(self) -> str: ...
+    def assign_one(self, sample: _Sample) -> int:
+        """The nearest centroid of one sample (squared Euclidean distance, lowest index on a tie)."""
+    def assign(self, samples: _Matrix) -> npt.NDArray[np.uint32]:
+        """The nearest centroid of each row of an (N, dim) float64 array."""
+
+_ClusterRun = tuple[npt.NDArray[np.bool_], npt.NDArray[np.uint32], npt.NDArray[np.float64], dict[str, int]]
+
+def codebook_codec(samples: _Matrix, codebook: Codebook, receiver: str = "centroid",
+                   bits_per_value: int = 8) -> _ClusterRun:
+    """The streaming clustering codec over a whole signal: (flags, clusters, reconstruction,
+    {bits, index_bits, centroids_sent, packets})."""
+
+def block_cluster_codec(samples: _Matrix, labels: npt.NDArray[np.int64], block: int, sent: int,
+                        receiver: str = "centroid", bits_per_value: int = 8) -> _ClusterRun:
+    """The block clustering codec: ``labels[i]`` is sample i's cluster within its block."""
+
 def predictive_rate(felt: _Matrix, reference: _Matrix, alpha_f: float = 0.1, floor: float = 0.0) -> float:
     """Eq. 5.15–5.16: fraction of samples with ||felt - reference|| <= max(alpha_f ||reference||, floor)."""
 

@@ -64,13 +64,25 @@ def _add_input(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-unit", choices=["s", "ms"], default=None)
     p.add_argument("--t", type=float, default=0.1, help="HPW-PSNR JND fraction (eq. 3.3), default 0.1")
     p.add_argument("--c", type=float, default=1.0, help="HPW-PSNR penalty factor (eq. 3.3), default 1")
+    p.add_argument("--clusters", type=int, default=None,
+                   help="clustering codecs: K per block (default the thesis's: kmeans 6/7, hierarchical 10/14 "
+                        "for velocity/force)")
+    p.add_argument("--sent", type=int, default=None,
+                   help="clustering codecs: how many of the largest clusters are sent "
+                        "(default kmeans 2, hierarchical 4)")
+    p.add_argument("--block", type=int, default=1000, help="clustering codecs: samples per block (default 1000)")
+    p.add_argument("--receiver", choices=["centroid", "hold", "folp"], default="centroid",
+                   help="clustering codecs: what a skipped sample is shown as (default centroid: its cluster's)")
+    p.add_argument("--codebook", type=Path, default=None,
+                   help="clustering codecs: a codebook file (kinred train codebook): the streaming codec")
 
 
 def _run_codec(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     rec = _read(args)
     return encode(rec, signal=args.signal, codec=args.codec, k=args.k, magnitude=args.magnitude,
                   comparison=args.comparison, floor=args.floor, recovery=args.recovery, t=args.t, c=args.c,
-                  model=args.model, lstm_mode=args.lstm_mode)
+                  model=args.model, lstm_mode=args.lstm_mode, clusters=args.clusters, sent=args.sent,
+                  block=args.block, receiver=args.receiver, codebook=args.codebook)
 
 
 def cmd_encode(args: argparse.Namespace) -> int:
@@ -130,6 +142,20 @@ def cmd_train(args: argparse.Namespace) -> int:
     return int(train_lstm.main(args.rest))
 
 
+def cmd_train_codebook(args: argparse.Namespace) -> int:
+    from .cluster import StreamingClusterCodec
+
+    x = np.concatenate([np.asarray(read_recording(f).signal(args.signal)) for f in args.files])
+    codec = StreamingClusterCodec(args.method, args.clusters, args.sent, signal=args.signal,
+                                  random_state=args.seed).fit(x)
+    codec.save(args.output)
+    if not args.quiet:
+        b = codec.codebook_
+        assert b is not None
+        print(f"wrote {args.output}: {b.num_clusters} clusters on {len(x)} {args.signal} samples, {sum(b.sent)} sent")
+    return 0
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .report import reproduce
 
@@ -179,6 +205,16 @@ def build_parser() -> argparse.ArgumentParser:
                          add_help=False)
     tg.add_argument("rest", nargs=argparse.REMAINDER)
     tg.set_defaults(func=cmd_train)
+    tc = tsub.add_parser("codebook", help="a clustering codebook for the streaming codec (scikit-learn, scipy)")
+    tc.add_argument("files", nargs="+", type=Path, help="training recordings (thesis format or headered CSV)")
+    tc.add_argument("--signal", choices=["force", "velocity", "position"], default="force")
+    tc.add_argument("--method", choices=["kmeans", "hierarchical"], default="kmeans")
+    tc.add_argument("--clusters", type=int, default=7)
+    tc.add_argument("--sent", type=int, default=2)
+    tc.add_argument("--seed", type=int, default=0)
+    tc.add_argument("-o", "--output", required=True, type=Path)
+    tc.add_argument("--quiet", action="store_true")
+    tc.set_defaults(func=cmd_train_codebook)
 
     r = sub.add_parser("reproduce", help="the main job: simulate the 8 datasets, run every codec, write the report")
     r.add_argument("--out", default="out/report", help="report directory (default out/report)")

@@ -17,8 +17,9 @@ from . import _kinred_rs as _rs
 from .recording import Recording
 
 #: Codec name -> the predictor both sides run between packets.
-CODECS = {"pd": "zoh", "pd-folp": "folp", "lstm": "zoh", "lstm-folp": "folp"}
+CODECS = {"pd": "zoh", "pd-folp": "folp", "lstm": "zoh", "lstm-folp": "folp", "kmeans": "", "hierarchical": ""}
 LSTM_CODECS = ("lstm", "lstm-folp")
+CLUSTER_CODECS = ("kmeans", "hierarchical")
 RECOVERIES = ("hold", "velocity")
 
 
@@ -35,6 +36,13 @@ class CodecResult:
     hpw: np.ndarray
     bits_per_value: int = 8
     values_per_packet: Optional[int] = None
+    #: total bits when the codec sends more than samples (clustering: centroids, indices)
+    bits_override: Optional[int] = None
+    #: ticks with a packet, when that differs from the transmitted samples (clustering's
+    #: centroid receiver sends an index for a skipped sample)
+    packets: Optional[int] = None
+    #: codec-specific settings reported beside the measures
+    extra: Optional[dict[str, Any]] = None
 
     @property
     def n(self) -> int:
@@ -54,6 +62,8 @@ class CodecResult:
 
     @property
     def bits(self) -> int:
+        if self.bits_override is not None:
+            return self.bits_override
         vals = self.values_per_packet or self.dof
         return _rs.bits(self.transmitted, vals, self.bits_per_value)
 
@@ -63,7 +73,7 @@ class CodecResult:
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready summary; infinite dB values become the strings "inf" / "-inf"."""
-        return {
+        out = {
             "signal": self.signal,
             "codec": self.codec,
             "k": self.k,
@@ -75,6 +85,11 @@ class CodecResult:
             "hpw_psnr_mean": _json_float(self.hpw_psnr_mean),
             "hpw_psnr_min": _json_float(float(np.min(self.hpw))) if self.n else None,
         }
+        if self.packets is not None:
+            out["packets"] = self.packets
+            out["packet_rate"] = self.packets / self.n if self.n else 0.0
+        out.update(self.extra or {})
+        return out
 
 
 def _json_float(v: float) -> Union[float, str]:
@@ -110,6 +125,12 @@ def encode(
     bits_per_value: int = 8,
     model: Any = None,
     lstm_mode: str = "window",
+    clusters: Optional[int] = None,
+    sent: Optional[int] = None,
+    block: int = 1000,
+    receiver: str = "centroid",
+    codebook: Any = None,
+    seed: int = 0,
 ) -> CodecResult:
     """Run ``codec`` over one signal of ``source`` (a Recording or an ``(N, D)`` array).
 
@@ -119,6 +140,11 @@ def encode(
     The LSTM codecs take ``model`` (an :class:`LstmModel` or a path); without one they use the
     shipped model for the signal, ``lstm_mode`` (window or streaming) and α = ``k`` (0.1, or
     one of the α-sweep models; ConfigError lists the α that ship). The model's own α is reported.
+    The clustering codecs (``kmeans``, ``hierarchical``) cluster each ``block`` of samples into
+    ``clusters`` clusters (default: the thesis's K for the method and signal) and send the
+    samples of the ``sent`` largest (default: the thesis's TC); ``receiver`` is centroid, hold
+    or folp. With ``codebook`` (a :class:`Codebook` or a path) they run the streaming codec on
+    that codebook instead. ``k`` is not used by them (reported as 0).
     """
     if codec not in CODECS:
         raise _rs.ConfigError(f"unknown codec {codec!r} (expected one of {', '.join(CODECS)})")
@@ -132,6 +158,9 @@ def encode(
         x = _as_matrix(source, "samples")
     if len(x) == 0:
         raise _rs.InputError("the signal is empty")
+    if codec in CLUSTER_CODECS:
+        return _cluster_encode(x, signal, codec, clusters, sent, block, receiver, codebook, seed, t, c, window,
+                               bits_per_value)
     if codec in LSTM_CODECS:
         from .lstm import load, lstm_codec, model_for
 
@@ -157,6 +186,29 @@ def encode(
     hpw = _rs.hpw_psnr(x, recon, t, c, window)
     name = codec if recovery == "hold" else f"{codec}+velocity-recovery"
     return CodecResult(signal, name, float(k), x, flags, recon, hpw, bits_per_value, per_packet)
+
+
+def _cluster_encode(x: np.ndarray, signal: str, codec: str, clusters: Optional[int], sent: Optional[int],
+                    block: int, receiver: str, codebook: Any, seed: int, t: float, c: float,
+                    window: Optional[int], bits_per_value: int) -> CodecResult:
+    from . import cluster as cl
+
+    if codebook is not None:
+        book = codebook if isinstance(codebook, _rs.Codebook) else _rs.Codebook.load(codebook)
+        if book.dim != x.shape[1]:
+            raise _rs.ConfigError(f"the codebook takes {book.dim}-D samples, the {signal} signal has {x.shape[1]}")
+        codec_obj = cl.StreamingClusterCodec(codec, book.num_clusters, sum(book.sent), receiver, codebook_=book)
+        r = codec_obj.encode(x, bits_per_value)
+        extra = {"form": "streaming", "clusters": book.num_clusters, "sent": sum(book.sent), "receiver": receiver}
+    else:
+        k = clusters if clusters is not None else cl.THESIS_K.get((codec, signal), 6)
+        tc = sent if sent is not None else cl.THESIS_TC[codec]
+        cl._check(codec, k, tc, receiver)
+        r = cl.BlockClusterCodec(codec, k, tc, block, receiver, seed).encode(x, bits_per_value)
+        extra = {"form": "block", "clusters": k, "sent": tc, "block": block, "receiver": receiver}
+    hpw = _rs.hpw_psnr(x, r.reconstruction, t, c, window)
+    return CodecResult(signal, codec, 0.0, x, r.flags, r.reconstruction, hpw, bits_per_value, None,
+                       bits_override=r.bits, packets=r.packets, extra=extra)
 
 
 def evaluate(source: Union[Recording, np.ndarray], **kwargs: Any) -> dict[str, Any]:

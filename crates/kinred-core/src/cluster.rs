@@ -120,6 +120,13 @@ impl Codebook {
         Ok(Codebook { dim, centroids, sent, method: String::new(), signal: String::new() })
     }
 
+    /// This codebook with its informative `method` and `signal` names.
+    pub fn named(mut self, method: &str, signal: &str) -> Self {
+        self.method = method.to_string();
+        self.signal = signal.to_string();
+        self
+    }
+
     /// Reads a codebook file (docs/weights.md); every problem is an [`Error::Weights`] naming the
     /// field, I/O problems [`Error::Io`].
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
@@ -141,9 +148,8 @@ impl Codebook {
         }
         let raw: Raw = serde_json::from_str(text).map_err(|e| Error::weights_json(path, "(file)", e))?;
         let bad = |field: &str, reason: String| Error::weights(path, field, reason);
-        let need = |field: &str, v: &Option<Value>| -> Result<Value> {
-            v.clone().ok_or_else(|| bad(field, "missing".into()))
-        };
+        let need =
+            |field: &str, v: &Option<Value>| -> Result<Value> { v.clone().ok_or_else(|| bad(field, "missing".into())) };
         if need("kind", &raw.kind)?.as_str() != Some(CODEBOOK_KIND) {
             return Err(bad("kind", format!("expected {CODEBOOK_KIND:?}")));
         }
@@ -153,7 +159,8 @@ impl Codebook {
         let dim = need("dim", &raw.dim)?
             .as_u64()
             .filter(|&d| d >= 1 && d as usize <= MAX_CLUSTER_DIM)
-            .ok_or_else(|| bad("dim", format!("expected an integer in 1..={MAX_CLUSTER_DIM}")))? as usize;
+            .ok_or_else(|| bad("dim", format!("expected an integer in 1..={MAX_CLUSTER_DIM}")))?
+            as usize;
         let rows = need("centroids", &raw.centroids)?;
         let rows = rows.as_array().ok_or_else(|| bad("centroids", "expected a list of rows".into()))?;
         if rows.is_empty() || rows.len() > MAX_CLUSTERS {
@@ -316,6 +323,10 @@ pub struct ClusterRun {
     pub centroids_sent: usize,
     /// Bits spent on cluster indices (the centroid receiver).
     pub index_bits: u64,
+    /// Ticks whose skipped sample still needed a packet for its index (the centroid receiver
+    /// with more than one unsent cluster); the ticks with a packet are `transmitted() +
+    /// index_packets`.
+    pub index_packets: usize,
 }
 
 impl ClusterRun {
@@ -345,6 +356,7 @@ pub fn run_codebook(codebook: &Codebook, samples: &[f64], receiver: Receiver) ->
         reconstruction: Vec::with_capacity(samples.len()),
         centroids_sent: 0,
         index_bits: 0,
+        index_packets: 0,
     };
     let mut shown = vec![0.0; d];
     for (t, x) in samples.chunks_exact(d).enumerate() {
@@ -356,6 +368,7 @@ pub fn run_codebook(codebook: &Codebook, samples: &[f64], receiver: Receiver) ->
             run.reconstruction.extend_from_slice(x);
         } else if receiver == Receiver::Centroid {
             run.index_bits += per_index;
+            run.index_packets += (per_index > 0) as usize;
             run.reconstruction.extend_from_slice(codebook.centroid(c));
         } else {
             pred.predict_into(t as u64, &zeros, &mut shown);
@@ -391,6 +404,7 @@ pub fn run_blocks(
         reconstruction: Vec::with_capacity(samples.len()),
         centroids_sent: 0,
         index_bits: 0,
+        index_packets: 0,
     };
     let mut shown = vec![0.0; dim];
     for (b, (xs, ls)) in samples.chunks(block * dim).zip(labels.chunks(block)).enumerate() {
@@ -398,17 +412,29 @@ pub fn run_blocks(
         if k > MAX_CLUSTERS {
             return Err(Error::config("labels", format!("block {b} has {k} clusters (at most {MAX_CLUSTERS})")));
         }
+        // centroids as the first member plus the mean deviation from it: exact for a cluster
+        // of identical samples, and less cancellation than a plain sum
         let mut size = vec![0usize; k];
+        let mut first = vec![usize::MAX; k];
         let mut mean = vec![0.0; k * dim];
-        for (x, &l) in xs.chunks_exact(dim).zip(ls) {
-            size[l as usize] += 1;
-            for (m, v) in mean[l as usize * dim..][..dim].iter_mut().zip(x) {
-                *m += v;
+        for (i, (x, &l)) in xs.chunks_exact(dim).zip(ls).enumerate() {
+            let l = l as usize;
+            if first[l] == usize::MAX {
+                first[l] = i;
+            }
+            size[l] += 1;
+            let f = &xs[first[l] * dim..][..dim];
+            for ((m, v), f) in mean[l * dim..][..dim].iter_mut().zip(x).zip(f) {
+                *m += v - f;
             }
         }
-        for (c, &s) in size.iter().enumerate() {
-            for m in &mut mean[c * dim..(c + 1) * dim] {
-                *m /= s.max(1) as f64;
+        for c in 0..k {
+            if size[c] == 0 {
+                continue;
+            }
+            let f = &xs[first[c] * dim..][..dim];
+            for (m, f) in mean[c * dim..(c + 1) * dim].iter_mut().zip(f) {
+                *m = f + *m / size[c] as f64;
             }
         }
         // rank the non-empty clusters by size, the lower label first on a tie
@@ -433,6 +459,7 @@ pub fn run_blocks(
                 run.reconstruction.extend_from_slice(x);
             } else if receiver == Receiver::Centroid {
                 run.index_bits += per_index;
+                run.index_packets += (per_index > 0) as usize;
                 run.reconstruction.extend_from_slice(&mean[l as usize * dim..][..dim]);
             } else {
                 pred.predict_into(t, &zeros, &mut shown);
@@ -511,14 +538,27 @@ mod tests {
 
     #[test]
     fn codebook_files_are_checked() {
-        let ok = r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,0],[1,1]],"sent":[true,false]}"#;
+        let ok =
+            r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,0],[1,1]],"sent":[true,false]}"#;
         assert_eq!(Codebook::from_json(ok, "c.json").unwrap().num_clusters(), 2);
         for (text, field) in [
-            (r#"{"kind":"kinred.codebook","format_version":1,"dim":3,"centroids":[[0,0],[1,1]],"sent":[true,false]}"#, "centroids[0]"),
-            (r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,0],[1,1]],"sent":[true]}"#, "sent"),
-            (r#"{"kind":"kinred.codebook","format_version":2,"dim":2,"centroids":[[0,0]],"sent":[true]}"#, "format_version"),
+            (
+                r#"{"kind":"kinred.codebook","format_version":1,"dim":3,"centroids":[[0,0],[1,1]],"sent":[true,false]}"#,
+                "centroids[0]",
+            ),
+            (
+                r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,0],[1,1]],"sent":[true]}"#,
+                "sent",
+            ),
+            (
+                r#"{"kind":"kinred.codebook","format_version":2,"dim":2,"centroids":[[0,0]],"sent":[true]}"#,
+                "format_version",
+            ),
             (r#"{"kind":"kinred.lstm","format_version":1,"dim":2,"centroids":[[0,0]],"sent":[true]}"#, "kind"),
-            (r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,"a"]],"sent":[true]}"#, "centroids[0][1]"),
+            (
+                r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,"a"]],"sent":[true]}"#,
+                "centroids[0][1]",
+            ),
             (r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[],"sent":[]}"#, "centroids"),
             (r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,0]]"#, "(file)"),
         ] {

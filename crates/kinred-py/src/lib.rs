@@ -2,6 +2,7 @@
 //! Each function converts its arguments, makes one core call and converts the result.
 
 mod arrays;
+mod cluster;
 mod deadband;
 mod errors;
 mod gbdt;
@@ -20,6 +21,9 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<lstm::LstmModel>()?;
     m.add_class::<lstm::LstmEncoder>()?;
     m.add_class::<gbdt::TreeEnsemble>()?;
+    m.add_class::<cluster::Codebook>()?;
+    m.add_function(wrap_pyfunction!(cluster::codebook_codec, m)?)?;
+    m.add_function(wrap_pyfunction!(cluster::block_cluster_codec, m)?)?;
     m.add_function(wrap_pyfunction!(deadband::deadband_codec, m)?)?;
     m.add_function(wrap_pyfunction!(deadband::position_velocity_codec, m)?)?;
     m.add_function(wrap_pyfunction!(deadband::reconstruct, m)?)?;

@@ -1,0 +1,171 @@
+//! Binding of the clustering codecs (core `cluster`): a codebook with nearest-centroid
+//! assignment, and whole-signal runs of the streaming and block codecs.
+
+use std::path::PathBuf;
+
+use kinred_core::cluster::{self, ClusterRun, Codebook as CoreCodebook, Receiver};
+use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::arrays::{matrix, sample_into, to_matrix, MAX_DOF};
+use crate::errors::{InputError, IntoPy};
+
+/// A validated codebook: K centroids of D values and which clusters' samples are sent.
+#[pyclass(module = "kinred_rs._kinred_rs", frozen)]
+pub struct Codebook {
+    inner: CoreCodebook,
+}
+
+#[pymethods]
+impl Codebook {
+    /// From a (K, D) float64 array of centroids and K sent flags.
+    #[new]
+    #[pyo3(signature = (centroids, sent, method="", signal=""))]
+    fn new(centroids: PyReadonlyArray2<'_, f64>, sent: Vec<bool>, method: &str, signal: &str) -> PyResult<Self> {
+        let (c, _, d) = matrix(&centroids, "centroids")?;
+        Ok(Codebook { inner: CoreCodebook::new(d, c.to_vec(), sent).py_err()?.named(method, signal) })
+    }
+
+    /// Loads a codebook file (docs/weights.md); a malformed one raises WeightsError naming the field.
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        Ok(Codebook { inner: CoreCodebook::load(&path).py_err()? })
+    }
+
+    /// Parses a codebook document held in memory; `name` is used in error messages.
+    #[staticmethod]
+    #[pyo3(signature = (text, name="<string>"))]
+    fn from_json(text: &str, name: &str) -> PyResult<Self> {
+        Ok(Codebook { inner: CoreCodebook::from_json(text, name).py_err()? })
+    }
+
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+    #[getter]
+    fn num_clusters(&self) -> usize {
+        self.inner.num_clusters()
+    }
+    #[getter]
+    fn centroids<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        to_matrix(py, self.inner.centroids().to_vec(), self.inner.num_clusters(), self.inner.dim())
+    }
+    #[getter]
+    fn sent(&self) -> Vec<bool> {
+        self.inner.sent().to_vec()
+    }
+    #[getter]
+    fn method(&self) -> &str {
+        self.inner.method()
+    }
+    #[getter]
+    fn signal(&self) -> &str {
+        self.inner.signal()
+    }
+
+    /// The nearest centroid of one sample (a tuple, list or 1-D float64 array of dim values).
+    fn assign_one(&self, sample: &Bound<'_, PyAny>) -> PyResult<usize> {
+        let mut buf = [0.0; MAX_DOF];
+        let n = sample_into(sample, &mut buf)?;
+        if n != self.inner.dim() {
+            return Err(InputError::new_err(format!(
+                "the codebook takes {} values, the sample has {n}",
+                self.inner.dim()
+            )));
+        }
+        if buf[..n].iter().any(|v| !v.is_finite()) {
+            return Err(InputError::new_err("the sample has a non-finite value"));
+        }
+        Ok(self.inner.assign_unchecked(&buf[..n]))
+    }
+
+    /// The nearest centroid of each row of an (N, dim) float64 array.
+    fn assign<'py>(&self, py: Python<'py>, samples: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray1<u32>>> {
+        let (s, _, d) = matrix(&samples, "samples")?;
+        if d != self.inner.dim() {
+            return Err(InputError::new_err(format!(
+                "the codebook takes {} values, the samples have {d}",
+                self.inner.dim()
+            )));
+        }
+        let mut out = Vec::new();
+        py.detach(|| self.inner.assign_into(s, &mut out)).py_err()?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Codebook(method={:?}, signal={:?}, num_clusters={}, dim={}, sent={})",
+            self.inner.method(),
+            self.inner.signal(),
+            self.inner.num_clusters(),
+            self.inner.dim(),
+            self.inner.sent().iter().filter(|&&s| s).count()
+        )
+    }
+}
+
+/// (flags, clusters, reconstruction, {"bits", "index_bits", "centroids_sent", "packets"}).
+type RunOut<'py> =
+    (Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<u32>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyDict>);
+
+fn run_out<'py>(py: Python<'py>, run: ClusterRun, n: usize, d: usize, bits_per_value: u32) -> PyResult<RunOut<'py>> {
+    let info = PyDict::new(py);
+    info.set_item("bits", cluster::bits(&run, d, bits_per_value))?;
+    info.set_item("index_bits", run.index_bits)?;
+    info.set_item("centroids_sent", run.centroids_sent)?;
+    info.set_item("packets", run.transmitted() + run.index_packets)?;
+    Ok((
+        PyArray1::from_vec(py, run.flags),
+        PyArray1::from_vec(py, run.clusters),
+        to_matrix(py, run.reconstruction, n, d)?,
+        info,
+    ))
+}
+
+/// Whole signal through the streaming codec (nearest centroid of `codebook` per sample).
+#[pyfunction]
+#[pyo3(signature = (samples, codebook, receiver="centroid", bits_per_value=8))]
+pub fn codebook_codec<'py>(
+    py: Python<'py>,
+    samples: PyReadonlyArray2<'py, f64>,
+    codebook: &Codebook,
+    receiver: &str,
+    bits_per_value: u32,
+) -> PyResult<RunOut<'py>> {
+    let (s, n, d) = matrix(&samples, "samples")?;
+    if d != codebook.inner.dim() {
+        return Err(InputError::new_err(format!(
+            "the codebook takes {} values, the samples have {d}",
+            codebook.inner.dim()
+        )));
+    }
+    let r: Receiver = receiver.parse().py_err()?;
+    let run = py.detach(|| cluster::run_codebook(&codebook.inner, s, r)).py_err()?;
+    run_out(py, run, n, d, bits_per_value)
+}
+
+/// Whole signal through the block codec: `labels[i]` is sample i's cluster within its block.
+#[pyfunction]
+#[pyo3(signature = (samples, labels, block, sent, receiver="centroid", bits_per_value=8))]
+pub fn block_cluster_codec<'py>(
+    py: Python<'py>,
+    samples: PyReadonlyArray2<'py, f64>,
+    labels: PyReadonlyArray1<'py, i64>,
+    block: usize,
+    sent: usize,
+    receiver: &str,
+    bits_per_value: u32,
+) -> PyResult<RunOut<'py>> {
+    let (s, n, d) = matrix(&samples, "samples")?;
+    let labels = labels.as_array();
+    let mut ls = Vec::with_capacity(labels.len());
+    for &l in labels.iter() {
+        ls.push(u32::try_from(l).map_err(|_| InputError::new_err(format!("label {l} is not a cluster index")))?);
+    }
+    let r: Receiver = receiver.parse().py_err()?;
+    let run = py.detach(|| cluster::run_blocks(s, d, &ls, block, sent, r)).py_err()?;
+    run_out(py, run, n, d, bits_per_value)
+}

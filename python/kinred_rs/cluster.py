@@ -1,0 +1,285 @@
+"""Clustering codecs (the thesis's §2.5, §5.3–5.4): fitting with scikit-learn / scipy, choosing
+K, and the scikit-learn-style codec objects. The codecs themselves (which samples are sent,
+what the receiver shows, the bits) run in the Rust core (``kinred_core::cluster``); see
+docs/clustering.md.
+
+- :class:`BlockClusterCodec` — the thesis's form: each block of M samples is clustered on its
+  own (k-means, or agglomerative with average linkage), the samples of the ``n_sent`` largest
+  clusters are sent. Needs the whole block before it can decide: a delay of up to M ticks.
+- :class:`StreamingClusterCodec` — a codebook fitted once on training data; each new sample is
+  assigned to its nearest centroid (Rust) and sent iff its cluster is a sent one. Causal.
+- :func:`k_scores` and :func:`choose_k` — inertia, silhouette (SC), Calinski–Harabasz (CHI) and
+  Davies–Bouldin (DBI) over a range of K, and the documented rule that picks K.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
+from typing import Any, Optional, Sequence, Union
+
+import numpy as np
+
+from . import _kinred_rs as _rs
+
+METHODS = ("kmeans", "hierarchical")
+RECEIVERS = ("centroid", "hold", "folp")
+#: The thesis's choices (§5.3–5.4): K and TC per method and signal.
+THESIS_K = {("kmeans", "velocity"): 6, ("kmeans", "force"): 7,
+            ("hierarchical", "velocity"): 10, ("hierarchical", "force"): 14}
+THESIS_TC = {"kmeans": 2, "hierarchical": 4}
+DEFAULT_BLOCK = 1000
+CODEBOOK_KIND = "kinred.codebook"
+CODEBOOK_FORMAT_VERSION = 1
+
+
+def _matrix(x: Any, name: str = "samples") -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim == 1:
+        a = a.reshape(-1, 1)
+    if a.ndim != 2 or a.shape[0] == 0:
+        raise _rs.InputError(f"{name} must be a non-empty (N, D) array, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise _rs.InputError(f"{name} has a non-finite value")
+    return np.ascontiguousarray(a)
+
+
+def _check(method: str, k: int, n_sent: int, receiver: str) -> None:
+    if method not in METHODS:
+        raise _rs.ConfigError(f"unknown clustering method {method!r} (expected kmeans or hierarchical)")
+    if receiver not in RECEIVERS:
+        raise _rs.ConfigError(f"unknown receiver {receiver!r} (expected centroid, hold or folp)")
+    if not isinstance(k, (int, np.integer)) or k < 1:
+        raise _rs.ConfigError(f"invalid clusters: {k!r} (expected an integer ≥ 1)")
+    if not isinstance(n_sent, (int, np.integer)) or not 0 <= n_sent <= k:
+        raise _rs.ConfigError(f"invalid sent: {n_sent!r} (expected 0 ≤ sent ≤ clusters = {k})")
+
+
+def fit_labels(x: np.ndarray, method: str, k: int, seed: int = 0) -> np.ndarray:
+    """Cluster labels (0 … K′−1) of the rows of ``x``.
+
+    k-means: scikit-learn's ``KMeans(n_clusters=k, n_init=4, random_state=seed)``. Hierarchical:
+    scipy's average-linkage tree (``linkage(x, "average")``) cut into ``k`` clusters
+    (``fcluster(…, "maxclust")``), the same clustering as scikit-learn's
+    ``AgglomerativeClustering(linkage="average")``.
+
+    K larger than the number of rows is a ConfigError. With fewer distinct rows than K (a
+    constant stretch, say) K′ is the number of distinct rows: every row then sits exactly on
+    its centroid (documented behaviour, tested).
+    """
+    x = _matrix(x)
+    if k > len(x):
+        raise _rs.ConfigError(f"invalid clusters: {k} clusters for a block of {len(x)} samples")
+    distinct = len(np.unique(x, axis=0))
+    k = min(k, distinct)
+    if k == 1:
+        return np.zeros(len(x), dtype=np.int64)
+    if method == "kmeans":
+        from sklearn.cluster import KMeans
+
+        return KMeans(n_clusters=k, n_init=4, random_state=seed).fit(x).labels_.astype(np.int64)
+    from scipy.cluster.hierarchy import fcluster, linkage
+
+    return (fcluster(linkage(x, "average"), k, "maxclust") - 1).astype(np.int64)
+
+
+def block_labels(x: np.ndarray, method: str, k: int, block: int = DEFAULT_BLOCK, seed: int = 0) -> np.ndarray:
+    """Each sample's label within its block of ``block`` samples (the last block may be shorter;
+    a last block with fewer samples than K is clustered into as many clusters as it has rows)."""
+    x = _matrix(x)
+    if block < 1:
+        raise _rs.ConfigError(f"invalid block: {block} (expected ≥ 1)")
+    if k > min(block, len(x)):
+        raise _rs.ConfigError(f"invalid clusters: {k} clusters for blocks of {min(block, len(x))} samples")
+    out = np.empty(len(x), dtype=np.int64)
+    for start in range(0, len(x), block):
+        part = x[start : start + block]
+        out[start : start + len(part)] = fit_labels(part, method, min(k, len(part)), seed)
+    return out
+
+
+@dataclass
+class ClusterResult:
+    """A clustering codec's run over one signal."""
+
+    flags: np.ndarray
+    clusters: np.ndarray
+    reconstruction: np.ndarray
+    bits: int
+    index_bits: int
+    centroids_sent: int
+    packets: int
+
+
+def _result(out: tuple) -> ClusterResult:
+    flags, clusters, recon, info = out
+    return ClusterResult(flags, clusters, recon, int(info["bits"]), int(info["index_bits"]),
+                         int(info["centroids_sent"]), int(info["packets"]))
+
+
+@dataclass
+class BlockClusterCodec:
+    """The thesis's block codec, scikit-learn style: ``fit(x)`` clusters each block of ``x``,
+    ``encode(x)`` (fitting first if needed) runs the codec in Rust."""
+
+    method: str = "kmeans"
+    n_clusters: int = 6
+    n_sent: int = 2
+    block: int = DEFAULT_BLOCK
+    receiver: str = "centroid"
+    random_state: int = 0
+    labels_: Optional[np.ndarray] = field(default=None, repr=False)
+
+    def fit(self, x: Any) -> "BlockClusterCodec":
+        _check(self.method, self.n_clusters, self.n_sent, self.receiver)
+        self.labels_ = block_labels(_matrix(x), self.method, self.n_clusters, self.block, self.random_state)
+        return self
+
+    def fit_predict(self, x: Any) -> np.ndarray:
+        """Each sample's label within its block."""
+        labels = self.fit(x).labels_
+        assert labels is not None
+        return labels
+
+    def encode(self, x: Any, bits_per_value: int = 8) -> ClusterResult:
+        x = _matrix(x)
+        if self.labels_ is None or len(self.labels_) != len(x):
+            self.fit(x)
+        return _result(_rs.block_cluster_codec(x, self.labels_, self.block, self.n_sent, self.receiver,
+                                               bits_per_value))
+
+
+@dataclass
+class StreamingClusterCodec:
+    """A codebook fitted once (``fit`` on training data): K centroids and the ``n_sent``
+    clusters with the most training samples. ``predict`` assigns samples to their nearest
+    centroid (Rust); ``encode`` runs the streaming codec. For the hierarchical method the
+    centroids are the means of the clusters, and new samples go to the nearest mean."""
+
+    method: str = "kmeans"
+    n_clusters: int = 6
+    n_sent: int = 2
+    receiver: str = "centroid"
+    random_state: int = 0
+    signal: str = ""
+    codebook_: Optional[_rs.Codebook] = field(default=None, repr=False)
+
+    def fit(self, x: Any) -> "StreamingClusterCodec":
+        _check(self.method, self.n_clusters, self.n_sent, self.receiver)
+        x = _matrix(x)
+        if self.n_clusters > len(x):
+            raise _rs.ConfigError(f"invalid clusters: {self.n_clusters} clusters for {len(x)} training samples")
+        if self.method == "kmeans" and len(np.unique(x, axis=0)) >= self.n_clusters:
+            from sklearn.cluster import KMeans
+
+            km = KMeans(n_clusters=self.n_clusters, n_init=4, random_state=self.random_state).fit(x)
+            centroids = km.cluster_centers_
+            k = self.n_clusters
+            # the sizes that rank the clusters come from the assignment the codec makes
+            labels = np.asarray(_rs.Codebook(np.ascontiguousarray(centroids), [True] * k).assign(x), np.int64)
+        else:
+            labels = fit_labels(x, self.method, self.n_clusters, self.random_state)
+            k = int(labels.max()) + 1
+            centroids = np.stack([x[labels == c].mean(axis=0) for c in range(k)])
+        sizes = np.bincount(labels, minlength=k)
+        order = sorted(range(k), key=lambda c: (-sizes[c], c))
+        sent = [False] * k
+        for c in order[: self.n_sent]:
+            sent[c] = True
+        self.codebook_ = _rs.Codebook(np.ascontiguousarray(centroids), sent, self.method, self.signal)
+        return self
+
+    def _book(self) -> _rs.Codebook:
+        if self.codebook_ is None:
+            raise _rs.ConfigError("the codec is not fitted (call fit or load a codebook)")
+        return self.codebook_
+
+    def predict(self, x: Any) -> np.ndarray:
+        """The nearest centroid of each sample."""
+        return self._book().assign(_matrix(x))
+
+    def encode(self, x: Any, bits_per_value: int = 8) -> ClusterResult:
+        return _result(_rs.codebook_codec(_matrix(x), self._book(), self.receiver, bits_per_value))
+
+    def to_json(self) -> str:
+        b = self._book()
+        return json.dumps({
+            "kind": CODEBOOK_KIND, "format_version": CODEBOOK_FORMAT_VERSION, "method": b.method,
+            "signal": b.signal, "dim": b.dim, "centroids": b.centroids.tolist(), "sent": b.sent,
+            "trainer": {"n_sent": self.n_sent, "random_state": self.random_state},
+        }, indent=1)
+
+    def save(self, path: Union[str, PathLike[str]]) -> None:
+        Path(path).write_text(self.to_json())
+
+    @classmethod
+    def load(cls, path: Union[str, PathLike[str]], receiver: str = "centroid") -> "StreamingClusterCodec":
+        """A codec from a codebook file (WeightsError names the field that is wrong)."""
+        b = _rs.Codebook.load(path)
+        method = b.method if b.method in METHODS else "kmeans"
+        return cls(method, b.num_clusters, sum(b.sent), receiver, signal=b.signal, codebook_=b)
+
+
+# -- choosing K ---------------------------------------------------------------------------
+
+
+def k_scores(x: Any, method: str, ks: Sequence[int] = tuple(range(2, 21)), block: int = DEFAULT_BLOCK,
+             blocks: int = 5, seed: int = 0) -> dict[str, list[float]]:
+    """Inertia (within-cluster sum of squares), SC, CHI and DBI for each K, each the mean over the
+    first ``blocks`` blocks of ``x`` (scikit-learn's ``silhouette_score``,
+    ``calinski_harabasz_score``, ``davies_bouldin_score``)."""
+    from sklearn.metrics import calinski_harabasz_score, davies_bouldin_score, silhouette_score
+
+    x = _matrix(x)
+    parts = [x[s : s + block] for s in range(0, len(x), block)][:blocks]
+    parts = [p for p in parts if len(p) > max(ks)] or [x]
+    out: dict[str, list[float]] = {"k": [float(k) for k in ks], "inertia": [], "sc": [], "chi": [], "dbi": []}
+    for k in ks:
+        vals = {"inertia": [], "sc": [], "chi": [], "dbi": []}
+        for p in parts:
+            labels = fit_labels(p, method, k, seed)
+            if labels.max() < 1:
+                continue
+            centres = np.stack([p[labels == c].mean(axis=0) for c in range(labels.max() + 1)])
+            vals["inertia"].append(float(np.sum((p - centres[labels]) ** 2)))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                vals["sc"].append(float(silhouette_score(p, labels)))
+                vals["chi"].append(float(calinski_harabasz_score(p, labels)))
+                vals["dbi"].append(float(davies_bouldin_score(p, labels)))
+        for key, v in vals.items():
+            out[key].append(float(np.mean(v)) if v else float("nan"))
+    return out
+
+
+def elbow(ks: Sequence[float], inertia: Sequence[float]) -> int:
+    """The K farthest below the chord from the first to the last point of the inertia curve,
+    both axes scaled to [0, 1] (the "knee")."""
+    k = np.asarray(ks, float)
+    y = np.asarray(inertia, float)
+    kn = (k - k[0]) / (k[-1] - k[0])
+    yn = (y - y[-1]) / (y[0] - y[-1]) if y[0] != y[-1] else np.zeros_like(y)
+    return int(k[int(np.argmax((1 - kn) - yn))])
+
+
+def choose_k(scores: dict[str, list[float]], width: int = 10) -> dict[str, Any]:
+    """The documented rule (docs/clustering.md): the elbow of the inertia curve starts a range of
+    ``width`` + 1 values of K (the thesis's ranges: 5–15, 10–20); within it each K is ranked by SC
+    (high is good), CHI (high) and DBI (low), and the K with the smallest sum of the three ranks
+    wins (a tie: the smaller K)."""
+    ks = [int(k) for k in scores["k"]]
+    knee = elbow(ks, scores["inertia"])
+    cand = [i for i, k in enumerate(ks) if knee <= k <= knee + width]
+
+    def ranks(key: str, high_is_good: bool) -> dict[int, int]:
+        vals = [(-scores[key][i] if high_is_good else scores[key][i], ks[i]) for i in cand]
+        return {k: r for r, (_, k) in enumerate(sorted(vals))}
+
+    sc, chi, dbi = ranks("sc", True), ranks("chi", True), ranks("dbi", False)
+    best = min((sc[ks[i]] + chi[ks[i]] + dbi[ks[i]], ks[i]) for i in cand)[1]
+    return {"k": best, "elbow": knee, "range": [ks[cand[0]], ks[cand[-1]]],
+            "best_sc": ks[int(np.nanargmax(scores["sc"]))], "best_chi": ks[int(np.nanargmax(scores["chi"]))],
+            "best_dbi": ks[int(np.nanargmin(scores["dbi"]))]}
