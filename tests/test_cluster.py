@@ -56,7 +56,8 @@ def test_block_codec_against_numpy(force, method, receiver):
     unsent_per_block = [len(set(codec.labels_[s : s + 1000].tolist())) - 2 for s in (0, 1000, 2000)]
     skipped = [int(np.sum(~flags[s : s + 1000])) for s in (0, 1000, 2000)]
     if receiver == "centroid":
-        want_index = sum(s * int(np.ceil(np.log2(u))) if u > 1 else 0 for s, u in zip(skipped, unsent_per_block, strict=True))
+        pairs = zip(skipped, unsent_per_block, strict=True)
+        want_index = sum(s * int(np.ceil(np.log2(u))) if u > 1 else 0 for s, u in pairs)
         assert r.index_bits == want_index
         assert r.centroids_sent == sum(unsent_per_block)
         assert r.bits == (int(flags.sum()) + r.centroids_sent) * 3 * 8 + want_index
