@@ -208,3 +208,78 @@ def busiest_window(x: np.ndarray, length: int = 500, prefer: Optional[np.ndarray
         if v > best:
             best, start = v, s
     return start
+
+
+#: The K range scanned to choose K (the thesis's plots go to 20).
+CLUSTER_KS: tuple[int, ...] = tuple(range(2, 21))
+CLUSTER_RECEIVERS = ("centroid", "hold")
+
+
+def cluster_k_rows(d: Dataset, signals: Sequence[str] = ("velocity", "force"), blocks: int = 3,
+                   quiet: bool = False) -> list[dict[str, Any]]:
+    """Inertia, SC, CHI and DBI against K (means over the first ``blocks`` blocks of 1000
+    samples), and the K the documented rule picks, per signal and method (Fig. 5.1–5.4)."""
+    from .cluster import METHODS, THESIS_K, choose_k, k_scores
+
+    jobs = [(s, m) for s in signals for m in METHODS]
+
+    def job(j: tuple[str, str]) -> dict[str, Any]:
+        s, m = j
+        scores = k_scores(d.recording.signal(s), m, CLUSTER_KS, blocks=blocks)
+        return {"dataset": d.name, "signal": s, "method": m, "scores": scores, "thesis_k": THESIS_K[(m, s)],
+                **choose_k(scores)}
+
+    with ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as ex:
+        return list(progress(ex.map(job, jobs), len(jobs), "cluster K", quiet))
+
+
+def cluster_rows(d: Dataset, chosen: Sequence[dict[str, Any]], train: Optional[Dataset] = None,
+                 quiet: bool = False) -> list[dict[str, Any]]:
+    """The clustering codecs on one dataset: the block codec with the thesis's K and TC and with
+    our chosen K (same TC), each with the centroid and the hold receiver; and, when ``train`` is
+    given, the streaming codec with a k-means codebook fitted on it."""
+    from .cluster import BlockClusterCodec, StreamingClusterCodec, THESIS_K, THESIS_TC
+
+    jobs = []
+    for s in ("velocity", "force"):
+        for m in ("kmeans", "hierarchical"):
+            ours = next(c["k"] for c in chosen if c["signal"] == s and c["method"] == m)
+            for which, k in (("thesis", THESIS_K[(m, s)]), ("chosen", ours)):
+                if which == "chosen" and k == THESIS_K[(m, s)]:
+                    continue
+                jobs.append((s, m, which, k))
+
+    def job(j: tuple[str, str, str, int]) -> list[dict[str, Any]]:
+        s, m, which, k = j
+        x = np.ascontiguousarray(d.recording.signal(s))
+        codec = BlockClusterCodec(m, k, THESIS_TC[m]).fit(x)
+        out = []
+        for recv in CLUSTER_RECEIVERS:
+            codec.receiver = recv
+            r = codec.encode(x)
+            hpw = _rs.hpw_psnr_mean(_rs.hpw_psnr(x, r.reconstruction))
+            out.append({"dataset": d.name, "signal": s, "method": m, "form": "block", "k_from": which,
+                        "clusters": k, "sent": THESIS_TC[m], "receiver": recv, "n": len(x),
+                        "rate": float(np.mean(r.flags)), "packet_rate": r.packets / len(x), "bits": r.bits,
+                        "hpw_psnr_mean": _json(hpw)})
+        return out
+
+    rows: list[dict[str, Any]] = []
+    with ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as ex:
+        for part in progress(ex.map(job, jobs), len(jobs), "clustering", quiet):
+            rows += part
+    if train is not None:
+        for s in ("velocity", "force"):
+            k = THESIS_K[("kmeans", s)]
+            codec = StreamingClusterCodec("kmeans", k, THESIS_TC["kmeans"], signal=s)
+            codec.fit(train.recording.signal(s))
+            x = np.ascontiguousarray(d.recording.signal(s))
+            for recv in CLUSTER_RECEIVERS:
+                codec.receiver = recv
+                r = codec.encode(x)
+                hpw = _rs.hpw_psnr_mean(_rs.hpw_psnr(x, r.reconstruction))
+                rows.append({"dataset": d.name, "signal": s, "method": "kmeans", "form": "streaming",
+                             "k_from": "thesis", "clusters": k, "sent": THESIS_TC["kmeans"], "receiver": recv,
+                             "n": len(x), "rate": float(np.mean(r.flags)), "packet_rate": r.packets / len(x),
+                             "bits": r.bits, "hpw_psnr_mean": _json(hpw), "trained_on": train.name})
+    return rows

@@ -24,6 +24,8 @@ from .experiments import (
     PREDICTORS,
     Dataset,
     busiest_window,
+    cluster_k_rows,
+    cluster_rows,
     lever_datasets,
     lstm_rows,
     lstm_sweep_rows,
@@ -263,6 +265,113 @@ def _row(rows: Sequence[dict[str, Any]], **where: Any) -> Optional[dict[str, Any
     return rs[0] if rs else None
 
 
+def fig_cluster_k(krows: Sequence[dict[str, Any]], method: str, path: Path) -> None:
+    """Inertia, SC, CHI and DBI against K for one method, a row per signal; the chosen K and the
+    thesis's K marked (Fig. 5.1–5.4)."""
+    plt = _plt()
+    rs = [r for r in krows if r["method"] == method]
+    fig, axes = plt.subplots(len(rs), 4, figsize=(13, 2.8 * len(rs)), squeeze=False)
+    for row, r in zip(axes, rs, strict=True):
+        ks = r["scores"]["k"]
+        for ax, key, label in zip(row, ("inertia", "sc", "chi", "dbi"),
+                                  ("inertia (elbow)", "silhouette SC ↑", "Calinski–Harabasz CHI ↑",
+                                   "Davies–Bouldin DBI ↓"), strict=True):
+            ax.plot(ks, r["scores"][key], "o-", ms=3)
+            ax.axvline(r["k"], color="C3", lw=1, label=f"chosen K = {r['k']}")
+            ax.axvline(r["thesis_k"], color="0.5", ls="--", lw=1, label=f"thesis K = {r['thesis_k']}")
+            if key == "inertia":
+                ax.axvspan(r["range"][0], r["range"][1], color="C1", alpha=0.1, label="elbow range")
+            ax.set_title(f"{r['signal']}: {label}", fontsize=9)
+            ax.set_xlabel("K")
+            ax.grid(alpha=0.3)
+        row[0].legend(fontsize=7)
+    fig.suptitle(f"{method} clustering on foam tapping: choosing K")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def fig_cluster_compare(rows: Sequence[dict[str, Any]], lsweep: Sequence[dict[str, Any]],
+                        crows: Sequence[dict[str, Any]], dataset: str, signal: str, path: Path) -> None:
+    """Rate and HPW-PSNR against α: PD and the LSTM beside the clustering codecs, whose rate does not
+    depend on α (horizontal lines; Fig. 5.5–5.7)."""
+    curves: list[tuple[str, str, dict[str, Any], Sequence[dict[str, Any]]]] = [
+        ("PD + ZOH", "-", {"color": "0.5"}, pick(rows, dataset=dataset, signal=signal, codec="pd"))]
+    rs = sorted(pick(lsweep, dataset=dataset, signal=signal, mode="window"), key=lambda r: r["alpha"])
+    curves.append(("LSTM (window)", "o-", {"ms": 4}, [{**r, "k": r["alpha"]} for r in rs]))
+    for c in pick(crows, dataset=dataset, signal=signal, form="block", k_from="thesis"):
+        line = [{"k": k, "rate": c["rate"], "hpw_psnr_mean": c["hpw_psnr_mean"]} for k in (K_SWEEP[0], K_SWEEP[-1])]
+        style = "--" if c["receiver"] == "hold" else "-."
+        curves.append((f"{c['method']} K={c['clusters']} TC={c['sent']} ({c['receiver']})", style, {}, line))
+    _rate_psnr_figure(curves, "k", "deadband parameter α (PD, LSTM)", f"{dataset}: {signal}, clustering against "
+                      "PD and the LSTM", path)
+
+
+#: The thesis's clustering claims (§5.4, Fig. 5.5–5.7): rate per (method, signal), k-means force HPW-PSNR.
+CLUSTER_CLAIMS = {("kmeans", "velocity"): 0.370, ("hierarchical", "velocity"): 0.406,
+                  ("kmeans", "force"): 0.352, ("hierarchical", "force"): 0.368}
+
+
+def _cluster_markdown(krows: Sequence[dict[str, Any]], crows: Sequence[dict[str, Any]],
+                      rows: Sequence[dict[str, Any]], lrows: Sequence[dict[str, Any]]) -> str:
+    L = ["## Clustering codecs (§2.5, §5.3–5.4), foam tapping\n"]
+    L.append("Blocks of 1000 samples (the thesis's text; its scripts used 500), clustered on their own: k-means "
+             "(scikit-learn, `n_init=4`) or average-linkage agglomerative (scipy); the samples of the TC largest "
+             "clusters are sent. *centroid*: a skipped sample is shown as its cluster's centroid, so its index "
+             "is sent (⌈log2(unsent clusters)⌉ bits, a packet on that tick) and each block's unsent centroids "
+             "once (8 bits per value); *hold*: the receiver holds the last sent sample (no index, no "
+             "centroid; the first sample is sent). A block can only be clustered once it is complete: every "
+             "sample waits up to 1000 ticks (1 s) before it can be sent, which the thesis does not mention. "
+             "*Streaming* is the causal form: a k-means codebook fitted on another foam-tapping recording "
+             "(seed + 200), each sample sent iff its nearest centroid is one of the TC largest clusters. "
+             "docs/clustering.md has the details.\n")
+    L.append("### Choosing K (Fig. 5.1–5.4)\n")
+    L.append("Inertia, SC, CHI and DBI for K = 2 … 20, means over the first three blocks. The rule: the elbow of "
+             "the inertia curve (farthest below its chord) starts a range of 11 values of K; within it the K "
+             "with the best sum of ranks by SC (high), CHI (high) and DBI (low) is chosen.\n")
+    L.append("| signal | method | elbow | range | best SC | best CHI | best DBI | chosen K | thesis K |")
+    L.append("|---|---|---|---|---|---|---|---|---|")
+    for r in krows:
+        L.append(f"| {r['signal']} | {r['method']} | {r['elbow']} | {r['range'][0]}–{r['range'][1]} | {r['best_sc']} | "
+                 f"{r['best_chi']} | {r['best_dbi']} | {r['k']} | {r['thesis_k']} |")
+    L.append("")
+    L.append("### Rate, packets, bits and HPW-PSNR\n")
+    L.append("| signal | method | form | K (from) | TC | receiver | rate | packets | bits | HPW-PSNR | thesis rate |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in crows:
+        claim = CLUSTER_CLAIMS.get((r["method"], r["signal"])) if r["k_from"] == "thesis" else None
+        L.append(f"| {r['signal']} | {r['method']} | {r['form']} | {r['clusters']} ({r['k_from']}) | {r['sent']} | "
+                 f"{r['receiver']} | {_pct(r['rate'])} | {_pct(r['packet_rate'])} | {r['bits']} | "
+                 f"{_db(r['hpw_psnr_mean'])} | {_pct(claim) if claim else '—'} |")
+    L.append("")
+    L.append("### Against PD and the LSTM at α = 0.1\n")
+    L.append("| signal | PD rate | PD HPW-PSNR | LSTM (window) rate | LSTM HPW-PSNR | k-means rate | k-means "
+             "HPW-PSNR (centroid) | hierarchical rate | hierarchical HPW-PSNR (centroid) |")
+    L.append("|---|---|---|---|---|---|---|---|---|")
+    for sig in ("velocity", "force"):
+        pd = _row(rows, dataset="foam_tap", signal=sig, codec="pd", k=0.1)
+        lw = _row(lrows, dataset="foam_tap", signal=sig, mode="window")
+        km = _row(crows, signal=sig, method="kmeans", form="block", k_from="thesis", receiver="centroid")
+        hi = _row(crows, signal=sig, method="hierarchical", form="block", k_from="thesis", receiver="centroid")
+        cells = [(_pct(x["rate"]), _db(x["hpw_psnr_mean"])) if x else ("—", "—") for x in (pd, lw, km, hi)]
+        L.append(f"| {sig} | " + " | ".join(f"{a} | {b}" for a, b in cells) + " |")
+    L.append("")
+    kmf = _row(crows, signal="force", method="kmeans", form="block", k_from="thesis", receiver="centroid")
+    kmv = _row(crows, signal="velocity", method="kmeans", form="block", k_from="thesis", receiver="centroid")
+    if kmf and kmv:
+        L.append(f"**What ours say.** The thesis's k-means sends 37.0 % of velocity and 35.2 % of force (K = 6/7, "
+                 f"TC = 2); ours sends {_pct(kmv['rate'])} and {_pct(kmf['rate'])}. The share of the largest "
+                 "clusters is a property of the data: our simulated tapping spends most ticks at rest or in free "
+                 "air, where the samples pile up in one or two clusters, so the two largest clusters hold most "
+                 f"samples. The thesis's k-means force HPW-PSNR of about 30 dB is ours {_db(kmf['hpw_psnr_mean'])} "
+                 "with the centroid receiver. Its scripts added constant dB offsets to these curves (DESIGN.md); "
+                 "ours do not. With the centroid receiver every skipped sample still needs a packet for its "
+                 "index, so the packet rate is 100 % whenever a block has two or more unsent clusters: the "
+                 "saving is in bits, not packets. The hold receiver needs no index but shows stale samples for "
+                 "long stretches and loses HPW-PSNR.\n")
+    return "\n".join(L)
+
+
 def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = False) -> Path:
     """Run everything and write the report; returns the path of ``report.md``."""
     t0 = time.monotonic()
@@ -288,6 +397,11 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
     sweep_on = [d for d in sim if d.name == "foam_tap"]
     lsweep = [r for r in lrows if r["dataset"] == "foam_tap"]
     lsweep += lstm_sweep_rows(sweep_on, [a for a in LSTM_ALPHAS if abs(a - 0.1) > 1e-9], quiet=quiet)
+    # the clustering codecs on foam tapping, the thesis's §5.3–5.4 dataset
+    foam_tap_ds = sweep_on[0]
+    krows = cluster_k_rows(foam_tap_ds, quiet=quiet)
+    train = Dataset("foam_tap_train", "simulated", simulate("foam", "tap", seconds, seed + 200), "foam", "tap")
+    crows = cluster_rows(foam_tap_ds, krows, train=train, quiet=quiet)
 
     figs: list[tuple[str, str]] = []
     foam_tap = next(d for d in sim if d.name == "foam_tap")
@@ -315,6 +429,15 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
         fig_lstm_sweep(lsweep, rows, "foam_tap", sig, out / "figures" / name)
         figs.append((name, f"LSTM against PD: rate and HPW-PSNR against α, {sig}, foam tapping "
                            f"(cf. thesis Fig. {fig})"))
+    for method in ("kmeans", "hierarchical"):
+        name = f"cluster_k_{method}.png"
+        fig_cluster_k(krows, method, out / "figures" / name)
+        figs.append((name, f"{method}: inertia, SC, CHI and DBI against K, foam tapping (cf. thesis Fig. 5.1–5.4)"))
+    for sig, fig in (("velocity", "5.5, 5.7a"), ("force", "5.6, 5.7b")):
+        name = f"cluster_compare_foam_tap_{sig}.png"
+        fig_cluster_compare(rows, lsweep, crows, "foam_tap", sig, out / "figures" / name)
+        figs.append((name, f"Clustering against PD and the LSTM: rate and HPW-PSNR, {sig}, foam tapping "
+                           f"(cf. thesis Fig. {fig})"))
     name = "predictive_marble_tap.png"
     fig_predictive(prows, "marble_tap_unseen", out / "figures" / name)
     figs.append((name, "Force predictive scheme: updates, prediction rate and HPW-PSNR against α_f, marble tapping "
@@ -326,9 +449,11 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
 
     elapsed = time.monotonic() - t0
     results = {"version": __version__, "seconds": seconds, "seed": seed, "rows": rows, "position": pos,
-               "lstm": lrows, "lstm_sweep": lsweep, "predictive": prows, "elapsed_s": elapsed}
+               "lstm": lrows, "lstm_sweep": lsweep, "predictive": prows, "cluster_k": krows, "cluster": crows,
+               "elapsed_s": elapsed}
     (out / "results.json").write_text(json.dumps(results, indent=1))
-    md = _markdown(rows, pos, lrows, lsweep, prows, sim, real, figs, seconds, seed, elapsed)
+    md = _markdown(rows, pos, lrows, lsweep, prows, sim, real, figs, seconds, seed, elapsed,
+                   _cluster_markdown(krows, crows, rows, lrows))
     path = out / "report.md"
     path.write_text(md)
     return path
@@ -336,7 +461,7 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
 
 def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], lrows: list[dict[str, Any]],
               lsweep: list[dict[str, Any]], prows: list[dict[str, Any]], sim: list[Dataset], real: list[Dataset],
-              figs: list[tuple[str, str]], seconds: float, seed: int, elapsed: float) -> str:
+              figs: list[tuple[str, str]], seconds: float, seed: int, elapsed: float, cluster_md: str = "") -> str:
     L: list[str] = []
     L.append("# kinred reproduce — report\n")
     L.append(f"kinred {__version__}, Python {platform.python_version()}, {platform.machine()}; "
@@ -487,6 +612,8 @@ def _markdown(rows: list[dict[str, Any]], pos: list[dict[str, Any]], lrows: list
     L.append("")
 
     L.append(_predictive_markdown(prows))
+    if cluster_md:
+        L.append(cluster_md)
     L.append("## Position: own deadband against velocity-assisted recovery (eq. 2.7), k = 0.1\n")
     L.append("`pd` sends position when it leaves its own deadband and holds it; `pd+velocity-recovery` sends "
              "position and velocity together when the velocity leaves its deadband and moves the position "
