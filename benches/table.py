@@ -37,6 +37,8 @@ SECTIONS = {
     "gbdt_batch/fixture": "GBDT force, 3 × 1000 trees × 31 leaves: 10 000 samples, 3 axes (per sample)",
     "gbdt_single/shipped": "GBDT force, shipped model (3 × 100 trees): one sample, 3 axes",
     "gbdt_batch/shipped": "GBDT force, shipped model (3 × 100 trees): 10 000 samples, 3 axes (per sample)",
+    "cluster_assign/single": "Nearest centroid, K = 7, 6-D: one sample",
+    "cluster_assign/batch": "Nearest centroid, K = 7, 6-D: 60 000 samples (per sample)",
     "gbdt_batch_shuffled/fixture": "GBDT force, 3 × 1000 trees × 31 leaves: the 10 000 samples shuffled, 3 axes "
     "(per sample)",
 }
@@ -59,6 +61,12 @@ CORE_LABELS = {
     "gbdt_single": "kinred-core `TreeEnsemble::predict_unchecked` × 3",
     "gbdt_batch": "kinred-core `TreeEnsemble::predict_into` × 3",
     "gbdt_batch_shuffled": "kinred-core `TreeEnsemble::predict_into` × 3",
+}
+
+#: criterion ids whose core label depends on the variant.
+CORE_LABELS_BY_ID = {
+    "cluster_assign/single": "kinred-core `Codebook::assign_unchecked`",
+    "cluster_assign/batch": "kinred-core `Codebook::assign_into`",
 }
 
 #: criterion (group, variant) whose section is not "group/variant".
@@ -108,7 +116,8 @@ def criterion_rows(root: Path, build: Optional[str] = None) -> list[Row]:
         rows.append(
             Row(
                 section=SECTION_OF.get((group, variant), f"{group}/{variant}"),
-                impl=f"{CORE_LABELS.get(group, group)} (Rust, criterion{f', {build}' if build else ''})"
+                impl=f"{CORE_LABELS_BY_ID.get(meta['full_id'], CORE_LABELS.get(group, group))} "
+                f"(Rust, criterion{f', {build}' if build else ''})"
                 + (f", {signal}" if signal else "")
                 + (f", {EVALUATIONS.get(isa, f'{isa} kernel forced')}" if isa else ""),
                 short=("core" if signal in (None, REFERENCE_SIGNAL) else f"core {signal}")
