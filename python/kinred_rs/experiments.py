@@ -238,7 +238,7 @@ def cluster_rows(d: Dataset, chosen: Sequence[dict[str, Any]], train: Optional[D
     """The clustering codecs on one dataset: the block codec with the thesis's K and TC and with
     our chosen K (same TC), each with the centroid and the hold receiver; and, when ``train`` is
     given, the streaming codec with a k-means codebook fitted on it."""
-    from .cluster import BlockClusterCodec, StreamingClusterCodec, THESIS_K, THESIS_TC
+    from .cluster import THESIS_K, THESIS_TC, BlockClusterCodec, StreamingClusterCodec
 
     jobs = []
     for s in ("velocity", "force"):
