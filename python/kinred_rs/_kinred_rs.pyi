@@ -7,6 +7,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "Codebook",
     "ConfigError",
     "DeadbandDecoder",
     "DeadbandEncoder",
@@ -20,6 +21,8 @@ __all__ = [
     "WeightsError",
     "__version__",
     "bits",
+    "block_cluster_codec",
+    "codebook_codec",
     "deadband_codec",
     "hpw_psnr",
     "hpw_psnr_mean",
@@ -255,7 +258,7 @@ class Codebook:
     """K centroids of D values and which clusters' samples are sent (the streaming clustering
     codec); immutable."""
 
-    def __init__(self, centroids: _Matrix, sent: Sequence[bool], method: str = "", signal: str = "") -> None: ...
+    def __new__(cls, centroids: _Matrix, sent: Sequence[bool], method: str = "", signal: str = "") -> Codebook: ...
     @staticmethod
     def load(path: Union[str, PathLike[str]]) -> Codebook:
         """Load a codebook file (WeightsError names the field that is wrong)."""
