@@ -31,7 +31,16 @@ rc=$?
 set -e
 echo "$msg"
 test "$rc" = 2 && test "$(echo "$msg" | wc -l)" = 1 && echo "$msg" | grep -q "torch"
+# without the cluster extra (scikit-learn, scipy), the clustering codecs say so in one line
+set +e
+msg=$("$work/venv/bin/kinred" evaluate "$work/f.txt" --codec kmeans 2>&1)
+rc=$?
+set -e
+echo "$msg"
+test "$rc" = 2 && test "$(echo "$msg" | wc -l)" = 1 && echo "$msg" | grep -q "scikit-learn"
 "$work/venv/bin/kinred" reproduce --out "$work/report" --seconds 5 --quiet
 test -s "$work/report/report.md"
+# ... and the report says its clustering section was not computed
+grep -q "Not computed:.*scikit-learn" "$work/report/report.md"
 ls "$work/report/figures" | wc -l
 echo "== wheel OK: $(basename "$wheel")"

@@ -36,6 +36,16 @@ CODEBOOK_KIND = "kinred.codebook"
 CODEBOOK_FORMAT_VERSION = 1
 
 
+def require() -> None:
+    """Raises ConfigError (one line, with the install hint) when scikit-learn or scipy is missing."""
+    try:
+        import scipy.cluster.hierarchy  # noqa: F401
+        import sklearn.cluster  # noqa: F401
+    except ImportError as e:
+        raise _rs.ConfigError(f"the clustering codecs need scikit-learn and scipy: "
+                              f"pip install 'kinred-rs[cluster]' ({e})") from e
+
+
 def _matrix(x: Any, name: str = "samples") -> np.ndarray:
     a = np.asarray(x, dtype=np.float64)
     if a.ndim == 1:
@@ -70,6 +80,7 @@ def fit_labels(x: np.ndarray, method: str, k: int, seed: int = 0) -> np.ndarray:
     constant stretch, say) K′ is the number of distinct rows: every row then sits exactly on
     its centroid (documented behaviour, tested).
     """
+    require()
     x = _matrix(x)
     if k > len(x):
         raise _rs.ConfigError(f"invalid clusters: {k} clusters for a block of {len(x)} samples")
@@ -169,6 +180,7 @@ class StreamingClusterCodec:
 
     def fit(self, x: Any) -> "StreamingClusterCodec":
         _check(self.method, self.n_clusters, self.n_sent, self.receiver)
+        require()
         x = _matrix(x)
         if self.n_clusters > len(x):
             raise _rs.ConfigError(f"invalid clusters: {self.n_clusters} clusters for {len(x)} training samples")
@@ -231,6 +243,7 @@ def k_scores(x: Any, method: str, ks: Sequence[int] = tuple(range(2, 21)), block
     """Inertia (within-cluster sum of squares), SC, CHI and DBI for each K, each the mean over the
     first ``blocks`` blocks of ``x`` (scikit-learn's ``silhouette_score``,
     ``calinski_harabasz_score``, ``davies_bouldin_score``)."""
+    require()
     from sklearn.metrics import calinski_harabasz_score, davies_bouldin_score, silhouette_score
 
     x = _matrix(x)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import platform
+import sys
 import time
 from pathlib import Path
 from typing import Any, Optional, Sequence
@@ -14,7 +15,9 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from . import __version__
+from ._kinred_rs import ConfigError
 from .claims import CLAIMS
+from .cluster import require as require_cluster
 from .codecs import encode
 from .experiments import (
     CODEC_NAMES,
@@ -399,9 +402,17 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
     lsweep += lstm_sweep_rows(sweep_on, [a for a in LSTM_ALPHAS if abs(a - 0.1) > 1e-9], quiet=quiet)
     # the clustering codecs on foam tapping, the thesis's §5.3–5.4 dataset
     foam_tap_ds = sweep_on[0]
-    krows = cluster_k_rows(foam_tap_ds, quiet=quiet)
-    train = Dataset("foam_tap_train", "simulated", simulate("foam", "tap", seconds, seed + 200), "foam", "tap")
-    crows = cluster_rows(foam_tap_ds, krows, train=train, quiet=quiet)
+    krows: list[dict[str, Any]] = []
+    crows: list[dict[str, Any]] = []
+    cluster_missing = ""
+    try:
+        require_cluster()
+        krows = cluster_k_rows(foam_tap_ds, quiet=quiet)
+        train = Dataset("foam_tap_train", "simulated", simulate("foam", "tap", seconds, seed + 200), "foam", "tap")
+        crows = cluster_rows(foam_tap_ds, krows, train=train, quiet=quiet)
+    except ConfigError as e:  # scikit-learn or scipy missing: say so in the report and on stderr
+        cluster_missing = str(e)
+        print(f"kinred reproduce: clustering section not computed: {e}", file=sys.stderr)
 
     figs: list[tuple[str, str]] = []
     foam_tap = next(d for d in sim if d.name == "foam_tap")
@@ -429,11 +440,11 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
         fig_lstm_sweep(lsweep, rows, "foam_tap", sig, out / "figures" / name)
         figs.append((name, f"LSTM against PD: rate and HPW-PSNR against α, {sig}, foam tapping "
                            f"(cf. thesis Fig. {fig})"))
-    for method in ("kmeans", "hierarchical"):
+    for method in ("kmeans", "hierarchical") if krows else ():
         name = f"cluster_k_{method}.png"
         fig_cluster_k(krows, method, out / "figures" / name)
         figs.append((name, f"{method}: inertia, SC, CHI and DBI against K, foam tapping (cf. thesis Fig. 5.1–5.4)"))
-    for sig, fig in (("velocity", "5.5, 5.7a"), ("force", "5.6, 5.7b")):
+    for sig, fig in (("velocity", "5.5, 5.7a"), ("force", "5.6, 5.7b")) if crows else ():
         name = f"cluster_compare_foam_tap_{sig}.png"
         fig_cluster_compare(rows, lsweep, crows, "foam_tap", sig, out / "figures" / name)
         figs.append((name, f"Clustering against PD and the LSTM: rate and HPW-PSNR, {sig}, foam tapping "
@@ -453,7 +464,8 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
                "elapsed_s": elapsed}
     (out / "results.json").write_text(json.dumps(results, indent=1))
     md = _markdown(rows, pos, lrows, lsweep, prows, sim, real, figs, seconds, seed, elapsed,
-                   _cluster_markdown(krows, crows, rows, lrows))
+                   _cluster_markdown(krows, crows, rows, lrows) if krows else
+                   f"## Clustering codecs (§2.5, §5.3–5.4)\n\n**Not computed:** {cluster_missing}\n")
     path = out / "report.md"
     path.write_text(md)
     return path
