@@ -4,6 +4,8 @@ Streaming codecs (:class:`DeadbandEncoder`, :class:`DeadbandDecoder`,
 :class:`PositionRecovery`, :class:`LstmEncoder` with an :class:`LstmModel`, see
 :mod:`kinred_rs.lstm`), tree ensembles (:class:`TreeEnsemble`, a LightGBM model dump),
 clustering codebooks (:class:`Codebook`; fitting and the codec objects in :mod:`kinred_rs.cluster`),
+dense networks for the dimensionality-reduction codecs (:class:`Autoencoder`, :class:`Mlp`; the codec
+objects in :mod:`kinred_rs.drt`),
 whole-signal runs (:func:`deadband_codec`, :func:`encode`),
 metrics (:func:`hpw_psnr`, :func:`transmission_rate`, :func:`bits`), recordings
 (:func:`read_recording`, :func:`write_recording`, :func:`simulate`).
@@ -16,6 +18,7 @@ Errors: every error of kinred is a :class:`KinredError` (a ``ValueError``):
 """
 
 from ._kinred_rs import (
+    Autoencoder,
     Codebook,
     ConfigError,
     DeadbandDecoder,
@@ -24,6 +27,7 @@ from ._kinred_rs import (
     KinredError,
     LstmEncoder,
     LstmModel,
+    Mlp,
     PositionRecovery,
     RecordingError,
     TreeEnsemble,
@@ -35,6 +39,8 @@ from ._kinred_rs import (
     deadband_codec,
     hpw_psnr,
     hpw_psnr_mean,
+    network_codec,
+    pca_codec,
     position_velocity_codec,
     predictive_rate,
     predictive_scheme,
@@ -56,6 +62,7 @@ from .recording import (
 )
 
 __all__ = [
+    "Autoencoder",
     "CODECS",
     "LEVER_LOGS",
     "MATERIALS",
@@ -69,6 +76,7 @@ __all__ = [
     "KinredError",
     "LstmEncoder",
     "LstmModel",
+    "Mlp",
     "PositionRecovery",
     "Recording",
     "RecordingError",
@@ -84,7 +92,9 @@ __all__ = [
     "hpw_psnr",
     "hpw_psnr_mean",
     "lever_log_path",
+    "network_codec",
     "parse_recording",
+    "pca_codec",
     "position_velocity_codec",
     "predictive_rate",
     "predictive_scheme",

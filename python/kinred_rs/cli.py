@@ -43,7 +43,8 @@ def _read(args: argparse.Namespace) -> Recording:
 
 def _add_input(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", type=Path, help="recording: thesis whitespace format or headered CSV")
-    p.add_argument("--signal", choices=["force", "velocity", "position"], default="force")
+    p.add_argument("--signal", choices=["force", "velocity", "position", "position_velocity"], default="force",
+                   help="position_velocity: the 6-D position + velocity vector (pca, sae)")
     p.add_argument("--codec", choices=sorted(CODECS), default="pd")
     p.add_argument("--k", type=float, default=0.1, help="deadband parameter (Weber fraction), default 0.1")
     p.add_argument("--magnitude", choices=["reference", "current"], default="reference",
@@ -73,6 +74,10 @@ def _add_input(p: argparse.ArgumentParser) -> None:
     p.add_argument("--block", type=int, default=1000, help="clustering codecs: samples per block (default 1000)")
     p.add_argument("--receiver", choices=["centroid", "hold", "folp"], default="centroid",
                    help="clustering codecs: what a skipped sample is shown as (default centroid: its cluster's)")
+    p.add_argument("--dims", type=int, default=None,
+                   help="pca, sae: the embedding's dimensions (default force 2, position_velocity 3)")
+    p.add_argument("--quantize", action="store_true",
+                   help="pca, sae: a real 8-bit quantiser per block (bits and reconstruction), not eq. 4.11")
     p.add_argument("--codebook", type=Path, default=None,
                    help="clustering codecs: a codebook file (kinred train codebook): the streaming codec")
 
@@ -82,7 +87,8 @@ def _run_codec(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     return encode(rec, signal=args.signal, codec=args.codec, k=args.k, magnitude=args.magnitude,
                   comparison=args.comparison, floor=args.floor, recovery=args.recovery, t=args.t, c=args.c,
                   model=args.model, lstm_mode=args.lstm_mode, clusters=args.clusters, sent=args.sent,
-                  block=args.block, receiver=args.receiver, codebook=args.codebook)
+                  block=args.block, receiver=args.receiver, codebook=args.codebook, dims=args.dims,
+                  quantize=args.quantize)
 
 
 def cmd_encode(args: argparse.Namespace) -> int:

@@ -17,7 +17,9 @@ from . import _kinred_rs as _rs
 from .recording import Recording
 
 #: Codec name -> the predictor both sides run between packets.
-CODECS = {"pd": "zoh", "pd-folp": "folp", "lstm": "zoh", "lstm-folp": "folp", "kmeans": "", "hierarchical": ""}
+CODECS = {"pd": "zoh", "pd-folp": "folp", "lstm": "zoh", "lstm-folp": "folp", "kmeans": "", "hierarchical": "",
+          "pca": "", "sae": ""}
+DRT_CODECS = ("pca", "sae")
 LSTM_CODECS = ("lstm", "lstm-folp")
 CLUSTER_CODECS = ("kmeans", "hierarchical")
 RECOVERIES = ("hold", "velocity")
@@ -131,6 +133,8 @@ def encode(
     receiver: str = "centroid",
     codebook: Any = None,
     seed: int = 0,
+    dims: Optional[int] = None,
+    quantize: bool = False,
 ) -> CodecResult:
     """Run ``codec`` over one signal of ``source`` (a Recording or an ``(N, D)`` array).
 
@@ -145,6 +149,11 @@ def encode(
     samples of the ``sent`` largest (default: the thesis's TC); ``receiver`` is centroid, hold
     or folp. With ``codebook`` (a :class:`Codebook` or a path) they run the streaming codec on
     that codebook instead. ``k`` is not used by them (reported as 0).
+    The dimensionality-reduction codecs (``pca``, ``sae``) send every sample in ``dims``
+    dimensions (default: force 2, position_velocity 3) and report rate 1.0 with the bits of
+    eq. 4.11, or, with ``quantize``, of a real 8-bit quantiser (the reconstruction then uses the
+    quantised values). ``signal="position_velocity"`` is the 6-D position + velocity vector; the
+    ``sae`` codec takes ``model`` (an :class:`Autoencoder` or a path; default the shipped one).
     """
     if codec not in CODECS:
         raise _rs.ConfigError(f"unknown codec {codec!r} (expected one of {', '.join(CODECS)})")
@@ -152,12 +161,16 @@ def encode(
         raise _rs.ConfigError(f"unknown recovery {recovery!r} (expected hold or velocity)")
     opts = dict(magnitude=magnitude, comparison=comparison, floor=floor, predictor=CODECS[codec])
     per_packet = None
-    if isinstance(source, Recording):
+    if isinstance(source, Recording) and signal == "position_velocity":
+        x = _as_matrix(np.hstack([source.signal("position"), source.signal("velocity")]), signal)
+    elif isinstance(source, Recording):
         x = _as_matrix(source.signal(signal), signal)
     else:
         x = _as_matrix(source, "samples")
     if len(x) == 0:
         raise _rs.InputError("the signal is empty")
+    if codec in DRT_CODECS:
+        return _drt_encode(x, signal, codec, dims, block, quantize, model, t, c, window)
     if codec in CLUSTER_CODECS:
         return _cluster_encode(x, signal, codec, clusters, sent, block, receiver, codebook, seed, t, c, window,
                                bits_per_value)
@@ -186,6 +199,25 @@ def encode(
     hpw = _rs.hpw_psnr(x, recon, t, c, window)
     name = codec if recovery == "hold" else f"{codec}+velocity-recovery"
     return CodecResult(signal, name, float(k), x, flags, recon, hpw, bits_per_value, per_packet)
+
+
+def _drt_encode(x: np.ndarray, signal: str, codec: str, dims: Optional[int], block: int, quantize: bool,
+                model: Any, t: float, c: float, window: Optional[int]) -> CodecResult:
+    from . import drt
+
+    d = dims if dims is not None else drt.TARGET_DIMS.get(signal, max(1, x.shape[1] - 1))
+    if codec == "pca":
+        r = drt.PCACodec(d, block, quantize).encode(x)
+    else:
+        sae_signal = "position_velocity" if x.shape[1] == 6 else "force"
+        r = drt.SAECodec(sae_signal, model, block, quantize).encode(x)
+        d = r.embedding.shape[1]
+    hpw = _rs.hpw_psnr(x, r.reconstruction, t, c, window)
+    flags = np.ones(len(x), dtype=bool)
+    extra = {"dims": d, "block": block, "quantized": quantize, "bits_eq_4_11": r.bits_eq_4_11,
+             "bits_quantized": r.bits_quantized}
+    return CodecResult(signal, codec, 0.0, x, flags, r.reconstruction, hpw, 8, d,
+                       bits_override=r.bits_quantized if quantize else r.bits_eq_4_11, extra=extra)
 
 
 def _cluster_encode(x: np.ndarray, signal: str, codec: str, clusters: Optional[int], sent: Optional[int],

@@ -14,6 +14,7 @@
 pub mod cluster;
 pub mod codec;
 pub mod deadband;
+pub mod drt;
 pub mod error;
 pub mod gbdt;
 pub mod lstm_codec;

@@ -4,6 +4,7 @@
 mod arrays;
 mod cluster;
 mod deadband;
+mod drt;
 mod errors;
 mod gbdt;
 mod lstm;
@@ -22,6 +23,10 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<lstm::LstmEncoder>()?;
     m.add_class::<gbdt::TreeEnsemble>()?;
     m.add_class::<cluster::Codebook>()?;
+    m.add_class::<drt::Mlp>()?;
+    m.add_class::<drt::Autoencoder>()?;
+    m.add_function(wrap_pyfunction!(drt::pca_codec, m)?)?;
+    m.add_function(wrap_pyfunction!(drt::network_codec, m)?)?;
     m.add_function(wrap_pyfunction!(cluster::codebook_codec, m)?)?;
     m.add_function(wrap_pyfunction!(cluster::block_cluster_codec, m)?)?;
     m.add_function(wrap_pyfunction!(deadband::deadband_codec, m)?)?;

@@ -6,6 +6,7 @@
 //! layout the per-tick kernel wants and evaluates one time step without allocating.
 
 pub mod lstm;
+pub mod mlp;
 pub mod weights;
 
 pub use lstm::{Isa, LstmNet, LstmState, Scratch, TorchLstmLayer, WindowPipeline};

@@ -1,0 +1,372 @@
+//! Dense networks (multi-layer perceptrons): the stacked autoencoder's encoder and decoder
+//! (Fig. 2.10) and the UMAP reconstruction network (Fig. 2.11) of the dimensionality-reduction
+//! codecs, trained in torch (`kinred_rs/training/train_drt.py`) and run here in f64.
+//!
+//! A layer computes y = act(W x + b) with torch's `nn.Linear` layout (W is out × in, row-major).
+//! An optional scaler maps the network's input into [0, 1] per value, x' = (x − min)/(max − min),
+//! and an optional output scaler maps its output back, y = min + y'·(max − min). The file format
+//! is in docs/weights.md (`kind = "kinred.mlp"` for one network, `"kinred.autoencoder"` for an
+//! encoder and decoder pair).
+
+use std::path::Path;
+
+use serde_json::Value;
+
+use crate::error::read_weights_text;
+use crate::{Error, Result};
+
+/// `kind` of a single-network file.
+pub const MLP_KIND: &str = "kinred.mlp";
+/// `kind` of an encoder + decoder file.
+pub const AUTOENCODER_KIND: &str = "kinred.autoencoder";
+/// The one `format_version` both kinds have.
+pub const MLP_FORMAT_VERSION: u64 = 1;
+/// Widest layer accepted (the UMAP reconstruction net's widest is 512).
+pub const MAX_WIDTH: usize = 4096;
+/// Most layers accepted.
+pub const MAX_LAYERS: usize = 32;
+
+/// A layer's activation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    Identity,
+    Sigmoid,
+    Tanh,
+    Relu,
+}
+
+impl Activation {
+    pub fn name(self) -> &'static str {
+        match self {
+            Activation::Identity => "identity",
+            Activation::Sigmoid => "sigmoid",
+            Activation::Tanh => "tanh",
+            Activation::Relu => "relu",
+        }
+    }
+    fn parse(s: &str) -> Option<Self> {
+        [Activation::Identity, Activation::Sigmoid, Activation::Tanh, Activation::Relu]
+            .into_iter()
+            .find(|a| a.name() == s)
+    }
+    #[inline(always)]
+    fn apply(self, v: f64) -> f64 {
+        match self {
+            Activation::Identity => v,
+            Activation::Sigmoid => 1.0 / (1.0 + (-v).exp()),
+            Activation::Tanh => v.tanh(),
+            Activation::Relu => v.max(0.0),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Layer {
+    inputs: usize,
+    outputs: usize,
+    /// outputs × inputs, row-major.
+    weight: Vec<f64>,
+    bias: Vec<f64>,
+    act: Activation,
+}
+
+/// Min-max scaling of each value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scaler {
+    pub min: Vec<f64>,
+    pub max: Vec<f64>,
+}
+
+impl Scaler {
+    #[inline(always)]
+    fn forward(&self, j: usize, v: f64) -> f64 {
+        let span = self.max[j] - self.min[j];
+        if span > 0.0 {
+            (v - self.min[j]) / span
+        } else {
+            0.0
+        }
+    }
+    #[inline(always)]
+    fn inverse(&self, j: usize, v: f64) -> f64 {
+        self.min[j] + v * (self.max[j] - self.min[j])
+    }
+}
+
+/// A checked dense network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mlp {
+    layers: Vec<Layer>,
+    input_scaler: Option<Scaler>,
+    output_scaler: Option<Scaler>,
+    width: usize,
+}
+
+/// Buffers for [`Mlp::forward`]: make one per thread with [`Mlp::new_scratch`].
+#[derive(Debug, Clone)]
+pub struct MlpScratch {
+    a: Vec<f64>,
+    b: Vec<f64>,
+}
+
+impl Mlp {
+    pub fn input_size(&self) -> usize {
+        self.layers[0].inputs
+    }
+    pub fn output_size(&self) -> usize {
+        self.layers[self.layers.len() - 1].outputs
+    }
+    /// (inputs, outputs, activation) of each layer.
+    pub fn shape(&self) -> Vec<(usize, usize, Activation)> {
+        self.layers.iter().map(|l| (l.inputs, l.outputs, l.act)).collect()
+    }
+    pub fn new_scratch(&self) -> MlpScratch {
+        MlpScratch { a: vec![0.0; self.width], b: vec![0.0; self.width] }
+    }
+
+    /// The network's output for one input; allocates nothing.
+    ///
+    /// # Panics
+    /// When `x` or `out` have the wrong length, or `scratch` is another network's.
+    pub fn forward(&self, x: &[f64], scratch: &mut MlpScratch, out: &mut [f64]) {
+        assert!(
+            x.len() == self.input_size() && out.len() == self.output_size() && scratch.a.len() == self.width,
+            "Mlp::forward: input, output or scratch of another network"
+        );
+        let MlpScratch { a, b } = scratch;
+        for (j, (dst, &v)) in a.iter_mut().zip(x).enumerate() {
+            *dst = match &self.input_scaler {
+                Some(s) => s.forward(j, v),
+                None => v,
+            };
+        }
+        for layer in &self.layers {
+            for (o, dst) in b[..layer.outputs].iter_mut().enumerate() {
+                let row = &layer.weight[o * layer.inputs..(o + 1) * layer.inputs];
+                let mut acc = layer.bias[o];
+                for (w, v) in row.iter().zip(&a[..layer.inputs]) {
+                    acc += w * v;
+                }
+                *dst = layer.act.apply(acc);
+            }
+            std::mem::swap(a, b);
+        }
+        for (j, (dst, &v)) in out.iter_mut().zip(&a[..self.output_size()]).enumerate() {
+            *dst = match &self.output_scaler {
+                Some(s) => s.inverse(j, v),
+                None => v,
+            };
+        }
+    }
+
+    /// [`Mlp::forward`] for N inputs (row-major N × `input_size`, finite), appended to `out`.
+    pub fn forward_into(&self, xs: &[f64], out: &mut Vec<f64>) -> Result<()> {
+        let n = crate::deadband::check_samples(xs, self.input_size(), "inputs")?;
+        let d = self.output_size();
+        let start = out.len();
+        out.resize(start + n * d, 0.0);
+        let mut s = self.new_scratch();
+        for (x, o) in xs.chunks_exact(self.input_size()).zip(out[start..].chunks_exact_mut(d)) {
+            self.forward(x, &mut s, o);
+        }
+        Ok(())
+    }
+
+    /// A network from its JSON object (`field` names it in errors, e.g. `encoder`).
+    fn from_value(v: &Value, path: &str, field: &str) -> Result<Mlp> {
+        let bad = |f: String, reason: &str| Error::weights(path, f, reason.to_string());
+        let obj = v.as_object().ok_or_else(|| bad(field.to_string(), "expected an object"))?;
+        let layers_v = obj
+            .get("layers")
+            .and_then(|l| l.as_array())
+            .ok_or_else(|| bad(format!("{field}.layers"), "missing or not a list"))?;
+        if layers_v.is_empty() || layers_v.len() > MAX_LAYERS {
+            return Err(bad(format!("{field}.layers"), &format!("expected 1..={MAX_LAYERS} layers")));
+        }
+        let mut layers = Vec::new();
+        let mut width = 0;
+        for (i, l) in layers_v.iter().enumerate() {
+            let at = format!("{field}.layers[{i}]");
+            let w = l
+                .get("weight")
+                .and_then(|w| w.as_array())
+                .ok_or_else(|| bad(format!("{at}.weight"), "missing or not a list of rows"))?;
+            let outputs = w.len();
+            let mut weight = Vec::new();
+            let mut inputs = None;
+            for (r, row) in w.iter().enumerate() {
+                let row =
+                    row.as_array().ok_or_else(|| bad(format!("{at}.weight[{r}]"), "expected a list of numbers"))?;
+                if *inputs.get_or_insert(row.len()) != row.len() {
+                    return Err(bad(format!("{at}.weight[{r}]"), "rows of different lengths"));
+                }
+                for (c, x) in row.iter().enumerate() {
+                    match x.as_f64() {
+                        Some(x) if x.is_finite() => weight.push(x),
+                        _ => return Err(bad(format!("{at}.weight[{r}][{c}]"), "expected a finite number")),
+                    }
+                }
+            }
+            let inputs = inputs.unwrap_or(0);
+            if inputs == 0 || outputs == 0 || inputs > MAX_WIDTH || outputs > MAX_WIDTH {
+                return Err(bad(
+                    format!("{at}.weight"),
+                    &format!("a {outputs} × {inputs} matrix (1..={MAX_WIDTH} each)"),
+                ));
+            }
+            if let Some(prev) = layers.last().map(|p: &Layer| p.outputs) {
+                if prev != inputs {
+                    return Err(bad(
+                        format!("{at}.weight"),
+                        &format!("takes {inputs} inputs, the layer before gives {prev}"),
+                    ));
+                }
+            }
+            let bias = numbers(l.get("bias"), outputs).map_err(|r| bad(format!("{at}.bias"), &r))?;
+            let act = l
+                .get("activation")
+                .and_then(|a| a.as_str())
+                .and_then(Activation::parse)
+                .ok_or_else(|| bad(format!("{at}.activation"), "expected identity, sigmoid, tanh or relu"))?;
+            width = width.max(inputs).max(outputs);
+            layers.push(Layer { inputs, outputs, weight, bias, act });
+        }
+        let scaler = |key: &str, n: usize| -> Result<Option<Scaler>> {
+            match obj.get(key) {
+                None | Some(Value::Null) => Ok(None),
+                Some(s) => {
+                    let min = numbers(s.get("min"), n).map_err(|r| bad(format!("{field}.{key}.min"), &r))?;
+                    let max = numbers(s.get("max"), n).map_err(|r| bad(format!("{field}.{key}.max"), &r))?;
+                    if min.iter().zip(&max).any(|(a, b)| b < a) {
+                        return Err(bad(format!("{field}.{key}"), "max below min"));
+                    }
+                    Ok(Some(Scaler { min, max }))
+                }
+            }
+        };
+        let input_scaler = scaler("input_scaler", layers[0].inputs)?;
+        let output_scaler = scaler("output_scaler", layers[layers.len() - 1].outputs)?;
+        Ok(Mlp { layers, input_scaler, output_scaler, width })
+    }
+}
+
+fn numbers(v: Option<&Value>, n: usize) -> std::result::Result<Vec<f64>, String> {
+    let a = v.and_then(|v| v.as_array()).ok_or("missing or not a list")?;
+    if a.len() != n {
+        return Err(format!("{} values, expected {n}", a.len()));
+    }
+    a.iter()
+        .map(|x| x.as_f64().filter(|x| x.is_finite()).ok_or_else(|| "expected finite numbers".to_string()))
+        .collect()
+}
+
+fn header(text: &str, path: &str, kind: &str) -> Result<Value> {
+    let v: Value = serde_json::from_str(text).map_err(|e| Error::weights_json(path, "(file)", e))?;
+    if v.get("kind").and_then(|k| k.as_str()) != Some(kind) {
+        return Err(Error::weights(path, "kind", format!("expected {kind:?}")));
+    }
+    if v.get("format_version").and_then(|k| k.as_u64()) != Some(MLP_FORMAT_VERSION) {
+        return Err(Error::weights(path, "format_version", format!("expected {MLP_FORMAT_VERSION}")));
+    }
+    Ok(v)
+}
+
+impl Mlp {
+    /// Reads a `kinred.mlp` file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Mlp> {
+        let (text, shown) = read_weights_text(path.as_ref())?;
+        Self::from_json(&text, &shown)
+    }
+    /// Parses a `kinred.mlp` document; `path` only names it in errors.
+    pub fn from_json(text: &str, path: &str) -> Result<Mlp> {
+        let v = header(text, path, MLP_KIND)?;
+        Mlp::from_value(&v, path, "network").map_err(|e| match e {
+            // the network is the document itself: drop the "network." prefix from field paths
+            Error::Weights { path, field, reason } => {
+                Error::Weights { path, field: field.trim_start_matches("network.").to_string(), reason }
+            }
+            e => e,
+        })
+    }
+}
+
+/// An encoder and its decoder (the stacked autoencoder): the decoder takes what the encoder gives
+/// and gives back the encoder's input size.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Autoencoder {
+    pub encoder: Mlp,
+    pub decoder: Mlp,
+}
+
+impl Autoencoder {
+    /// Reads a `kinred.autoencoder` file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Autoencoder> {
+        let (text, shown) = read_weights_text(path.as_ref())?;
+        Self::from_json(&text, &shown)
+    }
+    /// Parses a `kinred.autoencoder` document; `path` only names it in errors.
+    pub fn from_json(text: &str, path: &str) -> Result<Autoencoder> {
+        let v = header(text, path, AUTOENCODER_KIND)?;
+        let get = |k: &str| v.get(k).ok_or_else(|| Error::weights(path, k, "missing"));
+        let encoder = Mlp::from_value(get("encoder")?, path, "encoder")?;
+        let decoder = Mlp::from_value(get("decoder")?, path, "decoder")?;
+        if decoder.input_size() != encoder.output_size() || decoder.output_size() != encoder.input_size() {
+            return Err(Error::weights(
+                path,
+                "decoder",
+                format!(
+                    "maps {} → {}, but the encoder maps {} → {}",
+                    decoder.input_size(),
+                    decoder.output_size(),
+                    encoder.input_size(),
+                    encoder.output_size()
+                ),
+            ));
+        }
+        Ok(Autoencoder { encoder, decoder })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const NET: &str = r#"{"kind":"kinred.mlp","format_version":1,
+        "input_scaler":{"min":[0,0],"max":[2,4]},
+        "layers":[{"weight":[[1,2],[0,-1],[0.5,0.5]],"bias":[0,1,-1],"activation":"tanh"},
+                  {"weight":[[1,1,1]],"bias":[0.5],"activation":"identity"}],
+        "output_scaler":{"min":[10],"max":[12]}}"#;
+
+    #[test]
+    fn forward_matches_a_hand_computation() {
+        let m = Mlp::from_json(NET, "n.json").unwrap();
+        assert_eq!((m.input_size(), m.output_size()), (2, 1));
+        let x = [1.0, 2.0]; // scaled: 0.5, 0.5
+        let h = [(0.5f64 + 1.0).tanh(), (-0.5f64 + 1.0).tanh(), (0.5f64 - 1.0).tanh()];
+        let want = 10.0 + (h[0] + h[1] + h[2] + 0.5) * 2.0;
+        let mut out = [0.0];
+        m.forward(&x, &mut m.new_scratch(), &mut out);
+        assert!((out[0] - want).abs() < 1e-15);
+        let mut all = Vec::new();
+        m.forward_into(&[1.0, 2.0, 1.0, 2.0], &mut all).unwrap();
+        assert_eq!(all, [out[0], out[0]]);
+    }
+
+    #[test]
+    fn bad_files_name_the_field() {
+        for (change, field) in [
+            (NET.replace(r#""activation":"tanh""#, r#""activation":"gelu""#), "layers[0].activation"),
+            (NET.replace(r#"[[1,1,1]]"#, r#"[[1,1]]"#), "layers[1].weight"),
+            (NET.replace(r#""bias":[0,1,-1]"#, r#""bias":[0,1]"#), "layers[0].bias"),
+            (NET.replace(r#"[0,-1]"#, r#"[0,"x"]"#), "layers[0].weight[1][1]"),
+            (NET.replace(r#""max":[2,4]"#, r#""max":[2]"#), "input_scaler.max"),
+            (NET.replace("kinred.mlp", "kinred.lstm"), "kind"),
+            (NET[..40].to_string(), "(file)"),
+        ] {
+            match Mlp::from_json(&change, "n.json") {
+                Err(Error::Weights { field: f, .. }) => assert_eq!(f, field, "{change}"),
+                other => panic!("{change}: {other:?}"),
+            }
+        }
+    }
+}

@@ -1,0 +1,182 @@
+//! Binding of the dimensionality-reduction codecs (core `drt`, `nn::mlp`): dense networks (the
+//! stacked autoencoder, the UMAP reconstruction network) and whole-signal codec runs.
+
+use std::path::PathBuf;
+
+use kinred_core::drt::{self, DrtRun};
+use kinred_core::nn::mlp::{Autoencoder as CoreAutoencoder, Mlp as CoreMlp};
+use numpy::{PyArray2, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::arrays::{matrix, sample_into, to_matrix, MAX_DOF};
+use crate::errors::{InputError, IntoPy};
+
+fn run_matrix<'py>(
+    py: Python<'py>,
+    net: &CoreMlp,
+    x: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (s, n, d) = matrix(&x, "samples")?;
+    if d != net.input_size() {
+        return Err(InputError::new_err(format!(
+            "the network takes {} values, the samples have {d}",
+            net.input_size()
+        )));
+    }
+    let mut out = Vec::new();
+    py.detach(|| net.forward_into(s, &mut out)).py_err()?;
+    to_matrix(py, out, n, net.output_size())
+}
+
+/// A validated dense network (`kinred.mlp`, docs/weights.md), immutable.
+#[pyclass(module = "kinred_rs._kinred_rs", frozen)]
+pub struct Mlp {
+    inner: CoreMlp,
+}
+
+#[pymethods]
+impl Mlp {
+    /// Loads a `kinred.mlp` file; a malformed one raises WeightsError naming the field.
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        Ok(Mlp { inner: CoreMlp::load(&path).py_err()? })
+    }
+    #[staticmethod]
+    #[pyo3(signature = (text, name="<string>"))]
+    fn from_json(text: &str, name: &str) -> PyResult<Self> {
+        Ok(Mlp { inner: CoreMlp::from_json(text, name).py_err()? })
+    }
+    #[getter]
+    fn input_size(&self) -> usize {
+        self.inner.input_size()
+    }
+    #[getter]
+    fn output_size(&self) -> usize {
+        self.inner.output_size()
+    }
+    /// (N, input_size) float64 in, (N, output_size) out.
+    fn forward<'py>(&self, py: Python<'py>, x: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        run_matrix(py, &self.inner, x)
+    }
+}
+
+/// A validated encoder + decoder pair (`kinred.autoencoder`, docs/weights.md), immutable.
+#[pyclass(module = "kinred_rs._kinred_rs", frozen)]
+pub struct Autoencoder {
+    inner: CoreAutoencoder,
+}
+
+#[pymethods]
+impl Autoencoder {
+    /// Loads a `kinred.autoencoder` file; a malformed one raises WeightsError naming the field.
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        Ok(Autoencoder { inner: CoreAutoencoder::load(&path).py_err()? })
+    }
+    #[staticmethod]
+    #[pyo3(signature = (text, name="<string>"))]
+    fn from_json(text: &str, name: &str) -> PyResult<Self> {
+        Ok(Autoencoder { inner: CoreAutoencoder::from_json(text, name).py_err()? })
+    }
+    /// D, the sample's size.
+    #[getter]
+    fn input_size(&self) -> usize {
+        self.inner.encoder.input_size()
+    }
+    /// d, the embedding's size.
+    #[getter]
+    fn embedding_size(&self) -> usize {
+        self.inner.encoder.output_size()
+    }
+    /// (N, D) → (N, d).
+    fn encode<'py>(&self, py: Python<'py>, x: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        run_matrix(py, &self.inner.encoder, x)
+    }
+    /// (N, d) → (N, D).
+    fn decode<'py>(&self, py: Python<'py>, y: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        run_matrix(py, &self.inner.decoder, y)
+    }
+    /// One sample encoded and decoded (a tuple, list or 1-D float64 array of D values): the
+    /// reconstruction as a list of D floats.
+    fn roundtrip_one(&self, sample: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+        let mut buf = [0.0; MAX_DOF];
+        let n = sample_into(sample, &mut buf)?;
+        let (e, d) = (&self.inner.encoder, &self.inner.decoder);
+        if n != e.input_size() {
+            return Err(InputError::new_err(format!(
+                "the autoencoder takes {} values, the sample has {n}",
+                e.input_size()
+            )));
+        }
+        if buf[..n].iter().any(|v| !v.is_finite()) {
+            return Err(InputError::new_err("the sample has a non-finite value"));
+        }
+        let mut y = [0.0; MAX_DOF];
+        let mut out = vec![0.0; n];
+        let mut s = e.new_scratch();
+        e.forward(&buf[..n], &mut s, &mut y[..e.output_size()]);
+        let mut s = d.new_scratch();
+        d.forward(&y[..e.output_size()], &mut s, &mut out);
+        Ok(out)
+    }
+}
+
+type DrtOut<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyDict>);
+
+fn drt_out<'py>(py: Python<'py>, run: DrtRun, n: usize, d: usize, dim: usize) -> PyResult<DrtOut<'py>> {
+    let info = PyDict::new(py);
+    info.set_item("bits_eq_4_11", run.bits_eq_4_11)?;
+    info.set_item("bits_quantized", run.bits_quantized)?;
+    Ok((to_matrix(py, run.embedding, n, d)?, to_matrix(py, run.reconstruction, n, dim)?, info))
+}
+
+/// The PCA block codec: `means` (B, D) and `bases` (B, D, d) of the B blocks of `block` samples.
+/// Returns (embedding (N, d), reconstruction (N, D), {"bits_eq_4_11", "bits_quantized"}).
+#[pyfunction]
+#[pyo3(signature = (samples, means, bases, block=1000, quantize=false))]
+pub fn pca_codec<'py>(
+    py: Python<'py>,
+    samples: PyReadonlyArray2<'py, f64>,
+    means: PyReadonlyArray2<'py, f64>,
+    bases: PyReadonlyArray3<'py, f64>,
+    block: usize,
+    quantize: bool,
+) -> PyResult<DrtOut<'py>> {
+    let (x, n, dim) = matrix(&samples, "samples")?;
+    let (m, nb, md) = matrix(&means, "means")?;
+    let shape = bases.shape().to_vec();
+    if md != dim || shape[0] != nb || shape[1] != dim {
+        return Err(InputError::new_err(format!(
+            "means {nb} × {md} and bases {shape:?} do not fit samples of {dim} values"
+        )));
+    }
+    let d = shape[2];
+    let b = bases.as_slice().map_err(|_| InputError::new_err("bases must be a C-contiguous float64 array"))?;
+    let per: Vec<(Vec<f64>, Vec<f64>)> =
+        (0..nb).map(|i| (m[i * dim..(i + 1) * dim].to_vec(), b[i * dim * d..(i + 1) * dim * d].to_vec())).collect();
+    let run = py.detach(|| drt::run_pca(x, dim, d, block, &per, quantize)).py_err()?;
+    drt_out(py, run, n, d, dim)
+}
+
+/// A network codec: the autoencoder's encoder then decoder, or (`decoder` only) a decoder run on
+/// an embedding computed elsewhere (UMAP's transform). Returns as [`pca_codec`].
+#[pyfunction]
+#[pyo3(signature = (samples, autoencoder=None, decoder=None, block=1000, quantize=false))]
+pub fn network_codec<'py>(
+    py: Python<'py>,
+    samples: PyReadonlyArray2<'py, f64>,
+    autoencoder: Option<&Autoencoder>,
+    decoder: Option<&Mlp>,
+    block: usize,
+    quantize: bool,
+) -> PyResult<DrtOut<'py>> {
+    let (x, n, _) = matrix(&samples, "samples")?;
+    let (enc, dec) = match (autoencoder, decoder) {
+        (Some(a), None) => (Some(&a.inner.encoder), &a.inner.decoder),
+        (None, Some(d)) => (None, &d.inner),
+        _ => return Err(crate::errors::ConfigError::new_err("give either an autoencoder or a decoder")),
+    };
+    let run = py.detach(|| drt::run_networks(x, enc, dec, block, quantize)).py_err()?;
+    drt_out(py, run, n, dec.input_size(), dec.output_size())
+}
