@@ -216,3 +216,29 @@ def test_cli(tmp_path):
     assert d["bits"] == d["bits_quantized"] and d["dims"] == 2
     p = _cli("evaluate", f, "--codec", "pca", "--dims", "5", ok=False)
     assert p.stderr.count("\n") == 1 and "n_components" in p.stderr
+
+
+def test_umap_codec_small(rec):
+    """UMAP (umap-learn, k = 50) on a small stretch, its reconstruction network against torch
+    float64 built from the exported weights, and the codec end to end (kept small: umap-learn
+    compiles with numba on first use)."""
+    x = np.ascontiguousarray(rec.force)
+    c = drt.UMAPCodec(n_epochs=30, recon_epochs=8).fit(x[:800])
+    doc = c.decoder_doc_
+    y = c.transform(x[800:1200])
+    assert y.shape == (400, 2) and np.all(np.isfinite(y))
+    lo, hi = (np.array(doc["input_scaler"][k]) for k in ("min", "max"))
+    olo, ohi = (np.array(doc["output_scaler"][k]) for k in ("min", "max"))
+    with torch.no_grad():
+        z = _torch_net(doc["layers"])(torch.tensor((y - lo) / (hi - lo))).numpy()
+    np.testing.assert_allclose(c.inverse_transform(y), olo + z * (ohi - olo), atol=1e-12, rtol=0)
+    np.testing.assert_allclose(c.decoder_.forward(np.array(doc["golden"]["inputs"])), doc["golden"]["outputs"],
+                               atol=1e-5, rtol=0)
+    r = c.encode(x[800:1200])
+    assert r.bits_eq_4_11 == 400 * 2 * 8 and np.all(np.isfinite(r.reconstruction))
+    q = eq.quality(x[800:1200], r.embedding, kr.deadband_codec(x[800:1200], 0.1)[0])
+    assert 0.5 < q["tru"] <= 1 and 0.5 < q["con"] <= 1 and q["rre"] >= 0
+    with pytest.raises(kr.ConfigError, match="n_components"):
+        drt.UMAPCodec(n_components=3).fit(x[:800])
+    with pytest.raises(kr.ConfigError, match="neighbours"):
+        drt.UMAPCodec().fit(x[:40])

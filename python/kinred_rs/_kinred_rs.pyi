@@ -7,6 +7,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "Autoencoder",
     "Codebook",
     "ConfigError",
     "DeadbandDecoder",
@@ -15,6 +16,7 @@ __all__ = [
     "KinredError",
     "LstmEncoder",
     "LstmModel",
+    "Mlp",
     "PositionRecovery",
     "RecordingError",
     "TreeEnsemble",
@@ -28,7 +30,9 @@ __all__ = [
     "hpw_psnr_mean",
     "materials",
     "motions",
+    "network_codec",
     "parse_recording_raw",
+    "pca_codec",
     "position_velocity_codec",
     "predictive_rate",
     "predictive_scheme",
@@ -292,6 +296,52 @@ def codebook_codec(samples: _Matrix, codebook: Codebook, receiver: str = "centro
 def block_cluster_codec(samples: _Matrix, labels: npt.NDArray[np.int64], block: int, sent: int,
                         receiver: str = "centroid", bits_per_value: int = 8) -> _ClusterRun:
     """The block clustering codec: ``labels[i]`` is sample i's cluster within its block."""
+
+@final
+class Mlp:
+    """A dense network (``kinred.mlp``, e.g. the UMAP reconstruction network); immutable."""
+
+    @staticmethod
+    def load(path: Union[str, PathLike[str]]) -> Mlp:
+        """Load a ``kinred.mlp`` file (WeightsError names the field that is wrong)."""
+    @staticmethod
+    def from_json(text: str, name: str = "<string>") -> Mlp: ...
+    @property
+    def input_size(self) -> int: ...
+    @property
+    def output_size(self) -> int: ...
+    def forward(self, x: _Matrix) -> npt.NDArray[np.float64]:
+        """(N, input_size) float64 in, (N, output_size) out."""
+
+@final
+class Autoencoder:
+    """An encoder + decoder pair (``kinred.autoencoder``, the stacked autoencoder); immutable."""
+
+    @staticmethod
+    def load(path: Union[str, PathLike[str]]) -> Autoencoder:
+        """Load a ``kinred.autoencoder`` file (WeightsError names the field that is wrong)."""
+    @staticmethod
+    def from_json(text: str, name: str = "<string>") -> Autoencoder: ...
+    @property
+    def input_size(self) -> int: ...
+    @property
+    def embedding_size(self) -> int: ...
+    def encode(self, x: _Matrix) -> npt.NDArray[np.float64]:
+        """(N, D) → (N, d)."""
+    def decode(self, y: _Matrix) -> npt.NDArray[np.float64]:
+        """(N, d) → (N, D)."""
+    def roundtrip_one(self, sample: _Sample) -> list[float]:
+        """One sample encoded and decoded: its reconstruction."""
+
+_DrtRun = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], dict[str, int]]
+
+def pca_codec(samples: _Matrix, means: _Matrix, bases: npt.NDArray[np.float64], block: int = 1000,
+              quantize: bool = False) -> _DrtRun:
+    """The PCA block codec: (embedding, reconstruction, {bits_eq_4_11, bits_quantized})."""
+
+def network_codec(samples: _Matrix, autoencoder: Optional[Autoencoder] = None, decoder: Optional[Mlp] = None,
+                  block: int = 1000, quantize: bool = False) -> _DrtRun:
+    """An autoencoder's encoder then decoder, or a decoder on an embedding made elsewhere (UMAP)."""
 
 def predictive_rate(felt: _Matrix, reference: _Matrix, alpha_f: float = 0.1, floor: float = 0.0) -> float:
     """Eq. 5.15–5.16: fraction of samples with ||felt - reference|| <= max(alpha_f ||reference||, floor)."""

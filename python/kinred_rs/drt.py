@@ -142,3 +142,77 @@ class SAECodec:
 
     def inverse_transform(self, y: Any) -> np.ndarray:
         return self._model().decode(_matrix(y, "embedding"))
+
+
+def require_umap() -> None:
+    """ConfigError (one line, with the install hint) when umap-learn or torch is missing."""
+    try:
+        import torch  # noqa: F401
+        import umap  # noqa: F401
+    except ImportError as e:
+        raise _rs.ConfigError(f"the UMAP codec needs umap-learn and torch: pip install 'kinred-rs[drt]' ({e})") from e
+
+
+@dataclass
+class UMAPCodec:
+    """UMAP (umap-learn, §2.4.5: ``n_neighbors`` = 50, small ``min_dist``) fitted on training
+    samples, with the dense reconstruction network of Fig. 2.11 (d-128-256-512-128-D, trained in
+    torch on the training embedding) run in Rust. UMAP's own ``transform`` of new samples stays
+    in Python; ``encode`` transforms, then sends and rebuilds (optionally quantised)."""
+
+    n_components: int = 2
+    n_neighbors: int = 50
+    min_dist: float = 0.01
+    n_epochs: int = 100
+    block: int = DEFAULT_BLOCK
+    quantize: bool = False
+    recon_epochs: int = 40
+    random_state: int = 0
+    umap_: Any = field(default=None, repr=False)
+    decoder_: Optional[_rs.Mlp] = field(default=None, repr=False)
+    decoder_doc_: Optional[dict[str, Any]] = field(default=None, repr=False)
+
+    def fit(self, x: Any) -> "UMAPCodec":
+        import json
+        import warnings
+
+        require_umap()
+        import umap
+
+        from .training.train_drt import train_reconstruction
+
+        x = _matrix(x)
+        if not 1 <= self.n_components < x.shape[1]:
+            raise _rs.ConfigError(f"invalid n_components: {self.n_components} for {x.shape[1]}-D samples")
+        if len(x) <= self.n_neighbors:
+            raise _rs.ConfigError(f"UMAP with {self.n_neighbors} neighbours needs more than {len(x)} samples")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # umap-learn's notes on seeds and layouts
+            self.umap_ = umap.UMAP(n_neighbors=self.n_neighbors, min_dist=self.min_dist,
+                                   n_components=self.n_components, n_epochs=self.n_epochs,
+                                   random_state=self.random_state, compatibility_layout=True).fit(x)
+        y = np.asarray(self.umap_.embedding_, dtype=np.float64)
+        doc, _ = train_reconstruction(y, x, epochs=self.recon_epochs, seed=self.random_state)
+        self.decoder_doc_ = doc
+        self.decoder_ = _rs.Mlp.from_json(json.dumps(doc), "umap-reconstruction")
+        return self
+
+    def transform(self, x: Any) -> np.ndarray:
+        import warnings
+
+        if self.umap_ is None:
+            raise _rs.ConfigError("the UMAP codec is not fitted")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return np.ascontiguousarray(self.umap_.transform(_matrix(x)), dtype=np.float64)
+
+    def inverse_transform(self, y: Any) -> np.ndarray:
+        if self.decoder_ is None:
+            raise _rs.ConfigError("the UMAP codec is not fitted")
+        return self.decoder_.forward(_matrix(y, "embedding"))
+
+    def encode(self, x: Any) -> DrtResult:
+        y = self.transform(x)
+        assert self.decoder_ is not None
+        emb, rec, info = _rs.network_codec(y, decoder=self.decoder_, block=self.block, quantize=self.quantize)
+        return DrtResult(emb, rec, int(info["bits_eq_4_11"]), int(info["bits_quantized"]))

@@ -283,3 +283,57 @@ def cluster_rows(d: Dataset, chosen: Sequence[dict[str, Any]], train: Optional[D
                              "n": len(x), "rate": float(np.mean(r.flags)), "packet_rate": r.packets / len(x),
                              "bits": r.bits, "hpw_psnr_mean": _json(hpw), "trained_on": train.name})
     return rows
+
+
+#: The dimensionality-reduction study (§4.3–4.5): per tapping dataset, train on the first
+#: DRT_TRAIN samples and test on the next DRT_TEST (the thesis: 1000 test samples).
+DRT_TRAIN, DRT_TEST = 3000, 1000
+DRT_SIGNALS = {"position_velocity": 3, "force": 2}
+DRT_METHODS = ("pca", "sae", "umap")
+
+
+def _signal_of(d: Dataset, signal: str) -> np.ndarray:
+    r = d.recording
+    x = np.hstack([r.position, r.velocity]) if signal == "position_velocity" else r.signal(signal)
+    return np.ascontiguousarray(x, dtype=np.float64)
+
+
+def drt_rows(datasets: Sequence[Dataset], quiet: bool = False, keep: Optional[dict[Any, Any]] = None
+             ) -> list[dict[str, Any]]:
+    """PCA (per block, fitted on the test block as the thesis does), the stacked autoencoder and
+    UMAP with its reconstruction network (both fitted on the training stretch) on each dataset
+    and signal: embedding quality (eq. 4.1–4.10, k = 50; ACC on PD's flags at k = 0.1),
+    HPW-PSNR of the reconstruction without and with the 8-bit quantiser, and bits; PD at k = 0.1
+    on the same test stretch beside them. ``keep`` collects (embedding, reconstruction, flags)."""
+    from .drt import PCACodec, SAECodec, UMAPCodec
+    from .embedding_quality import quality
+
+    jobs = [(d, s) for d in datasets for s in DRT_SIGNALS]
+    rows = []
+    for d, s in progress(jobs, len(jobs), "dimensionality reduction", quiet):
+        x = _signal_of(d, s)
+        train, test = x[:DRT_TRAIN], x[DRT_TRAIN : DRT_TRAIN + DRT_TEST]
+        dims = DRT_SIGNALS[s]
+        flags, _ = _rs.deadband_codec(test, 0.1)
+        pd = encode(test, codec="pd", k=0.1)
+        for m in DRT_METHODS:
+            if m == "pca":
+                plain, quant = PCACodec(dims, DRT_TEST), PCACodec(dims, DRT_TEST, quantize=True)
+            elif m == "sae":
+                plain = SAECodec(s).fit(train)
+                quant = SAECodec(s, plain.autoencoder, DRT_TEST, quantize=True)
+            else:
+                plain = UMAPCodec(dims).fit(train)
+                quant = UMAPCodec(dims, quantize=True, block=DRT_TEST)
+                quant.umap_, quant.decoder_ = plain.umap_, plain.decoder_
+            r, rq = plain.encode(test), quant.encode(test)
+            q = quality(test, r.embedding, flags)
+            hpw = _rs.hpw_psnr(test, r.reconstruction)
+            rows.append({"dataset": d.name, "material": d.material, "signal": s, "method": m, "dims": dims,
+                         "n": len(test), **q, "hpw_psnr_mean": _json(_rs.hpw_psnr_mean(hpw)),
+                         "hpw_psnr_quantized": _json(_rs.hpw_psnr_mean(_rs.hpw_psnr(test, rq.reconstruction))),
+                         "bits_eq_4_11": r.bits_eq_4_11, "bits_quantized": rq.bits_quantized,
+                         "pd_rate": pd.rate, "pd_bits": pd.bits, "pd_hpw_psnr_mean": _json(pd.hpw_psnr_mean)})
+            if keep is not None:
+                keep[(d.name, s, m)] = (r.embedding, hpw, flags)
+    return rows

@@ -19,6 +19,7 @@ from ._kinred_rs import ConfigError
 from .claims import CLAIMS
 from .cluster import require as require_cluster
 from .codecs import encode
+from .drt import require_umap
 from .experiments import (
     CODEC_NAMES,
     K_SWEEP,
@@ -29,6 +30,7 @@ from .experiments import (
     busiest_window,
     cluster_k_rows,
     cluster_rows,
+    drt_rows,
     lever_datasets,
     lstm_rows,
     lstm_sweep_rows,
@@ -375,6 +377,125 @@ def _cluster_markdown(krows: Sequence[dict[str, Any]], crows: Sequence[dict[str,
     return "\n".join(L)
 
 
+#: Table 4.1 (position/velocity, R^6 → R^3): (material, metric) → (PCA, SAE, UMAP).
+DRT_TABLE_4_1 = {
+    ("marble", "con"): (0.989, 0.988, 0.940), ("marble", "tru"): (0.950, 0.953, 0.945),
+    ("marble", "rre"): (0.036, 0.033, 0.040), ("marble", "kl"): (0.010, 0.013, 0.002),
+    ("marble", "acc"): (0.694, 0.694, 0.828),
+    ("wood", "con"): (0.957, 0.989, 0.952), ("wood", "tru"): (0.834, 0.960, 0.971),
+    ("wood", "rre"): (0.102, 0.030, 0.027), ("wood", "kl"): (0.007, 0.020, 0.002),
+    ("wood", "acc"): (0.842, 0.842, 0.932),
+    ("ceramic", "con"): (0.981, 0.981, 0.947), ("ceramic", "tru"): (0.924, 0.924, 0.973),
+    ("ceramic", "rre"): (0.051, 0.053, 0.024), ("ceramic", "kl"): (0.009, 0.012, 0.002),
+    ("ceramic", "acc"): (0.804, 0.922, 0.984),
+    ("foam", "con"): (0.964, 0.982, 0.952), ("foam", "tru"): (0.812, 0.931, 0.956),
+    ("foam", "rre"): (0.110, 0.048, 0.028), ("foam", "kl"): (0.013, 0.035, 0.002),
+    ("foam", "acc"): (0.754, 0.754, 0.821),
+}
+
+
+def fig_drt_embeddings(keep: dict[Any, Any], dataset: str, signal: str, path: Path) -> None:
+    """The three embeddings of one test stretch, coloured by PD's flags (Fig. 4.1)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    for ax, m in zip(axes, ("pca", "sae", "umap"), strict=True):
+        got = keep.get((dataset, signal, m))
+        if got is None:
+            continue
+        emb, _, flags = got
+        ax.scatter(emb[~flags, 0], emb[~flags, 1], s=3, c="C3", label="not sent by PD")
+        ax.scatter(emb[flags, 0], emb[flags, 1], s=3, c="C0", label="sent by PD")
+        ax.set_title(f"{m.upper()} embedding", fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, markerscale=3)
+    fig.suptitle(f"{dataset}: {signal} embeddings, coloured by PD's flags at k = 0.1")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def fig_drt_hpw(keep: dict[Any, Any], dataset: str, signal: str, path: Path) -> None:
+    """HPW-PSNR over time of the three reconstructions (Fig. 4.2/4.3)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    for m in ("pca", "sae", "umap"):
+        got = keep.get((dataset, signal, m))
+        if got is not None:
+            ax.plot(np.minimum(got[1], 100.0), lw=0.8, label=m.upper())
+    ax.set_xlabel("test sample [ms]")
+    ax.set_ylabel("HPW-PSNR [dB]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{dataset}: {signal} reconstructed from the embedding")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def fig_drt_bits(rows: Sequence[dict[str, Any]], drows: Sequence[dict[str, Any]], dataset: str,
+                 path: Path) -> None:
+    """Bits per 1000 samples against k: PD (whole recording, scaled to 1000 samples) beside the
+    reducers, which send every sample (horizontal lines; Fig. 4.4)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+    for ax, sig, pd_sig in zip(axes, ("position_velocity", "force"), ("velocity", "force"), strict=True):
+        pd = sorted(pick(rows, dataset=dataset, signal=pd_sig, codec="pd"), key=lambda r: r["k"])
+        scale = 1000 / pd[0]["n"] if pd else 1.0
+        # the OP→TOP stream sends position and velocity (6 values) when velocity leaves its deadband
+        per = 2 if sig == "position_velocity" else 1
+        ax.plot([r["k"] for r in pd], [r["bits"] * scale * per for r in pd], "-", color="0.5", label="PD + ZOH")
+        for r in pick(drows, dataset=dataset, signal=sig):
+            ax.axhline(r["bits_eq_4_11"] * 1000 / r["n"], ls="--", lw=1, color={"pca": "C0", "sae": "C1",
+                                                                                 "umap": "C2"}[r["method"]],
+                       label=f"{r['method'].upper()} (eq. 4.11)")
+        ax.set_xlabel("deadband parameter k (PD)")
+        ax.set_ylabel("bits per 1000 samples")
+        ax.set_title(sig, fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{dataset}: bits of the dimensionality-reduction codecs against PD")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _drt_markdown(drows: Sequence[dict[str, Any]]) -> str:
+    L = ["## Dimensionality-reduction codecs (§2.4, chapter 4)\n"]
+    L.append("Per tapping dataset: the first 3000 samples train, the next 1000 are the test stretch (the "
+             "thesis tests on 1000 samples). PCA is fitted on the test block itself (scikit-learn, eq. 2.26–2.33; "
+             "mean, basis and projections sent); the stacked autoencoder (6-4-3 / 3-4-6, force 3-2 / 2-3, tanh) "
+             "and UMAP (umap-learn, k = 50, min_dist 0.01) with its d-128-256-512-128-D reconstruction network are "
+             "fitted on the training stretch, and UMAP's transform of the test samples stays in Python. "
+             "Embedding quality is eq. 4.1–4.10 with k = 50 (TRU and CON from scikit-learn's trustworthiness; "
+             "KL on both spaces scaled to [0, 1], σ² = 0.05); ACC is a 5-fold linear SVM on PD's flags at "
+             "k = 0.1. Bits: eq. 4.11 (8 per value, PCA's basis and mean included) and a real quantiser "
+             "(8-bit codes per dimension over the block's range, f32 range, basis and mean); HPW-PSNR "
+             "(quantised) rebuilds from the quantised values. docs/drt.md has the details.\n")
+    for sig, table in (("position_velocity", "4.1"), ("force", "4.2")):
+        L.append(f"### {sig}: embedding quality (Table {table}) and reconstruction\n")
+        L.append("| material | method | CON | TRU | RRE | KL | ACC | HPW-PSNR | HPW-PSNR (quantised) | bits eq. 4.11 "
+                 "| bits quantised | PD k = 0.1: bits, HPW-PSNR |" + (" thesis CON / TRU / RRE / KL / ACC |"
+                                                                   if sig == "position_velocity" else ""))
+        L.append("|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if sig == "position_velocity" else ""))
+        for r in pick(drows, signal=sig):
+            cells = [f"{r[m]:.3f}" for m in ("con", "tru", "rre", "kl")]
+            acc = "—" if r["acc"] != r["acc"] else f"{r['acc']:.3f}"
+            line = (f"| {r['material']} | {r['method'].upper()} | " + " | ".join(cells) + f" | {acc} | "
+                    f"{_db(r['hpw_psnr_mean'])} | {_db(r['hpw_psnr_quantized'])} | {r['bits_eq_4_11']} | "
+                    f"{r['bits_quantized']} | {r['pd_bits']}, {_db(r['pd_hpw_psnr_mean'])} |")
+            if sig == "position_velocity":
+                i = ("pca", "sae", "umap").index(r["method"])
+                th = [DRT_TABLE_4_1.get((r["material"], m)) for m in ("con", "tru", "rre", "kl", "acc")]
+                line += " " + " / ".join(f"{t[i]:.3f}" if t else "—" for t in th) + " |"
+            L.append(line)
+        L.append("")
+    L.append("The thesis's reconstruction claims (marble, 1000 test samples): force HPW-PSNR 28.58 dB (UMAP) and "
+             "28.28 dB (PCA); velocity −5.58 dB (PCA) and −5.53 dB (UMAP). Its Table 4.2 (force) is not in the "
+             "text we have. Eq. 2.33 of the thesis rebuilds without adding the mean back; ours adds it. The "
+             "position/velocity rows reconstruct the 6-D vector, whose HPW-PSNR is dominated by position.\n")
+    return "\n".join(L)
+
+
 def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = False) -> Path:
     """Run everything and write the report; returns the path of ``report.md``."""
     t0 = time.monotonic()
@@ -413,6 +534,17 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
     except ConfigError as e:  # scikit-learn or scipy missing: say so in the report and on stderr
         cluster_missing = str(e)
         print(f"kinred reproduce: clustering section not computed: {e}", file=sys.stderr)
+    # the dimensionality-reduction codecs on the four tapping datasets (§4.3–4.5)
+    drows: list[dict[str, Any]] = []
+    dkeep: dict[Any, Any] = {}
+    drt_missing = ""
+    try:
+        require_cluster()
+        require_umap()
+        drows = drt_rows([d for d in sim if d.motion == "tap"], quiet=quiet, keep=dkeep)
+    except ConfigError as e:  # umap-learn, torch or scikit-learn missing
+        drt_missing = str(e)
+        print(f"kinred reproduce: dimensionality-reduction section not computed: {e}", file=sys.stderr)
 
     figs: list[tuple[str, str]] = []
     foam_tap = next(d for d in sim if d.name == "foam_tap")
@@ -449,6 +581,19 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
         fig_cluster_compare(rows, lsweep, crows, "foam_tap", sig, out / "figures" / name)
         figs.append((name, f"Clustering against PD and the LSTM: rate and HPW-PSNR, {sig}, foam tapping "
                            f"(cf. thesis Fig. {fig})"))
+    if drows:
+        for sig in ("force", "position_velocity"):
+            name = f"drt_embeddings_marble_tap_{sig}.png"
+            fig_drt_embeddings(dkeep, "marble_tap", sig, out / "figures" / name)
+            figs.append((name, f"PCA, SAE and UMAP embeddings of {sig}, marble tapping, coloured by PD's flags "
+                               "(cf. thesis Fig. 4.1)"))
+            name = f"drt_hpw_marble_tap_{sig}.png"
+            fig_drt_hpw(dkeep, "marble_tap", sig, out / "figures" / name)
+            figs.append((name, f"HPW-PSNR over time of the reconstructed {sig}, marble tapping "
+                               "(cf. thesis Fig. 4.2/4.3)"))
+        name = "drt_bits_foam_tap.png"
+        fig_drt_bits(rows, drows, "foam_tap", out / "figures" / name)
+        figs.append((name, "Bits of PCA, SAE and UMAP against PD, foam tapping (cf. thesis Fig. 4.4)"))
     name = "predictive_marble_tap.png"
     fig_predictive(prows, "marble_tap_unseen", out / "figures" / name)
     figs.append((name, "Force predictive scheme: updates, prediction rate and HPW-PSNR against α_f, marble tapping "
@@ -461,11 +606,14 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
     elapsed = time.monotonic() - t0
     results = {"version": __version__, "seconds": seconds, "seed": seed, "rows": rows, "position": pos,
                "lstm": lrows, "lstm_sweep": lsweep, "predictive": prows, "cluster_k": krows, "cluster": crows,
-               "elapsed_s": elapsed}
+               "drt": drows, "elapsed_s": elapsed}
     (out / "results.json").write_text(json.dumps(results, indent=1))
     md = _markdown(rows, pos, lrows, lsweep, prows, sim, real, figs, seconds, seed, elapsed,
-                   _cluster_markdown(krows, crows, rows, lrows) if krows else
-                   f"## Clustering codecs (§2.5, §5.3–5.4)\n\n**Not computed:** {cluster_missing}\n")
+                   (_cluster_markdown(krows, crows, rows, lrows) if krows else
+                    f"## Clustering codecs (§2.5, §5.3–5.4)\n\n**Not computed:** {cluster_missing}\n")
+                   + "\n" + (_drt_markdown(drows) if drows else
+                              f"## Dimensionality-reduction codecs (§2.4, chapter 4)\n\n**Not computed:** "
+                              f"{drt_missing}\n"))
     path = out / "report.md"
     path.write_text(md)
     return path

@@ -13,6 +13,7 @@ use std::path::Path;
 use serde_json::Value;
 
 use crate::error::read_weights_text;
+use crate::nn::Isa;
 use crate::{Error, Result};
 
 /// `kind` of a single-network file.
@@ -53,11 +54,72 @@ impl Activation {
     fn apply(self, v: f64) -> f64 {
         match self {
             Activation::Identity => v,
-            Activation::Sigmoid => 1.0 / (1.0 + (-v).exp()),
-            Activation::Tanh => v.tanh(),
+            Activation::Sigmoid => 1.0 / (1.0 + exp(-v)),
+            Activation::Tanh => tanh(v),
             Activation::Relu => v.max(0.0),
         }
     }
+}
+
+/// (e^t − 1, e^t) for |t| ≤ 700, branch-free (so loops over it vectorise): t = n ln 2 + r with
+/// |r| ≤ ln 2 / 2 (Cody–Waite), e^r − 1 by its Taylor series to r¹³ (error below 1e-16
+/// relative), and e^t − 1 = 2ⁿ(e^r − 1) + (2ⁿ − 1), exact in form for n = 0 (no cancellation
+/// near 0). Used by the activations instead of libm, whose calls do not vectorise; it agrees
+/// with libm to a few ulp (tested).
+#[inline(always)]
+fn expm1_exp(t: f64) -> (f64, f64) {
+    const LN2_HI: f64 = 0.693_147_180_369_123_816_49;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    // 1.5·2⁵²: adding and subtracting it rounds to the nearest integer (vectorises, unlike
+    // f64::round); adding 2⁵² + 1023 puts n + 1023 in the low mantissa bits, which the shift
+    // moves into the exponent: 2ⁿ without an f64 → integer conversion
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    const BIAS: f64 = 4_503_599_627_370_496.0 + 1023.0;
+    let t = t.clamp(-700.0, 700.0);
+    let n = (t * std::f64::consts::LOG2_E + ROUND) - ROUND;
+    let r = (t - n * LN2_HI) - n * LN2_LO;
+    let q = expm1_poly(r);
+    let s = f64::from_bits((n + BIAS).to_bits() << 52);
+    (s * q + (s - 1.0), s * q + s)
+}
+
+#[inline(always)]
+fn exp(t: f64) -> f64 {
+    expm1_exp(t).1
+}
+
+/// e^r − 1 for |r| ≤ 0.35 by Taylor to r¹³ (Horner), accurate to about 1e-16 relative.
+#[inline(always)]
+fn expm1_poly(r: f64) -> f64 {
+    const C: [f64; 13] = [
+        1.0 / 6_227_020_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+    ];
+    let mut p = 0.0;
+    for c in C {
+        p = p * r + c;
+    }
+    p * r
+}
+
+/// tanh(v) = sign(v) · (1 − e^{−2|v|}) / (1 + e^{−2|v|}) from e^{−2|v|} − 1 ([`expm1_exp`], no
+/// cancellation near 0); branch-free.
+#[inline(always)]
+fn tanh(v: f64) -> f64 {
+    let em1 = expm1_exp(-2.0 * v.abs()).0;
+    let y = -em1 / (2.0 + em1);
+    y.copysign(v)
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -159,17 +221,90 @@ impl Mlp {
         }
     }
 
-    /// [`Mlp::forward`] for N inputs (row-major N × `input_size`, finite), appended to `out`.
+    /// [`Mlp::forward`] for N inputs (row-major N × `input_size`, finite), appended to `out`:
+    /// [`LANES`] inputs side by side (transposed) so each weight multiplies 8 samples in vector
+    /// lanes, compiled for the CPU's widest vectors ([`Isa::detect`]). The same operations in
+    /// the same order as one at a time: the same results (tested).
+    #[allow(unsafe_code)]
     pub fn forward_into(&self, xs: &[f64], out: &mut Vec<f64>) -> Result<()> {
         let n = crate::deadband::check_samples(xs, self.input_size(), "inputs")?;
         let d = self.output_size();
         let start = out.len();
         out.resize(start + n * d, 0.0);
+        let out = &mut out[start..];
+        let full = n / LANES * LANES;
+        let (head, tail) = out.split_at_mut(full * d);
+        match Isa::detect() {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `detect` returns Avx512 only where AVX-512 F is available.
+            Isa::Avx512 => unsafe { lanes_avx512(self, &xs[..full * self.input_size()], head) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `detect` returns Avx2Fma only where AVX2 is available.
+            Isa::Avx2Fma => unsafe { lanes_avx2(self, &xs[..full * self.input_size()], head) },
+            _ => self.lanes(&xs[..full * self.input_size()], head),
+        }
         let mut s = self.new_scratch();
-        for (x, o) in xs.chunks_exact(self.input_size()).zip(out[start..].chunks_exact_mut(d)) {
+        for (x, o) in xs[full * self.input_size()..].chunks_exact(self.input_size()).zip(tail.chunks_exact_mut(d)) {
             self.forward(x, &mut s, o);
         }
         Ok(())
+    }
+
+    /// Whole blocks of [`LANES`] inputs (see [`Mlp::forward_into`]).
+    #[inline(always)]
+    fn lanes(&self, xs: &[f64], out: &mut [f64]) {
+        let (din, dout) = (self.input_size(), self.output_size());
+        let mut a = vec![[0.0f64; LANES]; self.width];
+        let mut b = vec![[0.0f64; LANES]; self.width];
+        for (x, o) in xs.chunks_exact(din * LANES).zip(out.chunks_exact_mut(dout * LANES)) {
+            for (l, row) in x.chunks_exact(din).enumerate() {
+                for (j, &v) in row.iter().enumerate() {
+                    a[j][l] = match &self.input_scaler {
+                        Some(s) => s.forward(j, v),
+                        None => v,
+                    };
+                }
+            }
+            for layer in &self.layers {
+                for (oi, dst) in b[..layer.outputs].iter_mut().enumerate() {
+                    let row = &layer.weight[oi * layer.inputs..(oi + 1) * layer.inputs];
+                    let mut acc = [layer.bias[oi]; LANES];
+                    for (w, av) in row.iter().zip(&a[..layer.inputs]) {
+                        for l in 0..LANES {
+                            acc[l] += w * av[l];
+                        }
+                    }
+                    // the activation chosen outside the lane loop, so each arm vectorises
+                    match layer.act {
+                        Activation::Identity => *dst = acc,
+                        Activation::Tanh => {
+                            for l in 0..LANES {
+                                dst[l] = tanh(acc[l]);
+                            }
+                        }
+                        Activation::Sigmoid => {
+                            for l in 0..LANES {
+                                dst[l] = 1.0 / (1.0 + exp(-acc[l]));
+                            }
+                        }
+                        Activation::Relu => {
+                            for l in 0..LANES {
+                                dst[l] = acc[l].max(0.0);
+                            }
+                        }
+                    }
+                }
+                std::mem::swap(&mut a, &mut b);
+            }
+            for (l, row) in o.chunks_exact_mut(dout).enumerate() {
+                for (j, dst) in row.iter_mut().enumerate() {
+                    *dst = match &self.output_scaler {
+                        Some(s) => s.inverse(j, a[j][l]),
+                        None => a[j][l],
+                    };
+                }
+            }
+        }
     }
 
     /// A network from its JSON object (`field` names it in errors, e.g. `encoder`).
@@ -248,6 +383,21 @@ impl Mlp {
         let output_scaler = scaler("output_scaler", layers[layers.len() - 1].outputs)?;
         Ok(Mlp { layers, input_scaler, output_scaler, width })
     }
+}
+
+/// Inputs per block of [`Mlp::forward_into`].
+pub const LANES: usize = 8;
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn lanes_avx512(m: &Mlp, xs: &[f64], out: &mut [f64]) {
+    m.lanes(xs, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn lanes_avx2(m: &Mlp, xs: &[f64], out: &mut [f64]) {
+    m.lanes(xs, out)
 }
 
 fn numbers(v: Option<&Value>, n: usize) -> std::result::Result<Vec<f64>, String> {
@@ -350,6 +500,35 @@ mod tests {
         let mut all = Vec::new();
         m.forward_into(&[1.0, 2.0, 1.0, 2.0], &mut all).unwrap();
         assert_eq!(all, [out[0], out[0]]);
+    }
+
+    #[test]
+    fn activations_agree_with_libm() {
+        let mut worst: f64 = 0.0;
+        for i in -40_000..=40_000 {
+            let v = i as f64 * 1e-3 + 1e-9 * (i % 7) as f64;
+            let t = tanh(v);
+            worst = worst.max((t - v.tanh()).abs() / v.tanh().abs().max(1e-300));
+            assert!((exp(-v.abs()) - (-v.abs()).exp()).abs() <= 4.0 * f64::EPSILON * (-v.abs()).exp());
+        }
+        assert!(worst < 4.0 * f64::EPSILON, "tanh relative error {worst}");
+        for v in [1e-300, -1e-20, 1e-8, 0.0, -0.0, 30.0, -800.0] {
+            assert!((tanh(v) - v.tanh()).abs() <= 4.0 * f64::EPSILON * v.tanh().abs());
+        }
+    }
+
+    #[test]
+    fn batch_equals_one_at_a_time() {
+        let m = Mlp::from_json(NET, "n.json").unwrap();
+        let xs: Vec<f64> = (0..2 * 21).map(|i| (i as f64 * 0.37).sin() * 2.0 + 1.0).collect();
+        let mut all = Vec::new();
+        m.forward_into(&xs, &mut all).unwrap();
+        let mut s = m.new_scratch();
+        for (x, got) in xs.chunks(2).zip(&all) {
+            let mut o = [0.0];
+            m.forward(x, &mut s, &mut o);
+            assert_eq!(o[0].to_bits(), got.to_bits());
+        }
     }
 
     #[test]
