@@ -68,8 +68,9 @@ impl Activation {
 /// with libm to a few ulp (tested).
 #[inline(always)]
 fn expm1_exp(t: f64) -> (f64, f64) {
-    const LN2_HI: f64 = 0.693_147_180_369_123_816_49;
-    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    // ln 2 split as fdlibm does: a high part with trailing zero bits, so n·LN2_HI is exact
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
     // 1.5·2⁵²: adding and subtracting it rounds to the nearest integer (vectorises, unlike
     // f64::round); adding 2⁵² + 1023 puts n + 1023 in the low mantissa bits, which the shift
     // moves into the exponent: 2ⁿ without an f64 → integer conversion
