@@ -37,6 +37,8 @@ SECTIONS = {
     "gbdt_batch/fixture": "GBDT force, 3 × 1000 trees × 31 leaves: 10 000 samples, 3 axes (per sample)",
     "gbdt_single/shipped": "GBDT force, shipped model (3 × 100 trees): one sample, 3 axes",
     "gbdt_batch/shipped": "GBDT force, shipped model (3 × 100 trees): 10 000 samples, 3 axes (per sample)",
+    "sae_roundtrip/single": "Stacked autoencoder 6-4-3-4-6, encode + decode: one sample",
+    "sae_roundtrip/batch": "Stacked autoencoder 6-4-3-4-6, encode + decode: 60 000 samples (per sample)",
     "cluster_assign/single": "Nearest centroid, K = 7, 6-D: one sample",
     "cluster_assign/batch": "Nearest centroid, K = 7, 6-D: 60 000 samples (per sample)",
     "gbdt_batch_shuffled/fixture": "GBDT force, 3 × 1000 trees × 31 leaves: the 10 000 samples shuffled, 3 axes "
@@ -65,6 +67,8 @@ CORE_LABELS = {
 
 #: criterion ids whose core label depends on the variant.
 CORE_LABELS_BY_ID = {
+    "sae_roundtrip/single": "kinred-core `Mlp::forward` × 2",
+    "sae_roundtrip/batch": "kinred-core `Mlp::forward_into` × 2",
     "cluster_assign/single": "kinred-core `Codebook::assign_unchecked`",
     "cluster_assign/batch": "kinred-core `Codebook::assign_into`",
 }

@@ -138,17 +138,18 @@ struct Layer {
 pub struct Scaler {
     pub min: Vec<f64>,
     pub max: Vec<f64>,
+    /// 1 / (max − min), or 0 for a constant value (which then scales to 0).
+    inv_span: Vec<f64>,
 }
 
 impl Scaler {
+    fn new(min: Vec<f64>, max: Vec<f64>) -> Scaler {
+        let inv_span = min.iter().zip(&max).map(|(a, b)| if b > a { 1.0 / (b - a) } else { 0.0 }).collect();
+        Scaler { min, max, inv_span }
+    }
     #[inline(always)]
     fn forward(&self, j: usize, v: f64) -> f64 {
-        let span = self.max[j] - self.min[j];
-        if span > 0.0 {
-            (v - self.min[j]) / span
-        } else {
-            0.0
-        }
+        (v - self.min[j]) * self.inv_span[j]
     }
     #[inline(always)]
     fn inverse(&self, j: usize, v: f64) -> f64 {
@@ -223,8 +224,10 @@ impl Mlp {
     }
 
     /// [`Mlp::forward`] for N inputs (row-major N × `input_size`, finite), appended to `out`:
-    /// [`LANES`] inputs side by side (transposed) so each weight multiplies 8 samples in vector
-    /// lanes, compiled for the CPU's widest vectors ([`Isa::detect`]). The same operations in
+    /// [`LANES`] inputs side by side (transposed) so each weight multiplies 32 samples in vector
+    /// lanes, compiled for the CPU's widest vectors ([`Isa::detect`]). Measured on the 6-4-3-4-6
+    /// autoencoder (AVX-512, encode + decode): one at a time with libm's tanh 160 ns per sample;
+    /// 8 lanes 64 ns, with the activation over whole layers 48 ns, 16 lanes 46 ns, 32 lanes 43 ns. The same operations in
     /// the same order as one at a time: the same results (tested).
     #[allow(unsafe_code)]
     pub fn forward_into(&self, xs: &[f64], out: &mut Vec<f64>) -> Result<()> {
@@ -275,25 +278,16 @@ impl Mlp {
                             acc[l] += w * av[l];
                         }
                     }
-                    // the activation chosen outside the lane loop, so each arm vectorises
-                    match layer.act {
-                        Activation::Identity => *dst = acc,
-                        Activation::Tanh => {
-                            for l in 0..LANES {
-                                dst[l] = tanh(acc[l]);
-                            }
-                        }
-                        Activation::Sigmoid => {
-                            for l in 0..LANES {
-                                dst[l] = 1.0 / (1.0 + exp(-acc[l]));
-                            }
-                        }
-                        Activation::Relu => {
-                            for l in 0..LANES {
-                                dst[l] = acc[l].max(0.0);
-                            }
-                        }
-                    }
+                    *dst = acc;
+                }
+                // the activation over the whole layer at once, chosen outside the loop: its
+                // per-value polynomial chains are independent, so they overlap
+                let values = b[..layer.outputs].as_flattened_mut();
+                match layer.act {
+                    Activation::Identity => {}
+                    Activation::Tanh => values.iter_mut().for_each(|v| *v = tanh(*v)),
+                    Activation::Sigmoid => values.iter_mut().for_each(|v| *v = 1.0 / (1.0 + exp(-*v))),
+                    Activation::Relu => values.iter_mut().for_each(|v| *v = v.max(0.0)),
                 }
                 std::mem::swap(&mut a, &mut b);
             }
@@ -376,7 +370,7 @@ impl Mlp {
                     if min.iter().zip(&max).any(|(a, b)| b < a) {
                         return Err(bad(format!("{field}.{key}"), "max below min"));
                     }
-                    Ok(Some(Scaler { min, max }))
+                    Ok(Some(Scaler::new(min, max)))
                 }
             }
         };
@@ -387,7 +381,7 @@ impl Mlp {
 }
 
 /// Inputs per block of [`Mlp::forward_into`].
-pub const LANES: usize = 8;
+pub const LANES: usize = 32;
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
