@@ -166,7 +166,7 @@ class UMAPCodec:
     n_epochs: int = 100
     block: int = DEFAULT_BLOCK
     quantize: bool = False
-    recon_epochs: int = 40
+    recon_epochs: int = 20
     random_state: int = 0
     umap_: Any = field(default=None, repr=False)
     decoder_: Optional[_rs.Mlp] = field(default=None, repr=False)

@@ -312,19 +312,22 @@ def drt_rows(datasets: Sequence[Dataset], quiet: bool = False, keep: Optional[di
     rows = []
     for d, s in progress(jobs, len(jobs), "dimensionality reduction", quiet):
         x = _signal_of(d, s)
-        train, test = x[:DRT_TRAIN], x[DRT_TRAIN : DRT_TRAIN + DRT_TEST]
+        # 3000 + 1000 samples; a shorter recording keeps the 3 : 1 split
+        n_train = min(DRT_TRAIN, len(x) * 3 // 4)
+        train, test = x[:n_train], x[n_train : n_train + DRT_TEST]
         dims = DRT_SIGNALS[s]
         flags, _ = _rs.deadband_codec(test, 0.1)
         pd = encode(test, codec="pd", k=0.1)
         for m in DRT_METHODS:
+            block = len(test)
             if m == "pca":
-                plain, quant = PCACodec(dims, DRT_TEST), PCACodec(dims, DRT_TEST, quantize=True)
+                plain, quant = PCACodec(dims, block), PCACodec(dims, block, quantize=True)
             elif m == "sae":
                 plain = SAECodec(s).fit(train)
-                quant = SAECodec(s, plain.autoencoder, DRT_TEST, quantize=True)
+                quant = SAECodec(s, plain.autoencoder, block, quantize=True)
             else:
                 plain = UMAPCodec(dims).fit(train)
-                quant = UMAPCodec(dims, quantize=True, block=DRT_TEST)
+                quant = UMAPCodec(dims, quantize=True, block=block)
                 quant.umap_, quant.decoder_ = plain.umap_, plain.decoder_
             r, rq = plain.encode(test), quant.encode(test)
             q = quality(test, r.embedding, flags)
