@@ -40,6 +40,8 @@ def test_pca_codec_against_numpy(rec, signal, d):
         signs = np.sign(np.sum(y * r.embedding[s : s + 1000], axis=0))
         np.testing.assert_allclose(r.embedding[s : s + 1000], y * signs, rtol=1e-7, atol=1e-9 * np.abs(y).max())
         np.testing.assert_allclose(r.reconstruction[s : s + 1000], y @ p.T + mu, rtol=1e-9, atol=1e-12)
+    codec = drt.PCACodec(d, block=1000).fit(x)
+    np.testing.assert_allclose(codec.inverse_transform(codec.transform(x)), r.reconstruction, rtol=0, atol=1e-12)
     blocks, dim = 4, x.shape[1]
     assert r.bits_eq_4_11 == (len(x) * d + blocks * (dim * d + dim)) * 8
     assert r.bits_quantized == len(x) * d * 8 + blocks * (2 * d + dim * d + dim) * 32
@@ -212,6 +214,8 @@ def test_cli(tmp_path):
         assert d["rate"] == 1.0 and d["dims"] == 3 and d["bits"] == d["bits_eq_4_11"]
         want = kr.evaluate(kr.read_recording(f), codec=codec, signal="position_velocity")
         assert d == want
+    d = json.loads(_cli("evaluate", f, "--codec", "umap", "--json").stdout)
+    assert d["trained_on"] == 1500 and d["n"] == 500 and d["dims"] == 2 and d["bits"] == 500 * 2 * 8
     d = json.loads(_cli("evaluate", f, "--codec", "pca", "--quantize", "--json").stdout)
     assert d["bits"] == d["bits_quantized"] and d["dims"] == 2
     p = _cli("evaluate", f, "--codec", "pca", "--dims", "5", ok=False)

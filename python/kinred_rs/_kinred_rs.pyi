@@ -33,6 +33,7 @@ __all__ = [
     "network_codec",
     "parse_recording_raw",
     "pca_codec",
+    "pca_inverse",
     "position_velocity_codec",
     "predictive_rate",
     "predictive_scheme",
@@ -338,6 +339,10 @@ _DrtRun = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], dict[str, int]
 def pca_codec(samples: _Matrix, means: _Matrix, bases: npt.NDArray[np.float64], block: int = 1000,
               quantize: bool = False) -> _DrtRun:
     """The PCA block codec: (embedding, reconstruction, {bits_eq_4_11, bits_quantized})."""
+
+def pca_inverse(y: _Matrix, means: _Matrix, bases: npt.NDArray[np.float64], block: int = 1000
+                ) -> npt.NDArray[np.float64]:
+    """PCA's inverse per block: Y Pᵀ + μ."""
 
 def network_codec(samples: _Matrix, autoencoder: Optional[Autoencoder] = None, decoder: Optional[Mlp] = None,
                   block: int = 1000, quantize: bool = False) -> _DrtRun:

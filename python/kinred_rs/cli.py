@@ -75,7 +75,8 @@ def _add_input(p: argparse.ArgumentParser) -> None:
     p.add_argument("--receiver", choices=["centroid", "hold", "folp"], default="centroid",
                    help="clustering codecs: what a skipped sample is shown as (default centroid: its cluster's)")
     p.add_argument("--dims", type=int, default=None,
-                   help="pca, sae: the embedding's dimensions (default force 2, position_velocity 3)")
+                   help="pca, sae, umap: the embedding's dimensions (default force 2, position_velocity 3); "
+                        "umap fits on the first 3000 samples and evaluates the rest")
     p.add_argument("--quantize", action="store_true",
                    help="pca, sae: a real 8-bit quantiser per block (bits and reconstruction), not eq. 4.11")
     p.add_argument("--codebook", type=Path, default=None,

@@ -18,8 +18,10 @@ from .recording import Recording
 
 #: Codec name -> the predictor both sides run between packets.
 CODECS = {"pd": "zoh", "pd-folp": "folp", "lstm": "zoh", "lstm-folp": "folp", "kmeans": "", "hierarchical": "",
-          "pca": "", "sae": ""}
-DRT_CODECS = ("pca", "sae")
+          "pca": "", "sae": "", "umap": ""}
+DRT_CODECS = ("pca", "sae", "umap")
+#: The UMAP codec fits on the first UMAP_TRAIN samples (3/4 of a shorter signal), encodes the rest.
+UMAP_TRAIN = 3000
 LSTM_CODECS = ("lstm", "lstm-folp")
 CLUSTER_CODECS = ("kmeans", "hierarchical")
 RECOVERIES = ("hold", "velocity")
@@ -154,6 +156,9 @@ def encode(
     eq. 4.11, or, with ``quantize``, of a real 8-bit quantiser (the reconstruction then uses the
     quantised values). ``signal="position_velocity"`` is the 6-D position + velocity vector; the
     ``sae`` codec takes ``model`` (an :class:`Autoencoder` or a path; default the shipped one).
+    ``umap`` fits UMAP and its reconstruction network on the first 3000 samples (3/4 of a
+    shorter signal) and encodes the rest, which is what its result covers (``trained_on``
+    says how many were used to fit); umap-learn's transform costs milliseconds per sample.
     """
     if codec not in CODECS:
         raise _rs.ConfigError(f"unknown codec {codec!r} (expected one of {', '.join(CODECS)})")
@@ -206,16 +211,23 @@ def _drt_encode(x: np.ndarray, signal: str, codec: str, dims: Optional[int], blo
     from . import drt
 
     d = dims if dims is not None else drt.TARGET_DIMS.get(signal, max(1, x.shape[1] - 1))
+    extra: dict[str, Any] = {}
     if codec == "pca":
         r = drt.PCACodec(d, block, quantize).encode(x)
+    elif codec == "umap":
+        n_train = min(UMAP_TRAIN, len(x) * 3 // 4)
+        u = drt.UMAPCodec(d, block=block, quantize=quantize).fit(x[:n_train])
+        x = np.ascontiguousarray(x[n_train:])
+        r = u.encode(x)
+        extra["trained_on"] = n_train
     else:
         sae_signal = "position_velocity" if x.shape[1] == 6 else "force"
         r = drt.SAECodec(sae_signal, model, block, quantize).encode(x)
         d = r.embedding.shape[1]
     hpw = _rs.hpw_psnr(x, r.reconstruction, t, c, window)
     flags = np.ones(len(x), dtype=bool)
-    extra = {"dims": d, "block": block, "quantized": quantize, "bits_eq_4_11": r.bits_eq_4_11,
-             "bits_quantized": r.bits_quantized}
+    extra.update({"dims": d, "block": block, "quantized": quantize, "bits_eq_4_11": r.bits_eq_4_11,
+                  "bits_quantized": r.bits_quantized})
     return CodecResult(signal, codec, 0.0, x, flags, r.reconstruction, hpw, 8, d,
                        bits_override=r.bits_quantized if quantize else r.bits_eq_4_11, extra=extra)
 

@@ -91,6 +91,12 @@ class PCACodec:
     def fit_transform(self, x: Any) -> np.ndarray:
         return self.fit(x).encode(x).embedding
 
+    def inverse_transform(self, y: Any) -> np.ndarray:
+        """X_R = Y Pᵀ + μ with each block's fitted basis and mean (Rust)."""
+        if self.means_ is None or self.bases_ is None:
+            raise _rs.ConfigError("the PCA codec is not fitted")
+        return _rs.pca_inverse(_matrix(y, "embedding"), self.means_, self.bases_, self.block)
+
 
 def default_sae_path(signal: str) -> Any:
     name = {"force": "sae_force.json", "position_velocity": "sae_position_velocity.json"}.get(signal)

@@ -432,10 +432,10 @@ def fig_drt_hpw(keep: dict[Any, Any], dataset: str, signal: str, path: Path) -> 
     plt.close(fig)
 
 
-def fig_drt_bits(rows: Sequence[dict[str, Any]], drows: Sequence[dict[str, Any]], dataset: str,
-                 path: Path) -> None:
-    """Bits per 1000 samples against k: PD (whole recording, scaled to 1000 samples) beside the
-    reducers, which send every sample (horizontal lines; Fig. 4.4)."""
+def fig_drt_bits(rows: Sequence[dict[str, Any]], lsweep: Sequence[dict[str, Any]], drows: Sequence[dict[str, Any]],
+                 dataset: str, path: Path) -> None:
+    """Bits per 1000 samples against k: PD and the LSTM (window mode; whole recording, scaled to
+    1000 samples) beside the reducers, which send every sample (horizontal lines; Fig. 4.4)."""
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
     for ax, sig, pd_sig in zip(axes, ("position_velocity", "force"), ("velocity", "force"), strict=True):
@@ -444,6 +444,10 @@ def fig_drt_bits(rows: Sequence[dict[str, Any]], drows: Sequence[dict[str, Any]]
         # the OP→TOP stream sends position and velocity (6 values) when velocity leaves its deadband
         per = 2 if sig == "position_velocity" else 1
         ax.plot([r["k"] for r in pd], [r["bits"] * scale * per for r in pd], "-", color="0.5", label="PD + ZOH")
+        ls = sorted(pick(lsweep, dataset=dataset, signal=pd_sig, mode="window"), key=lambda r: r["alpha"])
+        dof = 6 if sig == "position_velocity" else 3
+        ax.plot([r["alpha"] for r in ls], [r["rate"] * 1000 * dof * 8 for r in ls], "o-", ms=3, color="C4",
+                label="LSTM (window)")
         for r in pick(drows, dataset=dataset, signal=sig):
             ax.axhline(r["bits_eq_4_11"] * 1000 / r["n"], ls="--", lw=1, color={"pca": "C0", "sae": "C1",
                                                                                  "umap": "C2"}[r["method"]],
@@ -592,8 +596,8 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
             figs.append((name, f"HPW-PSNR over time of the reconstructed {sig}, marble tapping "
                                "(cf. thesis Fig. 4.2/4.3)"))
         name = "drt_bits_foam_tap.png"
-        fig_drt_bits(rows, drows, "foam_tap", out / "figures" / name)
-        figs.append((name, "Bits of PCA, SAE and UMAP against PD, foam tapping (cf. thesis Fig. 4.4)"))
+        fig_drt_bits(rows, lsweep, drows, "foam_tap", out / "figures" / name)
+        figs.append((name, "Bits of PCA, SAE and UMAP against PD and the LSTM, foam tapping (cf. thesis Fig. 4.4)"))
     name = "predictive_marble_tap.png"
     fig_predictive(prows, "marble_tap_unseen", out / "figures" / name)
     figs.append((name, "Force predictive scheme: updates, prediction rate and HPW-PSNR against α_f, marble tapping "

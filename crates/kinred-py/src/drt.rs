@@ -159,6 +159,33 @@ pub fn pca_codec<'py>(
     drt_out(py, run, n, d, dim)
 }
 
+/// PCA's inverse per block: X_R = Y Pᵀ + μ for each block of `block` rows of `y` (N, d).
+#[pyfunction]
+#[pyo3(signature = (y, means, bases, block=1000))]
+pub fn pca_inverse<'py>(
+    py: Python<'py>,
+    y: PyReadonlyArray2<'py, f64>,
+    means: PyReadonlyArray2<'py, f64>,
+    bases: PyReadonlyArray3<'py, f64>,
+    block: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (ys, n, d) = matrix(&y, "embedding")?;
+    let (m, nb, dim) = matrix(&means, "means")?;
+    let shape = bases.shape().to_vec();
+    if shape[0] != nb || shape[1] != dim || shape[2] != d || block == 0 || n.div_ceil(block) != nb {
+        return Err(InputError::new_err(format!(
+            "means {nb} × {dim} and bases {shape:?} do not fit an embedding of {n} × {d} in blocks of {block}"
+        )));
+    }
+    let b = bases.as_slice().map_err(|_| InputError::new_err("bases must be a C-contiguous float64 array"))?;
+    let mut out = Vec::with_capacity(n * dim);
+    for (i, part) in ys.chunks(block * d).enumerate() {
+        drt::pca_reconstruct(part, &m[i * dim..(i + 1) * dim], &b[i * dim * d..(i + 1) * dim * d], d, &mut out)
+            .py_err()?;
+    }
+    to_matrix(py, out, n, dim)
+}
+
 /// A network codec: the autoencoder's encoder then decoder, or (`decoder` only) a decoder run on
 /// an embedding computed elsewhere (UMAP's transform). Returns as [`pca_codec`].
 #[pyfunction]

@@ -26,6 +26,7 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<drt::Mlp>()?;
     m.add_class::<drt::Autoencoder>()?;
     m.add_function(wrap_pyfunction!(drt::pca_codec, m)?)?;
+    m.add_function(wrap_pyfunction!(drt::pca_inverse, m)?)?;
     m.add_function(wrap_pyfunction!(drt::network_codec, m)?)?;
     m.add_function(wrap_pyfunction!(cluster::codebook_codec, m)?)?;
     m.add_function(wrap_pyfunction!(cluster::block_cluster_codec, m)?)?;
