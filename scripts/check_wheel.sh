@@ -42,5 +42,22 @@ test "$rc" = 2 && test "$(echo "$msg" | wc -l)" = 1 && echo "$msg" | grep -q "sc
 test -s "$work/report/report.md"
 # ... and the report says its clustering section was not computed
 grep -q "Not computed:.*scikit-learn" "$work/report/report.md"
+# ... and so its dimensionality-reduction section (umap-learn, torch, scikit-learn missing)
+grep -A2 "^## Dimensionality-reduction" "$work/report/report.md" | grep -q "Not computed:"
+# the UMAP codec without the drt extra: one line, exit 2
+set +e
+msg=$("$work/venv/bin/kinred" evaluate "$work/f.txt" --codec umap 2>&1)
+rc=$?
+set -e
+echo "$msg"
+test "$rc" = 2 && test "$(echo "$msg" | wc -l)" = 1 && echo "$msg" | grep -q "umap-learn"
+# PCA without scikit-learn: one line, exit 2; the shipped autoencoder needs nothing more
+set +e
+msg=$("$work/venv/bin/kinred" evaluate "$work/f.txt" --codec pca 2>&1)
+rc=$?
+set -e
+echo "$msg"
+test "$rc" = 2 && test "$(echo "$msg" | wc -l)" = 1 && echo "$msg" | grep -q "scikit-learn"
+"$work/venv/bin/kinred" evaluate "$work/f.txt" --codec sae --json
 ls "$work/report/figures" | wc -l
 echo "== wheel OK: $(basename "$wheel")"

@@ -58,7 +58,10 @@ class PCACodec:
     bases_: Optional[np.ndarray] = field(default=None, repr=False)
 
     def fit(self, x: Any) -> "PCACodec":
-        from sklearn.decomposition import PCA
+        try:
+            from sklearn.decomposition import PCA
+        except ImportError as e:
+            raise _rs.ConfigError(f"the PCA codec needs scikit-learn: pip install 'kinred-rs[drt]' ({e})") from e
 
         x = _matrix(x)
         d = self.n_components
@@ -129,7 +132,10 @@ class SAECodec:
     def fit(self, x: Any) -> "SAECodec":
         import json
 
-        from .training.train_drt import train_sae
+        try:
+            from .training.train_drt import train_sae
+        except ImportError as e:
+            raise _rs.ConfigError(f"training the autoencoder needs torch: pip install 'kinred-rs[train]' ({e})") from e
 
         doc, _ = train_sae(_matrix(x), self.signal, epochs=self.epochs, seed=self.seed)
         self.autoencoder = _rs.Autoencoder.from_json(json.dumps(doc), "trained")
@@ -151,12 +157,14 @@ class SAECodec:
 
 
 def require_umap() -> None:
-    """ConfigError (one line, with the install hint) when umap-learn or torch is missing."""
+    """ConfigError (one line, with the install hint) when umap-learn, torch or scikit-learn is missing."""
     try:
+        import sklearn.decomposition  # noqa: F401
         import torch  # noqa: F401
         import umap  # noqa: F401
     except ImportError as e:
-        raise _rs.ConfigError(f"the UMAP codec needs umap-learn and torch: pip install 'kinred-rs[drt]' ({e})") from e
+        raise _rs.ConfigError(f"the UMAP codec needs umap-learn, torch and scikit-learn: "
+                              f"pip install 'kinred-rs[drt]' ({e})") from e
 
 
 @dataclass

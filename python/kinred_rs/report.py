@@ -543,7 +543,6 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
     dkeep: dict[Any, Any] = {}
     drt_missing = ""
     try:
-        require_cluster()
         require_umap()
         drows = drt_rows([d for d in sim if d.motion == "tap"], quiet=quiet, keep=dkeep)
     except ConfigError as e:  # umap-learn, torch or scikit-learn missing
