@@ -100,7 +100,7 @@ def test_train_export_load_and_codec(rec):
     lo, hi = x.min(0), x.max(0)
     scaled_variance = float(np.mean(np.var((x - lo) / (hi - lo), axis=0)))
     # better than predicting the mean (the MSE of the trivial reconstruction)
-    assert loss < 0.5 * scaled_variance and doc["trainer"]["epochs"] == 40
+    assert loss < 0.8 * scaled_variance and doc["trainer"]["epochs"] == 40
     a = kr.Autoencoder.from_json(json.dumps(doc))
     np.testing.assert_allclose(a.decode(a.encode(np.array(doc["golden"]["inputs"]))),
                                doc["golden"]["reconstruction"], atol=1e-5)

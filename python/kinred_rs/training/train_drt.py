@@ -109,10 +109,19 @@ def train_sae(x: np.ndarray, signal: str, hidden: str = "tanh", epochs: int = 60
         raise ValueError(f"{signal} samples have {sizes[0]} values, got {x.shape[1]}")
     scaler = _scaler(x)
     xs = _scale(x, scaler)
+    torch.manual_seed(seed)  # the initial weights too
     enc = _dense(sizes, hidden)
     dec = _dense(sizes[::-1], hidden)
     model = nn.Sequential(enc, dec)
-    loss = _fit(model, xs, xs, epochs, seed)
+    # one thread: these nets are tiny, threads do not help. (Training is seeded, but float32
+    # kernels are not bit-reproducible from run to run; on a few thousand samples the final
+    # loss varies by up to 2x, on the 30 000 of the shipped models by under 1e-6.)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        loss = _fit(model, xs, xs, epochs, seed)
+    finally:
+        torch.set_num_threads(threads)
     golden_x = x[np.linspace(0, len(x) - 1, 50).astype(int)]
     gy = _forward64(enc, _scale(golden_x, scaler))
     gr = _forward64(dec, gy)
@@ -134,6 +143,7 @@ def train_reconstruction(y: np.ndarray, x: np.ndarray, epochs: int = 40, seed: i
     """Trains the UMAP reconstruction network (Fig. 2.11: d-128-256-512-128-D, ReLU) from the
     embedding ``y`` to the samples ``x``; returns the ``kinred.mlp`` document and the final MSE."""
     ys, xs = _scaler(y), _scaler(x)
+    torch.manual_seed(seed)
     net = _dense([y.shape[1], *hidden, x.shape[1]], "relu")
     loss = _fit(net, _scale(y, ys), _scale(x, xs), epochs, seed, lr=1e-3)
     gi = y[np.linspace(0, len(y) - 1, 50).astype(int)]
