@@ -115,6 +115,26 @@ def test_streaming_codec_fit_save_load(tmp_path, force):
     assert set(np.flatnonzero(book.sent)) == set(np.argsort(-sizes, kind="stable")[:2])
 
 
+@pytest.mark.parametrize("receiver", ["centroid", "hold", "folp"])
+def test_streaming_objects_equal_the_whole_signal_run(force, receiver):
+    book = cl.StreamingClusterCodec("kmeans", 6, 2).fit(force[:2000]).codebook_
+    x = np.ascontiguousarray(force[2000:3500])
+    flags, clusters, recon, _ = kr.codebook_codec(x, book, receiver)
+    enc, dec = kr.ClusterEncoder(book, receiver), kr.ClusterDecoder(book, receiver)
+    for i, row in enumerate(x):
+        sent, c = enc.push(row)
+        assert (sent, c) == (bool(flags[i]), int(clusters[i]))
+        shown = dec.decode(row if sent else None, None if sent else c)
+        np.testing.assert_array_equal(shown, recon[i])
+    with pytest.raises(kr.InputError):
+        enc.push(row[:2])
+    if receiver == "centroid":
+        with pytest.raises(kr.ConfigError, match="cluster"):
+            dec.decode(None, 99)
+        with pytest.raises(kr.ConfigError, match="index"):
+            dec.decode()
+
+
 def test_scores_match_scikit_learn_and_the_rule_finds_blobs(rng):
     centres = np.array([[0, 0], [10, 0], [0, 10], [10, 10], [5, 20]], float)
     x = np.concatenate([c + 0.5 * rng.normal(size=(200, 2)) for c in centres])

@@ -19,6 +19,8 @@ Errors: every error of kinred is a :class:`KinredError` (a ``ValueError``):
 
 from ._kinred_rs import (
     Autoencoder,
+    ClusterDecoder,
+    ClusterEncoder,
     Codebook,
     ConfigError,
     DeadbandDecoder,
@@ -65,6 +67,8 @@ from .recording import (
 __all__ = [
     "Autoencoder",
     "CODECS",
+    "ClusterDecoder",
+    "ClusterEncoder",
     "LEVER_LOGS",
     "MATERIALS",
     "MOTIONS",

@@ -8,6 +8,8 @@ import numpy.typing as npt
 
 __all__ = [
     "Autoencoder",
+    "ClusterDecoder",
+    "ClusterEncoder",
     "Codebook",
     "ConfigError",
     "DeadbandDecoder",
@@ -286,6 +288,24 @@ class Codebook:
         """The nearest centroid of one sample (squared Euclidean distance, lowest index on a tie)."""
     def assign(self, samples: _Matrix) -> npt.NDArray[np.uint32]:
         """The nearest centroid of each row of an (N, dim) float64 array."""
+
+@final
+class ClusterEncoder:
+    """The sending side of the streaming clustering codec."""
+
+    def __new__(cls, codebook: Codebook, receiver: str = "centroid") -> ClusterEncoder: ...
+    def push(self, sample: _Sample) -> tuple[bool, int]:
+        """One tick: (sent, cluster) for the sample."""
+    def reset(self) -> None: ...
+
+@final
+class ClusterDecoder:
+    """The receiving side of the streaming clustering codec."""
+
+    def __new__(cls, codebook: Codebook, receiver: str = "centroid") -> ClusterDecoder: ...
+    def decode(self, sample: Optional[_Sample] = None, cluster: Optional[int] = None) -> npt.NDArray[np.float64]:
+        """One tick: the sample that arrived, else the skipped sample's cluster (centroid receiver)."""
+    def reset(self) -> None: ...
 
 _ClusterRun = tuple[npt.NDArray[np.bool_], npt.NDArray[np.uint32], npt.NDArray[np.float64], dict[str, int]]
 

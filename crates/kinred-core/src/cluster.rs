@@ -379,6 +379,69 @@ impl ClusterEncoder {
     }
 }
 
+/// The receiving side of the streaming codec: per tick, the sample when one arrived, else what
+/// the receiver shows (the cluster's centroid, whose index arrived; or the hold / FOLP
+/// prediction). Allocates nothing per tick.
+#[derive(Debug, Clone)]
+pub struct ClusterDecoder {
+    codebook: std::sync::Arc<Codebook>,
+    receiver: Receiver,
+    predictor: Predictor,
+    out: Vec<f64>,
+    zeros: Vec<f64>,
+    tick: u64,
+}
+
+impl ClusterDecoder {
+    pub fn new(codebook: std::sync::Arc<Codebook>, receiver: Receiver) -> Self {
+        let d = codebook.dim;
+        ClusterDecoder {
+            predictor: Predictor::new(receiver.predictor(), d),
+            codebook,
+            receiver,
+            out: vec![0.0; d],
+            zeros: vec![0.0; d],
+            tick: 0,
+        }
+    }
+
+    /// One tick: `sample` when it arrived, else `cluster` (its index, with the centroid
+    /// receiver; ignored by hold and FOLP). A cluster index out of range is an error, and the
+    /// decoder's state is left as it was.
+    pub fn decode(&mut self, sample: Option<&[f64]>, cluster: Option<usize>) -> Result<&[f64]> {
+        let d = self.codebook.dim;
+        match sample {
+            Some(x) => {
+                if x.len() != d || !x.iter().all(|v| v.is_finite()) {
+                    return Err(Error::Shape(format!("a sample of {d} finite values expected, got {}", x.len())));
+                }
+                self.predictor.update(x, self.tick);
+                self.out.copy_from_slice(x);
+            }
+            None if self.receiver == Receiver::Centroid => {
+                let c =
+                    cluster.ok_or_else(|| Error::config("cluster", "the centroid receiver needs the cluster index"))?;
+                if c >= self.codebook.num_clusters() {
+                    return Err(Error::config(
+                        "cluster",
+                        format!("{c} is not one of {} clusters", self.codebook.num_clusters()),
+                    ));
+                }
+                self.out.copy_from_slice(self.codebook.centroid(c));
+            }
+            None => self.predictor.predict_into(self.tick, &self.zeros, &mut self.out),
+        }
+        self.tick += 1;
+        Ok(&self.out)
+    }
+
+    pub fn reset(&mut self) {
+        self.predictor.reset();
+        self.out.fill(0.0);
+        self.tick = 0;
+    }
+}
+
 /// Flags, clusters and what the receiver showed for a whole signal.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClusterRun {
@@ -414,9 +477,8 @@ pub fn run_codebook(codebook: &Codebook, samples: &[f64], receiver: Receiver) ->
     let d = codebook.dim;
     let n = check_samples(samples, d, "samples")?;
     let cb = std::sync::Arc::new(codebook.clone());
-    let mut enc = ClusterEncoder::new(cb, receiver);
-    let mut pred = Predictor::new(receiver.predictor(), d);
-    let zeros = vec![0.0; d];
+    let mut enc = ClusterEncoder::new(cb.clone(), receiver);
+    let mut dec = ClusterDecoder::new(cb, receiver);
     let per_index = index_bits(codebook.num_unsent()) as u64;
     let mut run = ClusterRun {
         flags: Vec::with_capacity(n),
@@ -426,22 +488,16 @@ pub fn run_codebook(codebook: &Codebook, samples: &[f64], receiver: Receiver) ->
         index_bits: 0,
         index_packets: 0,
     };
-    let mut shown = vec![0.0; d];
-    for (t, x) in samples.chunks_exact(d).enumerate() {
+    for x in samples.chunks_exact(d) {
         let (sent, c) = enc.push_unchecked(x);
         run.flags.push(sent);
         run.clusters.push(c as u32);
-        if sent {
-            pred.update(x, t as u64);
-            run.reconstruction.extend_from_slice(x);
-        } else if receiver == Receiver::Centroid {
+        if !sent && receiver == Receiver::Centroid {
             run.index_bits += per_index;
             run.index_packets += (per_index > 0) as usize;
-            run.reconstruction.extend_from_slice(codebook.centroid(c));
-        } else {
-            pred.predict_into(t as u64, &zeros, &mut shown);
-            run.reconstruction.extend_from_slice(&shown);
         }
+        let shown = dec.decode(sent.then_some(x), Some(c))?;
+        run.reconstruction.extend_from_slice(shown);
     }
     Ok(run)
 }
@@ -591,6 +647,20 @@ mod tests {
         assert_eq!(run.flags, [true, true, false, true]); // the first is sent for the hold
         assert_eq!(run.reconstruction, [9.0, 1.0, 1.0, 1.0, 1.0, 1.0, 2.0, 2.0]);
         assert_eq!(run.index_bits, 0);
+    }
+
+    #[test]
+    fn decoder_checks_what_arrives() {
+        let b = std::sync::Arc::new(book());
+        let mut d = ClusterDecoder::new(b.clone(), Receiver::Centroid);
+        assert_eq!(d.decode(None, Some(2)).unwrap(), [0.0, 10.0]);
+        assert!(d.decode(None, Some(3)).is_err());
+        assert!(d.decode(None, None).is_err());
+        assert!(d.decode(Some(&[1.0]), None).is_err());
+        assert_eq!(d.decode(Some(&[1.0, 2.0]), None).unwrap(), [1.0, 2.0]);
+        let mut h = ClusterDecoder::new(b, Receiver::Hold);
+        h.decode(Some(&[3.0, 4.0]), None).unwrap();
+        assert_eq!(h.decode(None, Some(1)).unwrap(), [3.0, 4.0]);
     }
 
     #[test]

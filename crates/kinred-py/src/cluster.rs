@@ -1,9 +1,13 @@
 //! Binding of the clustering codecs (core `cluster`): a codebook with nearest-centroid
-//! assignment, and whole-signal runs of the streaming and block codecs.
+//! assignment, the streaming codec's encoder and decoder (one tick each), and whole-signal runs of
+//! the streaming and block codecs.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 
-use kinred_core::cluster::{self, ClusterRun, Codebook as CoreCodebook, Receiver};
+use kinred_core::cluster::{
+    self, ClusterDecoder as CoreDecoder, ClusterEncoder as CoreEncoder, ClusterRun, Codebook as CoreCodebook, Receiver,
+};
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -104,6 +108,80 @@ impl Codebook {
             self.inner.dim(),
             self.inner.sent().iter().filter(|&&s| s).count()
         )
+    }
+}
+
+/// The sending side of the streaming codec: `push(sample)` → (sent, cluster) per tick.
+#[pyclass(module = "kinred_rs._kinred_rs")]
+pub struct ClusterEncoder {
+    inner: CoreEncoder,
+    dim: usize,
+}
+
+#[pymethods]
+impl ClusterEncoder {
+    #[new]
+    #[pyo3(signature = (codebook, receiver="centroid"))]
+    fn new(codebook: &Codebook, receiver: &str) -> PyResult<Self> {
+        let r: Receiver = receiver.parse().py_err()?;
+        Ok(ClusterEncoder { inner: CoreEncoder::new(Arc::new(codebook.inner.clone()), r), dim: codebook.inner.dim() })
+    }
+
+    /// One tick: (sent, cluster) for the sample (a tuple, list or 1-D float64 array of dim values).
+    fn push(&mut self, sample: &Bound<'_, PyAny>) -> PyResult<(bool, usize)> {
+        let mut buf = [0.0; MAX_DOF];
+        let n = sample_into(sample, &mut buf)?;
+        if n != self.dim {
+            return Err(InputError::new_err(format!("the codebook takes {} values, the sample has {n}", self.dim)));
+        }
+        if buf[..n].iter().any(|v| !v.is_finite()) {
+            return Err(InputError::new_err("the sample has a non-finite value"));
+        }
+        Ok(self.inner.push_unchecked(&buf[..n]))
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+}
+
+/// The receiving side of the streaming codec: `decode(sample=None, cluster=None)` per tick.
+#[pyclass(module = "kinred_rs._kinred_rs")]
+pub struct ClusterDecoder {
+    inner: CoreDecoder,
+}
+
+#[pymethods]
+impl ClusterDecoder {
+    #[new]
+    #[pyo3(signature = (codebook, receiver="centroid"))]
+    fn new(codebook: &Codebook, receiver: &str) -> PyResult<Self> {
+        let r: Receiver = receiver.parse().py_err()?;
+        Ok(ClusterDecoder { inner: CoreDecoder::new(Arc::new(codebook.inner.clone()), r) })
+    }
+
+    /// One tick: the sample when it arrived, else the skipped sample's cluster index (the
+    /// centroid receiver) or nothing (hold, FOLP); returns what the receiver shows.
+    #[pyo3(signature = (sample=None, cluster=None))]
+    fn decode<'py>(
+        &mut self,
+        py: Python<'py>,
+        sample: Option<&Bound<'py, PyAny>>,
+        cluster: Option<usize>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let out = match sample {
+            Some(obj) => {
+                let mut buf = [0.0; MAX_DOF];
+                let n = sample_into(obj, &mut buf)?;
+                self.inner.decode(Some(&buf[..n]), cluster).py_err()?
+            }
+            None => self.inner.decode(None, cluster).py_err()?,
+        };
+        Ok(PyArray1::from_slice(py, out))
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
     }
 }
 

@@ -23,6 +23,8 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<lstm::LstmEncoder>()?;
     m.add_class::<gbdt::TreeEnsemble>()?;
     m.add_class::<cluster::Codebook>()?;
+    m.add_class::<cluster::ClusterEncoder>()?;
+    m.add_class::<cluster::ClusterDecoder>()?;
     m.add_class::<drt::Mlp>()?;
     m.add_class::<drt::Autoencoder>()?;
     m.add_function(wrap_pyfunction!(drt::pca_codec, m)?)?;
