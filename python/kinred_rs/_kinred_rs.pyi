@@ -19,6 +19,7 @@ __all__ = [
     "LstmEncoder",
     "LstmModel",
     "Mlp",
+    "PacketError",
     "PositionRecovery",
     "RecordingError",
     "TreeEnsemble",
@@ -66,6 +67,9 @@ class RecordingError(KinredError):
 
 class WeightsError(KinredError):
     """A weights file is malformed; the message names file, field and problem."""
+
+class PacketError(KinredError):
+    """A datagram is not a well-formed packet; the message names the field that is wrong."""
 
 @final
 class LstmModel:

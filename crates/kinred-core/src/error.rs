@@ -43,6 +43,11 @@ pub enum Error {
     #[error("{path}: {field}: {reason}")]
     Weights { path: String, field: String, reason: String },
 
+    /// A datagram that is not a well-formed packet (`crate::packet`): `field` is the part that is
+    /// wrong (magic, version, codec, dof, flags, length, crc, payload).
+    #[error("bad packet: {field}: {reason}")]
+    Packet { field: String, reason: String },
+
     /// The operating system refused to read or write a file.
     #[error("{path}: {source}")]
     Io {

@@ -21,6 +21,7 @@ pub mod lstm_codec;
 pub mod metrics;
 pub mod nn;
 pub mod norm;
+pub mod packet;
 pub mod predict;
 pub mod predictive;
 pub mod recording;

@@ -23,6 +23,13 @@ create_exception!(
     "A weights file is malformed; the message names file, field and problem."
 );
 
+create_exception!(
+    _kinred_rs,
+    PacketError,
+    KinredError,
+    "A datagram is not a well-formed packet; the message names the field that is wrong."
+);
+
 pub fn to_py(e: Error) -> PyErr {
     let msg = e.to_string();
     match e {
@@ -30,6 +37,7 @@ pub fn to_py(e: Error) -> PyErr {
         Error::Shape(_) | Error::NonFinite { .. } => InputError::new_err(msg),
         Error::Recording { .. } => RecordingError::new_err(msg),
         Error::Weights { .. } => WeightsError::new_err(msg),
+        Error::Packet { .. } => PacketError::new_err(msg),
         Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => PyFileNotFoundError::new_err(msg),
         Error::Io { .. } => PyOSError::new_err(msg),
         _ => KinredError::new_err(msg),
@@ -54,5 +62,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("InputError", py.get_type::<InputError>())?;
     m.add("RecordingError", py.get_type::<RecordingError>())?;
     m.add("WeightsError", py.get_type::<WeightsError>())?;
+    m.add("PacketError", py.get_type::<PacketError>())?;
     Ok(())
 }

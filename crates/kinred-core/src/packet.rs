@@ -1,0 +1,371 @@
+//! The wire format of a kinesthetic sample (issue 7) and its defensive receiver: a versioned,
+//! little-endian packet (version, codec, DoF, sequence number, timestamp, payload) whose parser
+//! never panics and never lets a lost, reordered, duplicated, truncated or random datagram into
+//! a decoder's state.
+//!
+//! Layout, version 1 (all integers little-endian):
+//!
+//! | bytes | field |
+//! | --- | --- |
+//! | 0–1 | magic `b"KR"` |
+//! | 2 | version (1) |
+//! | 3 | codec id ([`CodecId`]) |
+//! | 4 | DoF, 1 … [`MAX_DOF`] |
+//! | 5 | flags: bit 0 = the payload carries velocity after position (2·DoF values); other bits 0 |
+//! | 6–9 | sequence number (u32, wraps; compared in serial-number arithmetic, RFC 1982) |
+//! | 10–17 | timestamp, µs since the stream's start (u64) |
+//! | 18 … | payload: DoF (or 2·DoF) f64 values, all finite |
+//! | last 4 | CRC-32 (IEEE) of everything before it |
+//!
+//! The CRC makes a random datagram pass with probability 2⁻³², on top of the magic, the
+//! version, the exact length the header implies and the finite payload.
+
+use crate::deadband::MAX_DOF;
+use crate::{Error, Result};
+
+/// The packet format's version.
+pub const PACKET_VERSION: u8 = 1;
+const MAGIC: [u8; 2] = *b"KR";
+/// Bytes before the payload.
+pub const HEADER_BYTES: usize = 18;
+/// Bytes after it (the CRC).
+pub const TRAILER_BYTES: usize = 4;
+/// The most values a payload holds (position and velocity of MAX_DOF axes).
+pub const MAX_VALUES: usize = 2 * MAX_DOF;
+/// The longest packet.
+pub const MAX_PACKET_BYTES: usize = HEADER_BYTES + 8 * MAX_VALUES + TRAILER_BYTES;
+const FLAG_VELOCITY: u8 = 1;
+
+/// Which codec produced a packet (the receiver checks it is the one it decodes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum CodecId {
+    Pd = 1,
+    PdFolp = 2,
+    Lstm = 3,
+    Cluster = 4,
+    Drt = 5,
+    Predictive = 6,
+}
+
+impl CodecId {
+    pub fn from_u8(v: u8) -> Option<CodecId> {
+        use CodecId::*;
+        [Pd, PdFolp, Lstm, Cluster, Drt, Predictive].into_iter().find(|c| *c as u8 == v)
+    }
+}
+
+/// A packet's header fields.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Header {
+    pub codec: CodecId,
+    pub dof: u8,
+    /// The payload carries velocity after position (2·DoF values).
+    pub with_velocity: bool,
+    pub sequence: u32,
+    pub timestamp_us: u64,
+}
+
+impl Header {
+    /// Values in the payload.
+    pub fn values(&self) -> usize {
+        self.dof as usize * if self.with_velocity { 2 } else { 1 }
+    }
+}
+
+fn bad(at: &str, reason: impl Into<String>) -> Error {
+    Error::Packet { field: at.to_string(), reason: reason.into() }
+}
+
+/// Appends the packet of `header` and `values` to `out`.
+pub fn write_packet(header: &Header, values: &[f64], out: &mut Vec<u8>) -> Result<()> {
+    if header.dof == 0 || header.dof as usize > MAX_DOF {
+        return Err(bad("dof", format!("{} is outside 1..={MAX_DOF}", header.dof)));
+    }
+    if values.len() != header.values() {
+        return Err(bad("payload", format!("{} values for a header that says {}", values.len(), header.values())));
+    }
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(bad("payload", format!("value {i} is not finite")));
+    }
+    let start = out.len();
+    out.extend_from_slice(&MAGIC);
+    out.push(PACKET_VERSION);
+    out.push(header.codec as u8);
+    out.push(header.dof);
+    out.push(if header.with_velocity { FLAG_VELOCITY } else { 0 });
+    out.extend_from_slice(&header.sequence.to_le_bytes());
+    out.extend_from_slice(&header.timestamp_us.to_le_bytes());
+    for v in values {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    let crc = crc32(&out[start..]);
+    out.extend_from_slice(&crc.to_le_bytes());
+    Ok(())
+}
+
+/// Parses one datagram into its header and `values` (which must hold [`MAX_VALUES`]); returns
+/// the header (the payload is `values[..header.values()]`). Allocates nothing; every problem is
+/// an [`Error::Packet`] naming the field.
+pub fn read_packet(bytes: &[u8], values: &mut [f64; MAX_VALUES]) -> Result<Header> {
+    if bytes.len() < HEADER_BYTES + TRAILER_BYTES {
+        return Err(bad("length", format!("{} bytes, shorter than a header", bytes.len())));
+    }
+    if bytes[0..2] != MAGIC {
+        return Err(bad("magic", "not a kinred packet"));
+    }
+    if bytes[2] != PACKET_VERSION {
+        return Err(bad("version", format!("{} (this reader knows {PACKET_VERSION})", bytes[2])));
+    }
+    let codec = CodecId::from_u8(bytes[3]).ok_or_else(|| bad("codec", format!("unknown codec id {}", bytes[3])))?;
+    let dof = bytes[4];
+    if dof == 0 || dof as usize > MAX_DOF {
+        return Err(bad("dof", format!("{dof} is outside 1..={MAX_DOF}")));
+    }
+    let flags = bytes[5];
+    if flags & !FLAG_VELOCITY != 0 {
+        return Err(bad("flags", format!("unknown flag bits {flags:#04x}")));
+    }
+    let header = Header {
+        codec,
+        dof,
+        with_velocity: flags & FLAG_VELOCITY != 0,
+        sequence: u32::from_le_bytes([bytes[6], bytes[7], bytes[8], bytes[9]]),
+        timestamp_us: u64::from_le_bytes(bytes[10..18].try_into().expect("8 bytes")),
+    };
+    let n = header.values();
+    let want = HEADER_BYTES + 8 * n + TRAILER_BYTES;
+    if bytes.len() != want {
+        return Err(bad("length", format!("{} bytes, the header implies {want}", bytes.len())));
+    }
+    let body = &bytes[..want - TRAILER_BYTES];
+    let crc = u32::from_le_bytes(bytes[want - TRAILER_BYTES..].try_into().expect("4 bytes"));
+    if crc32(body) != crc {
+        return Err(bad("crc", "checksum mismatch (corrupted)"));
+    }
+    for (i, (dst, chunk)) in values.iter_mut().zip(body[HEADER_BYTES..].chunks_exact(8)).enumerate() {
+        let v = f64::from_le_bytes(chunk.try_into().expect("8 bytes"));
+        if !v.is_finite() {
+            return Err(bad("payload", format!("value {i} is not finite")));
+        }
+        *dst = v;
+    }
+    Ok(header)
+}
+
+/// What a [`PacketReceiver`] did with the datagrams it was given.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReceiverStats {
+    /// Packets passed on to the decoder.
+    pub accepted: u64,
+    /// Well-formed packets older than the newest accepted one (reordered), dropped.
+    pub stale: u64,
+    /// Well-formed packets with the sequence number of the newest accepted one, dropped.
+    pub duplicate: u64,
+    /// Datagrams that failed to parse, or were for another codec or DoF, dropped.
+    pub malformed: u64,
+    /// Sequence numbers skipped between accepted packets (lost, or arriving too late).
+    pub gaps: u64,
+}
+
+/// The receiving end of a stream: accepts only well-formed packets of its codec and DoF that are
+/// newer than the last one accepted (serial-number arithmetic, so the u32 may wrap), and counts
+/// everything it drops. A decoder behind it never sees a stale, duplicated or corrupt sample.
+#[derive(Debug, Clone)]
+pub struct PacketReceiver {
+    codec: CodecId,
+    dof: u8,
+    last: Option<u32>,
+    values: [f64; MAX_VALUES],
+    stats: ReceiverStats,
+}
+
+impl PacketReceiver {
+    pub fn new(codec: CodecId, dof: usize) -> Result<Self> {
+        if dof == 0 || dof > MAX_DOF {
+            return Err(Error::config("dof", format!("{dof} is outside 1..={MAX_DOF}")));
+        }
+        Ok(PacketReceiver {
+            codec,
+            dof: dof as u8,
+            last: None,
+            values: [0.0; MAX_VALUES],
+            stats: ReceiverStats::default(),
+        })
+    }
+
+    pub fn stats(&self) -> ReceiverStats {
+        self.stats
+    }
+
+    /// One datagram: the header and payload when it is accepted, None when it is dropped
+    /// (counted in [`ReceiverStats`]). Never panics, whatever the bytes.
+    pub fn accept(&mut self, bytes: &[u8]) -> Option<(Header, &[f64])> {
+        let header = match read_packet(bytes, &mut self.values) {
+            Ok(h) if h.codec == self.codec && h.dof == self.dof => h,
+            _ => {
+                self.stats.malformed += 1;
+                return None;
+            }
+        };
+        if let Some(last) = self.last {
+            let ahead = header.sequence.wrapping_sub(last) as i32;
+            if ahead == 0 {
+                self.stats.duplicate += 1;
+                return None;
+            }
+            if ahead < 0 {
+                self.stats.stale += 1;
+                return None;
+            }
+            self.stats.gaps += (ahead - 1) as u64;
+        }
+        self.last = Some(header.sequence);
+        self.stats.accepted += 1;
+        Some((header, &self.values[..header.values()]))
+    }
+}
+
+/// CRC-32 (IEEE 802.3, reflected, polynomial 0xEDB88320), table-driven.
+pub fn crc32(data: &[u8]) -> u32 {
+    const TABLE: [u32; 256] = {
+        let mut t = [0u32; 256];
+        let mut i = 0;
+        while i < 256 {
+            let mut c = i as u32;
+            let mut k = 0;
+            while k < 8 {
+                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+                k += 1;
+            }
+            t[i] = c;
+            i += 1;
+        }
+        t
+    };
+    let mut c = !0u32;
+    for &b in data {
+        c = TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
+    }
+    !c
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(seq: u32) -> Header {
+        Header { codec: CodecId::Pd, dof: 3, with_velocity: false, sequence: seq, timestamp_us: 1_000 * seq as u64 }
+    }
+
+    #[test]
+    fn crc32_check_value() {
+        assert_eq!(crc32(b"123456789"), 0xCBF4_3926); // the standard check value
+    }
+
+    #[test]
+    fn round_trip_and_errors_name_the_field() {
+        let mut buf = Vec::new();
+        write_packet(&header(7), &[1.0, -2.5, 3.25], &mut buf).unwrap();
+        assert_eq!(buf.len(), HEADER_BYTES + 24 + TRAILER_BYTES);
+        let mut v = [0.0; MAX_VALUES];
+        let h = read_packet(&buf, &mut v).unwrap();
+        assert_eq!((h, &v[..3]), (header(7), &[1.0, -2.5, 3.25][..]));
+        let field = |b: &[u8]| match read_packet(b, &mut [0.0; MAX_VALUES]) {
+            Err(Error::Packet { field, .. }) => field,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(field(&buf[..10]), "length");
+        assert_eq!(field(&buf[..buf.len() - 1]), "length");
+        let mut b = buf.clone();
+        b[0] = b'X';
+        assert_eq!(field(&b), "magic");
+        let mut b = buf.clone();
+        b[2] = 2;
+        assert_eq!(field(&b), "version");
+        let mut b = buf.clone();
+        b[3] = 99;
+        assert_eq!(field(&b), "codec");
+        let mut b = buf.clone();
+        b[4] = 0;
+        assert_eq!(field(&b), "dof");
+        let mut b = buf.clone();
+        b[5] = 4;
+        assert_eq!(field(&b), "flags");
+        let mut b = buf.clone();
+        b[20] ^= 1;
+        assert_eq!(field(&b), "crc");
+        assert!(write_packet(&header(1), &[1.0, f64::NAN, 0.0], &mut Vec::new()).is_err());
+        assert!(write_packet(&header(1), &[1.0], &mut Vec::new()).is_err());
+    }
+
+    #[test]
+    fn receiver_drops_stale_duplicates_and_garbage_and_counts_gaps() {
+        let mut r = PacketReceiver::new(CodecId::Pd, 3).unwrap();
+        let pkt = |s: u32| {
+            let mut b = Vec::new();
+            write_packet(&header(s), &[s as f64, 0.0, 0.0], &mut b).unwrap();
+            b
+        };
+        let mut got = Vec::new();
+        for s in [u32::MAX - 1, u32::MAX, u32::MAX, 0, 3, 2, 4] {
+            if let Some((h, v)) = r.accept(&pkt(s)) {
+                got.push((h.sequence, v[0]));
+            }
+        }
+        assert!(r.accept(b"garbage").is_none());
+        let mut other = Vec::new();
+        write_packet(&Header { dof: 2, ..header(9) }, &[0.0, 0.0], &mut other).unwrap();
+        assert!(r.accept(&other).is_none());
+        assert_eq!(got.iter().map(|g| g.0).collect::<Vec<_>>(), [u32::MAX - 1, u32::MAX, 0, 3, 4]); // wraps
+        assert_eq!(r.stats(), ReceiverStats { accepted: 5, stale: 1, duplicate: 1, malformed: 2, gaps: 2 });
+    }
+
+    /// At least ten million random or mutated datagrams: the parser never panics, and whatever
+    /// it accepts is a well-formed packet with finite values (a property test; the fuzz target
+    /// in `fuzz/` runs the same check under cargo-fuzz where a nightly toolchain is available).
+    #[test]
+    fn ten_million_random_datagrams_never_panic_or_corrupt() {
+        let mut state: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut valid = Vec::new();
+        write_packet(&Header { with_velocity: true, ..header(5) }, &[0.5; 6], &mut valid).unwrap();
+        let mut r = PacketReceiver::new(CodecId::Pd, 3).unwrap();
+        let mut buf = [0u8; MAX_PACKET_BYTES + 8];
+        let mut accepted = 0u64;
+        for i in 0..10_000_000u64 {
+            let x = next();
+            let len = (x % (MAX_PACKET_BYTES as u64 + 8)) as usize;
+            if i % 2 == 0 {
+                // random bytes
+                for chunk in buf[..len].chunks_mut(8) {
+                    let w = next().to_le_bytes();
+                    chunk.copy_from_slice(&w[..chunk.len()]);
+                }
+            } else {
+                // a valid packet with a few bytes flipped or cut short
+                let n = valid.len().min(len.max(1));
+                buf[..n].copy_from_slice(&valid[..n]);
+                let flips = 1 + (x >> 40) % 3;
+                for f in 0..flips {
+                    let at = ((x >> (8 * f)) as usize) % n;
+                    buf[at] ^= 1 << ((x >> (20 + f)) % 8);
+                }
+            }
+            let n = if i % 2 == 0 { len } else { valid.len().min(len.max(1)) };
+            if let Some((h, v)) = r.accept(&buf[..n]) {
+                accepted += 1;
+                assert!(v.len() == h.values() && v.iter().all(|x| x.is_finite()));
+            }
+        }
+        let s = r.stats();
+        assert_eq!(s.accepted, accepted);
+        assert_eq!(s.accepted + s.stale + s.duplicate + s.malformed, 10_000_000);
+        assert!(s.malformed > 9_000_000, "{s:?}");
+    }
+}
