@@ -11,6 +11,7 @@
 //! the CPU was found to have it.
 #![deny(unsafe_code)]
 
+pub mod channel;
 pub mod cluster;
 pub mod codec;
 pub mod deadband;

@@ -28,7 +28,7 @@ pub mod kinematics;
 pub mod material;
 pub mod operator;
 mod portable;
-mod rng;
+pub(crate) mod rng;
 
 pub use material::{Material, MaterialParams};
 pub use operator::Motion;
