@@ -19,25 +19,26 @@ flags, _ = kr.deadband_codec(rec.force, 0.1)
 assert round(kr.transmission_rate(flags), 3) == 0.150
 print('import ok:', kr.__file__)
 "
+# runs a command that must fail with exit 2 and a one-line message mentioning $1
+one_line_error() {
+    local want=$1 msg rc
+    shift
+    set +e
+    msg=$("$@" 2>&1)
+    rc=$?
+    set -e
+    echo "$msg"
+    test "$rc" = 2 && test "$(echo "$msg" | wc -l)" = 1 && echo "$msg" | grep -q "$want"
+}
 "$work/venv/bin/kinred" --version
 "$work/venv/bin/kinred" simulate --material foam --motion tap --seconds 2 -o "$work/f.txt"
 "$work/venv/bin/kinred" evaluate "$work/f.txt" --json
 # the shipped LSTM models are in the wheel
 "$work/venv/bin/kinred" evaluate "$work/f.txt" --codec lstm --signal force --json
 # without the train extra, kinred train says so in one line and exits with 2
-set +e
-msg=$("$work/venv/bin/kinred" train lstm --signal force --alpha 0.1 -o "$work/m.json" 2>&1)
-rc=$?
-set -e
-echo "$msg"
-test "$rc" = 2 && test "$(echo "$msg" | wc -l)" = 1 && echo "$msg" | grep -q "torch"
+one_line_error "torch" "$work/venv/bin/kinred" train lstm --signal force --alpha 0.1 -o "$work/m.json"
 # without the cluster extra (scikit-learn, scipy), the clustering codecs say so in one line
-set +e
-msg=$("$work/venv/bin/kinred" evaluate "$work/f.txt" --codec kmeans 2>&1)
-rc=$?
-set -e
-echo "$msg"
-test "$rc" = 2 && test "$(echo "$msg" | wc -l)" = 1 && echo "$msg" | grep -q "scikit-learn"
+one_line_error "scikit-learn" "$work/venv/bin/kinred" evaluate "$work/f.txt" --codec kmeans
 "$work/venv/bin/kinred" reproduce --out "$work/report" --seconds 5 --quiet
 test -s "$work/report/report.md"
 # ... and the report says its clustering section was not computed
@@ -45,19 +46,9 @@ grep -q "Not computed:.*scikit-learn" "$work/report/report.md"
 # ... and so its dimensionality-reduction section (umap-learn, torch, scikit-learn missing)
 grep -A2 "^## Dimensionality-reduction" "$work/report/report.md" | grep -q "Not computed:"
 # the UMAP codec without the drt extra: one line, exit 2
-set +e
-msg=$("$work/venv/bin/kinred" evaluate "$work/f.txt" --codec umap 2>&1)
-rc=$?
-set -e
-echo "$msg"
-test "$rc" = 2 && test "$(echo "$msg" | wc -l)" = 1 && echo "$msg" | grep -q "umap-learn"
+one_line_error "umap-learn" "$work/venv/bin/kinred" evaluate "$work/f.txt" --codec umap
 # PCA without scikit-learn: one line, exit 2; the shipped autoencoder needs nothing more
-set +e
-msg=$("$work/venv/bin/kinred" evaluate "$work/f.txt" --codec pca 2>&1)
-rc=$?
-set -e
-echo "$msg"
-test "$rc" = 2 && test "$(echo "$msg" | wc -l)" = 1 && echo "$msg" | grep -q "scikit-learn"
+one_line_error "scikit-learn" "$work/venv/bin/kinred" evaluate "$work/f.txt" --codec pca
 "$work/venv/bin/kinred" evaluate "$work/f.txt" --codec sae --json
 ls "$work/report/figures" | wc -l
 echo "== wheel OK: $(basename "$wheel")"

@@ -5,12 +5,11 @@ scikit-learn and scipy are imported plainly: without them this module fails to i
 run fails."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import scipy.cluster.hierarchy as sch
+from cli_run import kinred as _cli
 from sklearn.cluster import AgglomerativeClustering, KMeans
 from sklearn.metrics import calinski_harabasz_score, davies_bouldin_score, silhouette_score
 
@@ -197,12 +196,6 @@ def test_bad_input_and_documented_behaviour(tmp_path, force):
         book.assign_one([1.0, np.inf, 2.0])
     with pytest.raises(FileNotFoundError):
         kr.Codebook.load(tmp_path / "missing.json")
-
-
-def _cli(*args, ok=True):
-    p = subprocess.run([sys.executable, "-m", "kinred_rs.cli", *map(str, args)], capture_output=True, text=True)
-    assert (p.returncode == 0) == ok, p.stderr
-    return p
 
 
 def test_cli_codecs_and_codebook(tmp_path):

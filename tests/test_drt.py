@@ -4,12 +4,11 @@ torch, the embedding-quality measures against loops written from eq. 4.1–4.10,
 torch and scikit-learn are imported plainly: without them this module fails to import."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import torch
+from cli_run import kinred as _cli
 
 import kinred_rs as kr
 from kinred_rs import drt
@@ -198,12 +197,6 @@ def test_bad_input(rec, tmp_path):
         drt.SAECodec("force", a).encode(pv(rec))
     with pytest.raises(kr.InputError):
         a.roundtrip_one([1.0, 2.0])
-
-
-def _cli(*args, ok=True):
-    p = subprocess.run([sys.executable, "-m", "kinred_rs.cli", *map(str, args)], capture_output=True, text=True)
-    assert (p.returncode == 0) == ok, p.stderr
-    return p
 
 
 def test_cli(tmp_path):

@@ -226,7 +226,12 @@ class UMAPCodec:
         return self.decoder_.forward(_matrix(y, "embedding"))
 
     def encode(self, x: Any) -> DrtResult:
-        y = self.transform(x)
-        assert self.decoder_ is not None
-        emb, rec, info = _rs.network_codec(y, decoder=self.decoder_, block=self.block, quantize=self.quantize)
+        return self.send_embedding(self.transform(x))
+
+    def send_embedding(self, y: Any) -> DrtResult:
+        """The codec from an embedding already made by :meth:`transform` (its slow part)."""
+        if self.decoder_ is None:
+            raise _rs.ConfigError("the UMAP codec is not fitted")
+        emb, rec, info = _rs.network_codec(_matrix(y, "embedding"), decoder=self.decoder_, block=self.block,
+                                           quantize=self.quantize)
         return DrtResult(emb, rec, int(info["bits_eq_4_11"]), int(info["bits_quantized"]))

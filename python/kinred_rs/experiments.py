@@ -321,15 +321,16 @@ def drt_rows(datasets: Sequence[Dataset], quiet: bool = False, keep: Optional[di
         for m in DRT_METHODS:
             block = len(test)
             if m == "pca":
-                plain, quant = PCACodec(dims, block), PCACodec(dims, block, quantize=True)
+                codec: Any = PCACodec(dims, block)
             elif m == "sae":
-                plain = SAECodec(s).fit(train)
-                quant = SAECodec(s, plain.autoencoder, block, quantize=True)
+                codec = SAECodec(s, block=block).fit(train)
             else:
-                plain = UMAPCodec(dims).fit(train)
-                quant = UMAPCodec(dims, quantize=True, block=block)
-                quant.umap_, quant.decoder_ = plain.umap_, plain.decoder_
-            r, rq = plain.encode(test), quant.encode(test)
+                codec = UMAPCodec(dims, block=block).fit(train)
+            r = codec.encode(test)
+            # the same fitted codec again, the projections through the 8-bit quantiser (UMAP:
+            # from the embedding it already made, its transform being the slow part)
+            codec.quantize = True
+            rq = codec.send_embedding(r.embedding) if m == "umap" else codec.encode(test)
             q = quality(test, r.embedding, flags)
             hpw = _rs.hpw_psnr(test, r.reconstruction)
             rows.append({"dataset": d.name, "material": d.material, "signal": s, "method": m, "dims": dims,

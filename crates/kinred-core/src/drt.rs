@@ -15,6 +15,8 @@
 //! mean are sent as f32. The receiver then rebuilds from the dequantised projections and the
 //! f32 basis and mean, so the quantisation error is in the reconstruction's HPW-PSNR.
 
+use std::borrow::Cow;
+
 use crate::deadband::check_samples;
 use crate::nn::mlp::Mlp;
 use crate::{Error, Result};
@@ -166,7 +168,7 @@ pub fn run_networks(x: &[f64], encoder: Option<&Mlp>, decoder: &Mlp, block: usiz
         return Err(Error::config("block", "must be at least 1"));
     }
     let d = decoder.input_size();
-    let y = match encoder {
+    let y: Cow<[f64]> = match encoder {
         Some(e) => {
             if e.output_size() != d {
                 return Err(Error::Shape(format!(
@@ -176,11 +178,11 @@ pub fn run_networks(x: &[f64], encoder: Option<&Mlp>, decoder: &Mlp, block: usiz
             }
             let mut y = Vec::new();
             e.forward_into(x, &mut y)?;
-            y
+            Cow::Owned(y)
         }
         None => {
             check_samples(x, d, "embedding")?;
-            x.to_vec()
+            Cow::Borrowed(x)
         }
     };
     let n = y.len() / d;
