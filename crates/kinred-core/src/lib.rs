@@ -28,5 +28,6 @@ pub mod predictive;
 pub mod recording;
 pub mod recovery;
 pub mod sim;
+pub mod teleop;
 
 pub use error::{Error, Result};

@@ -11,9 +11,9 @@
 //! | 2 | version (1) |
 //! | 3 | codec id ([`CodecId`]) |
 //! | 4 | DoF, 1 … [`MAX_DOF`] |
-//! | 5 | flags: bit 0 = the payload carries velocity after position (2·DoF values); other bits 0 |
+//! | 5 | flags: bit 0 = the payload carries velocity after position (2·DoF values); bit 1 = the stream's last packet; other bits 0 |
 //! | 6–9 | sequence number (u32, wraps; compared in serial-number arithmetic, RFC 1982) |
-//! | 10–17 | timestamp, µs since the stream's start (u64) |
+//! | 10–17 | timestamp, µs on the sender's stream clock (u64): from 0 in the simulator, since the Unix epoch over UDP |
 //! | 18 … | payload: DoF (or 2·DoF) f64 values, all finite |
 //! | last 4 | CRC-32 (IEEE) of everything before it |
 //!
@@ -35,6 +35,7 @@ pub const MAX_VALUES: usize = 2 * MAX_DOF;
 /// The longest packet.
 pub const MAX_PACKET_BYTES: usize = HEADER_BYTES + 8 * MAX_VALUES + TRAILER_BYTES;
 const FLAG_VELOCITY: u8 = 1;
+const FLAG_END: u8 = 2;
 
 /// Which codec produced a packet (the receiver checks it is the one it decodes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -46,12 +47,14 @@ pub enum CodecId {
     Cluster = 4,
     Drt = 5,
     Predictive = 6,
+    /// Every sample sent (no reduction).
+    Raw = 7,
 }
 
 impl CodecId {
     pub fn from_u8(v: u8) -> Option<CodecId> {
         use CodecId::*;
-        [Pd, PdFolp, Lstm, Cluster, Drt, Predictive].into_iter().find(|c| *c as u8 == v)
+        [Pd, PdFolp, Lstm, Cluster, Drt, Predictive, Raw].into_iter().find(|c| *c as u8 == v)
     }
 }
 
@@ -62,6 +65,8 @@ pub struct Header {
     pub dof: u8,
     /// The payload carries velocity after position (2·DoF values).
     pub with_velocity: bool,
+    /// The stream's last packet: the receiver then knows every sequence number that was sent.
+    pub end: bool,
     pub sequence: u32,
     pub timestamp_us: u64,
 }
@@ -93,7 +98,7 @@ pub fn write_packet(header: &Header, values: &[f64], out: &mut Vec<u8>) -> Resul
     out.push(PACKET_VERSION);
     out.push(header.codec as u8);
     out.push(header.dof);
-    out.push(if header.with_velocity { FLAG_VELOCITY } else { 0 });
+    out.push(if header.with_velocity { FLAG_VELOCITY } else { 0 } | if header.end { FLAG_END } else { 0 });
     out.extend_from_slice(&header.sequence.to_le_bytes());
     out.extend_from_slice(&header.timestamp_us.to_le_bytes());
     for v in values {
@@ -123,13 +128,14 @@ pub fn read_packet(bytes: &[u8], values: &mut [f64; MAX_VALUES]) -> Result<Heade
         return Err(bad("dof", format!("{dof} is outside 1..={MAX_DOF}")));
     }
     let flags = bytes[5];
-    if flags & !FLAG_VELOCITY != 0 {
+    if flags & !(FLAG_VELOCITY | FLAG_END) != 0 {
         return Err(bad("flags", format!("unknown flag bits {flags:#04x}")));
     }
     let header = Header {
         codec,
         dof,
         with_velocity: flags & FLAG_VELOCITY != 0,
+        end: flags & FLAG_END != 0,
         sequence: u32::from_le_bytes([bytes[6], bytes[7], bytes[8], bytes[9]]),
         timestamp_us: u64::from_le_bytes(bytes[10..18].try_into().expect("8 bytes")),
     };
@@ -201,8 +207,20 @@ impl PacketReceiver {
     /// One datagram: the header and payload when it is accepted, None when it is dropped
     /// (counted in [`ReceiverStats`]). Never panics, whatever the bytes.
     pub fn accept(&mut self, bytes: &[u8]) -> Option<(Header, &[f64])> {
+        self.accept_checked(bytes, None)
+    }
+
+    /// As [`PacketReceiver::accept`], and a packet whose velocity flag is not `with_velocity`
+    /// is another stream's: dropped as malformed.
+    pub fn accept_with(&mut self, bytes: &[u8], with_velocity: bool) -> Option<(Header, &[f64])> {
+        self.accept_checked(bytes, Some(with_velocity))
+    }
+
+    fn accept_checked(&mut self, bytes: &[u8], with_velocity: Option<bool>) -> Option<(Header, &[f64])> {
         let header = match read_packet(bytes, &mut self.values) {
-            Ok(h) if h.codec == self.codec && h.dof == self.dof => h,
+            Ok(h) if h.codec == self.codec && h.dof == self.dof && with_velocity.is_none_or(|w| w == h.with_velocity) => {
+                h
+            }
             _ => {
                 self.stats.malformed += 1;
                 return None;
@@ -255,7 +273,7 @@ mod tests {
     use super::*;
 
     fn header(seq: u32) -> Header {
-        Header { codec: CodecId::Pd, dof: 3, with_velocity: false, sequence: seq, timestamp_us: 1_000 * seq as u64 }
+        Header { codec: CodecId::Pd, dof: 3, with_velocity: false, end: false, sequence: seq, timestamp_us: 1_000 * seq as u64 }
     }
 
     #[test]

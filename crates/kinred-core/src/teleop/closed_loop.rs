@@ -1,0 +1,556 @@
+//! The closed bilateral loop in simulated time: the OP and TOP of [`super::sides`] exchange
+//! packets through two seeded channel emulators ([`crate::channel`]), one per direction. One
+//! configuration and one seed give one result; the run is as fast as the CPU allows.
+//!
+//! Order within tick i (t = i·Ts): the OP takes the force packets that have arrived, displays
+//! the decoded force, moves the master and sends its position packet; the TOP takes the
+//! position packets that have arrived, recovers the command (eq. 2.7), moves the probe, measures
+//! the force and sends it. So over a transparent channel the TOP acts on the command of the same
+//! tick and the operator feels the force one tick later, exactly as [`run_uncoded`], the loop
+//! with no codec, no packets and no channel.
+
+use crate::channel::{Channel, ChannelConfig, ChannelStats};
+use crate::deadband::check_samples;
+use crate::metrics::hpw_psnr::{hpw_psnr, hpw_psnr_mean, HpwParams};
+use crate::packet::ReceiverStats;
+use crate::sim::MaterialParams;
+use crate::{Error, Result};
+
+use super::sides::{Hand, Master, OperatorSide, Plant, Slave, TeleoperatorSide};
+use super::stream::{StreamCodec, DOF};
+
+/// Everything a closed-loop run needs besides the operator's track.
+#[derive(Debug, Clone)]
+pub struct LoopConfig {
+    /// OP→TOP: position and velocity, the codec deciding on velocity.
+    pub position_codec: StreamCodec,
+    /// TOP→OP: force.
+    pub force_codec: StreamCodec,
+    pub forward: ChannelConfig,
+    pub backward: ChannelConfig,
+    pub hand: Hand,
+    pub slave: Slave,
+    pub material: MaterialParams,
+    /// See [`super::stream::PositionSender::new`]; `f64::INFINITY` is the thesis's scheme.
+    pub drift_m: f64,
+    /// Loop rate, Hz (the thesis's 1 kHz).
+    pub rate_hz: f64,
+}
+
+impl LoopConfig {
+    /// Both streams uncoded, transparent channels, the hand a position source, 1 kHz.
+    pub fn new(material: MaterialParams) -> Self {
+        LoopConfig {
+            position_codec: StreamCodec::Raw,
+            force_codec: StreamCodec::Raw,
+            forward: ChannelConfig::transparent(),
+            backward: ChannelConfig::transparent(),
+            hand: Hand::Track,
+            slave: Slave::default(),
+            material,
+            drift_m: f64::INFINITY,
+            rate_hz: 1000.0,
+        }
+    }
+
+    fn ts(&self) -> Result<f64> {
+        if !(self.rate_hz.is_finite() && (100.0..=100_000.0).contains(&self.rate_hz)) {
+            return Err(Error::config("rate_hz", format!("must be in [100, 100000] Hz, got {}", self.rate_hz)));
+        }
+        Ok(1.0 / self.rate_hz)
+    }
+}
+
+/// Per tick (row-major N × 3) and in total, what the loop did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopRun {
+    /// The master's measured position, m.
+    pub master: Vec<f64>,
+    /// The command the TOP's controller tracked (after eq. 2.7), m.
+    pub command: Vec<f64>,
+    /// The TOP probe's position, m.
+    pub probe: Vec<f64>,
+    /// Force the TOP measured, N.
+    pub force: Vec<f64>,
+    /// Force displayed to the operator, N.
+    pub felt: Vec<f64>,
+    /// A position packet left the OP at this tick.
+    pub position_flags: Vec<bool>,
+    /// A force packet left the TOP at this tick.
+    pub force_flags: Vec<bool>,
+    /// Timestamp (µs) of the force packet the OP decoded at this tick.
+    pub force_decoded: Vec<Option<u64>>,
+    pub stats: LoopStats,
+}
+
+/// Packet and channel counts of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LoopStats {
+    pub ticks: usize,
+    pub position_sent: u64,
+    pub force_sent: u64,
+    /// What the TOP's and the OP's packet receivers did.
+    pub position_received: ReceiverStats,
+    pub force_received: ReceiverStats,
+    pub forward: ChannelStats,
+    pub backward: ChannelStats,
+    /// Mean age, ms, of a packet when it is decoded (its channel delay plus the wait for the
+    /// receiver's tick); NaN when none was decoded.
+    pub position_latency_ms: f64,
+    pub force_latency_ms: f64,
+    /// The tick at which the TOP decoded its first command (the probe waits until then).
+    pub first_command: Option<usize>,
+}
+
+/// The numbers the report shows for a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopMetrics {
+    /// Packets per tick, each way.
+    pub position_rate: f64,
+    pub force_rate: f64,
+    /// Mean HPW-PSNR (eq. 3.2–3.4), dB, of the force felt against the force the TOP measured at
+    /// the same tick: codec error and loop latency together.
+    pub hpw_psnr: f64,
+    /// The same with the felt force shifted back by the loop's nominal lag (one tick plus the
+    /// backward channel's constant delay): the codec's and the channel's distortion alone.
+    pub hpw_psnr_aligned: f64,
+    /// RMS and largest distance between the master and the TOP probe at the same tick, mm, from
+    /// the TOP's first command on (NaN if it never got one).
+    pub tracking_rms_mm: f64,
+    pub tracking_max_mm: f64,
+    /// Every output value is finite.
+    pub finite: bool,
+}
+
+fn track_rows(position: &[f64], velocity: &[f64]) -> Result<usize> {
+    let n = check_samples(position, DOF, "position")?;
+    let nv = check_samples(velocity, DOF, "velocity")?;
+    if n != nv {
+        return Err(Error::Shape(format!("position has {n} rows, velocity {nv}")));
+    }
+    if n == 0 {
+        return Err(Error::Shape("an empty track".into()));
+    }
+    Ok(n)
+}
+
+fn row(v: &[f64], i: usize) -> [f64; DOF] {
+    [v[3 * i], v[3 * i + 1], v[3 * i + 2]]
+}
+
+fn mean_ms(sum_us: u64, count: u64) -> f64 {
+    if count == 0 {
+        f64::NAN
+    } else {
+        sum_us as f64 / count as f64 / 1e3
+    }
+}
+
+/// The closed loop over the operator's track (`position`, `velocity`: row-major N × 3, finite,
+/// e.g. a recording's MP and MV columns).
+pub fn run_loop(cfg: &LoopConfig, position: &[f64], velocity: &[f64]) -> Result<LoopRun> {
+    let n = track_rows(position, velocity)?;
+    let ts = cfg.ts()?;
+    let mut op = OperatorSide::new(&cfg.position_codec, &cfg.force_codec, cfg.hand, cfg.drift_m, ts)?;
+    let mut top = TeleoperatorSide::new(&cfg.position_codec, &cfg.force_codec, cfg.slave, cfg.material, ts)?;
+    let mut forward = Channel::new(cfg.forward)?;
+    let mut backward = Channel::new(cfg.backward)?;
+    let mut run = LoopRun::with_capacity(n);
+    let (mut packet, mut arrived) = (Vec::with_capacity(64), Vec::new());
+    let (mut pos_age, mut pos_count, mut force_age, mut force_count) = (0u64, 0u64, 0u64, 0u64);
+    let tick_us = 1e6 * ts;
+    let mut first_command = None;
+    for i in 0..n {
+        let now = (i as f64 * tick_us).round() as u64;
+        backward.deliver(now, &mut arrived);
+        for d in arrived.drain(..) {
+            op.receive(&d);
+        }
+        packet.clear();
+        let o = op.tick(now, row(position, i), row(velocity, i), false, &mut packet);
+        if o.sent {
+            forward.send(now, &packet);
+        }
+        if let Some(t) = o.decoded {
+            force_age += now - t;
+            force_count += 1;
+        }
+        forward.deliver(now, &mut arrived);
+        for d in arrived.drain(..) {
+            top.receive(&d);
+        }
+        packet.clear();
+        let t = top.tick(now, &mut packet);
+        if t.sent {
+            backward.send(now, &packet);
+        }
+        if let Some(s) = t.decoded {
+            first_command.get_or_insert(i);
+            pos_age += now - s;
+            pos_count += 1;
+        }
+        run.master.extend(o.position);
+        run.command.extend(t.command);
+        run.probe.extend(t.probe);
+        run.force.extend(t.force);
+        run.felt.extend(o.felt);
+        run.position_flags.push(o.sent);
+        run.force_flags.push(t.sent);
+        run.force_decoded.push(o.decoded);
+    }
+    run.stats = LoopStats {
+        ticks: n,
+        position_sent: op.position_sent() as u64,
+        force_sent: top.force_sent() as u64,
+        position_received: top.position_stats(),
+        force_received: op.force_stats(),
+        forward: forward.stats(),
+        backward: backward.stats(),
+        position_latency_ms: mean_ms(pos_age, pos_count),
+        force_latency_ms: mean_ms(force_age, force_count),
+        first_command,
+    };
+    Ok(run)
+}
+
+/// The loop with no codec, no packets and no channel: the TOP acts on the master's sample of
+/// the same tick and the operator feels the force of the previous tick. Written apart from
+/// [`run_loop`] (only the physics is shared) so that each checks the other.
+pub fn run_uncoded(cfg: &LoopConfig, position: &[f64], velocity: &[f64]) -> Result<LoopRun> {
+    let n = track_rows(position, velocity)?;
+    let ts = cfg.ts()?;
+    cfg.hand.validate()?;
+    cfg.slave.validate()?;
+    let mut master = Master::new(cfg.hand, ts);
+    let mut plant = Plant::new(cfg.slave, cfg.material, ts);
+    let mut run = LoopRun::with_capacity(n);
+    let mut last_force = [0.0; DOF];
+    for i in 0..n {
+        let (x, v) = master.tick(row(position, i), row(velocity, i), last_force);
+        let (probe, force) = plant.tick(x, v, true);
+        run.master.extend(x);
+        run.command.extend(x);
+        run.probe.extend(probe);
+        run.force.extend(force);
+        run.felt.extend(last_force);
+        run.position_flags.push(true);
+        run.force_flags.push(true);
+        run.force_decoded.push(i.checked_sub(1).map(|j| (j as f64 * 1e6 * ts).round() as u64));
+        last_force = force;
+    }
+    run.stats = LoopStats {
+        ticks: n,
+        position_sent: n as u64,
+        force_sent: n as u64,
+        first_command: Some(0),
+        ..LoopStats::default()
+    };
+    Ok(run)
+}
+
+impl LoopRun {
+    fn with_capacity(n: usize) -> Self {
+        LoopRun {
+            master: Vec::with_capacity(3 * n),
+            command: Vec::with_capacity(3 * n),
+            probe: Vec::with_capacity(3 * n),
+            force: Vec::with_capacity(3 * n),
+            felt: Vec::with_capacity(3 * n),
+            position_flags: Vec::with_capacity(n),
+            force_flags: Vec::with_capacity(n),
+            force_decoded: Vec::with_capacity(n),
+            stats: LoopStats::default(),
+        }
+    }
+
+    /// Rates, HPW-PSNR and tracking error; `lag_ticks` is the shift of `hpw_psnr_aligned`
+    /// (see [`nominal_lag`]).
+    pub fn metrics(&self, lag_ticks: usize) -> Result<LoopMetrics> {
+        let n = self.stats.ticks;
+        let finite = [&self.master, &self.command, &self.probe, &self.force, &self.felt]
+            .iter()
+            .all(|v| v.iter().all(|x| x.is_finite()));
+        let p = HpwParams::default();
+        let (hpw, aligned) = if finite {
+            let hpw = hpw_psnr_mean(&hpw_psnr(&self.force, &self.felt, DOF, &p)?);
+            let aligned = if lag_ticks < n {
+                let m = n - lag_ticks;
+                hpw_psnr_mean(&hpw_psnr(&self.force[..3 * m], &self.felt[3 * lag_ticks..], DOF, &p)?)
+            } else {
+                f64::NAN
+            };
+            (hpw, aligned)
+        } else {
+            (f64::NAN, f64::NAN)
+        };
+        let (mut sum, mut max) = (0.0f64, 0.0f64);
+        let first = self.stats.first_command.unwrap_or(n);
+        for (a, b) in self.master.chunks_exact(DOF).zip(self.probe.chunks_exact(DOF)).skip(first) {
+            let d2: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
+            sum += d2;
+            max = max.max(d2.sqrt());
+        }
+        Ok(LoopMetrics {
+            position_rate: self.stats.position_sent as f64 / n as f64,
+            force_rate: self.stats.force_sent as f64 / n as f64,
+            hpw_psnr: hpw,
+            hpw_psnr_aligned: aligned,
+            tracking_rms_mm: if first < n { 1e3 * (sum / (n - first) as f64).sqrt() } else { f64::NAN },
+            tracking_max_mm: if first < n { 1e3 * max } else { f64::NAN },
+            finite,
+        })
+    }
+}
+
+/// The felt force's lag behind the TOP's in ticks when nothing is lost: one tick (the OP runs
+/// first) plus the backward channel's constant delay.
+pub fn nominal_lag(cfg: &LoopConfig) -> usize {
+    1 + (cfg.backward.delay_ms * 1e-3 * cfg.rate_hz).round() as usize
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::channel::Loss;
+    use crate::deadband::DeadbandConfig;
+    use crate::nn::LstmModel;
+    use crate::predict::PredictorKind;
+    use crate::sim::{simulate, Material, Motion, SimConfig};
+
+    fn track(material: Material, motion: Motion, seconds: f64, seed: u64) -> (Vec<f64>, Vec<f64>) {
+        let out = simulate(&SimConfig::new(material, motion, seconds, seed)).unwrap();
+        (out.position, out.velocity)
+    }
+
+    fn pd(k: f64, predictor: PredictorKind) -> StreamCodec {
+        StreamCodec::Pd(DeadbandConfig { predictor, ..DeadbandConfig::new(k, 3) })
+    }
+
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    fn assert_same_physics(a: &LoopRun, b: &LoopRun) {
+        assert_eq!(bits(&a.master), bits(&b.master), "master");
+        assert_eq!(bits(&a.command), bits(&b.command), "command");
+        assert_eq!(bits(&a.probe), bits(&b.probe), "probe");
+        assert_eq!(bits(&a.force), bits(&b.force), "force");
+        assert_eq!(bits(&a.felt), bits(&b.felt), "felt");
+    }
+
+    #[test]
+    fn a_transparent_channel_at_k_zero_is_the_uncoded_loop_exactly() {
+        for (material, motion) in [(Material::Marble, Motion::Tap), (Material::Foam, Motion::Drag)] {
+            let (x, v) = track(material, motion, 6.0, 3);
+            for hand in [Hand::Track, Hand::DEFAULT_IMPEDANCE] {
+                let base = LoopConfig { hand, ..LoopConfig::new(material.params()) };
+                let uncoded = run_uncoded(&base, &x, &v).unwrap();
+                assert!(uncoded.force.iter().any(|&f| f > 0.5), "the probe touches");
+                assert_same_physics(&run_loop(&base, &x, &v).unwrap(), &uncoded);
+                let k0 = LoopConfig {
+                    position_codec: pd(0.0, PredictorKind::Zoh),
+                    force_codec: pd(0.0, PredictorKind::Zoh),
+                    drift_m: 0.0,
+                    ..base.clone()
+                };
+                let run = run_loop(&k0, &x, &v).unwrap();
+                assert_same_physics(&run, &uncoded);
+                assert!(run.stats.force_sent < run.stats.ticks as u64, "k = 0 still skips repeated samples");
+                // The thesis's scheme (no drift bound): eq. 2.7 re-adds the held velocity, which
+                // matches the track to rounding only.
+                let thesis = LoopConfig { drift_m: f64::INFINITY, ..k0 };
+                let run = run_loop(&thesis, &x, &v).unwrap();
+                let worst = run.command.iter().zip(&uncoded.command).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(worst < 1e-12, "eq. 2.7 drifted {worst} m at k = 0");
+            }
+        }
+    }
+
+    #[test]
+    fn a_loss_free_pd_loop_keeps_every_received_sample_in_its_deadband() {
+        let (x, v) = track(Material::Wood, Motion::Drag, 8.0, 1);
+        let k = 0.1;
+        let cfg = LoopConfig {
+            position_codec: pd(k, PredictorKind::Zoh),
+            force_codec: pd(k, PredictorKind::Zoh),
+            ..LoopConfig::new(Material::Wood.params())
+        };
+        let run = run_loop(&cfg, &x, &v).unwrap();
+        let m = run.metrics(nominal_lag(&cfg)).unwrap();
+        assert!(m.force_rate < 0.5 && m.position_rate < 0.9, "{m:?}");
+        let norm = |a: &[f64]| a.iter().map(|x| x * x).sum::<f64>().sqrt();
+        for i in 1..run.stats.ticks {
+            // What the operator feels at tick i stands for the TOP's force of tick i − 1.
+            let (top, felt) = (&run.force[3 * (i - 1)..3 * i], &run.felt[3 * i..3 * i + 3]);
+            let err: Vec<f64> = top.iter().zip(felt).map(|(a, b)| a - b).collect();
+            assert!(norm(&err) <= k * norm(felt), "force at {i}: {top:?} felt as {felt:?}");
+        }
+        let run2 = run_loop(&cfg, &x, &v).unwrap();
+        assert_eq!(run2, run, "one configuration, one result");
+    }
+
+    #[test]
+    fn pd_command_velocity_stays_in_the_deadband() {
+        // The TOP side alone, fed the OP side's packets directly, to see the command velocity.
+        let (x, v) = track(Material::Ceramic, Motion::Drag, 4.0, 2);
+        let k = 0.1;
+        let codec = pd(k, PredictorKind::Zoh);
+        let mut op = OperatorSide::new(&codec, &StreamCodec::Raw, Hand::Track, f64::INFINITY, 1e-3).unwrap();
+        let mut top = TeleoperatorSide::new(&codec, &StreamCodec::Raw, Slave::default(), Material::Ceramic.params(), 1e-3).unwrap();
+        let mut buf = Vec::new();
+        for i in 0..x.len() / 3 {
+            buf.clear();
+            let o = op.tick(i as u64 * 1000, row(&x, i), row(&v, i), false, &mut buf);
+            if o.sent {
+                top.receive(&buf);
+            }
+            let t = top.tick(i as u64 * 1000, &mut Vec::new());
+            let err: f64 = (0..3).map(|a| (o.velocity[a] - t.command_velocity[a]).powi(2)).sum::<f64>().sqrt();
+            let held: f64 = t.command_velocity.iter().map(|c| c * c).sum::<f64>().sqrt();
+            assert!(err <= k * held, "tick {i}");
+        }
+    }
+
+    #[test]
+    fn heavy_loss_reordering_and_duplicates_stay_finite_and_resync() {
+        let (x, v) = track(Material::Marble, Motion::Tap, 10.0, 5);
+        let bad = |seed| ChannelConfig {
+            delay_ms: 20.0,
+            jitter_ms: 5.0,
+            loss: Loss::Bernoulli(0.2),
+            reorder: 0.2,
+            reorder_gap_ms: 4.0,
+            duplicate: 0.1,
+            bandwidth_bps: None,
+            seed,
+        };
+        for (codec, hand) in [
+            (StreamCodec::Raw, Hand::Track),
+            (pd(0.1, PredictorKind::Zoh), Hand::DEFAULT_IMPEDANCE),
+            (pd(0.1, PredictorKind::Folp), Hand::Track),
+        ] {
+            let position_codec = if matches!(&codec, StreamCodec::Pd(c) if c.predictor == PredictorKind::Folp) {
+                pd(0.1, PredictorKind::Zoh)
+            } else {
+                codec.clone()
+            };
+            let cfg = LoopConfig {
+                position_codec,
+                force_codec: codec,
+                forward: bad(1),
+                backward: bad(2),
+                hand,
+                ..LoopConfig::new(Material::Marble.params())
+            };
+            let run = run_loop(&cfg, &x, &v).unwrap();
+            let m = run.metrics(nominal_lag(&cfg)).unwrap();
+            assert!(m.finite && m.hpw_psnr.is_finite(), "{m:?}");
+            let s = run.stats;
+            for (rx, ch, sent) in
+                [(s.position_received, s.forward, s.position_sent), (s.force_received, s.backward, s.force_sent)]
+            {
+                assert!(rx.stale > 0 && rx.duplicate > 0 && rx.gaps > 0, "{rx:?}");
+                assert_eq!(rx.malformed, 0);
+                assert_eq!(ch.sent, sent);
+                assert_eq!(rx.accepted + rx.stale + rx.duplicate, ch.delivered);
+                // sent = delivered − duplicated + lost + still in flight at the end
+                assert!(ch.delivered - ch.duplicated + ch.lost <= ch.sent);
+                assert!((ch.lost as f64 / ch.sent as f64 - 0.2).abs() < 0.05, "{ch:?}");
+            }
+            // Resync: on every tick a force packet is decoded, the operator feels exactly the
+            // TOP's force of the tick it was sent.
+            let mut decoded = 0;
+            for (i, t) in run.force_decoded.iter().enumerate() {
+                if let Some(t) = t {
+                    let j = (*t / 1000) as usize;
+                    assert!(j < i);
+                    assert_eq!(&run.felt[3 * i..3 * i + 3], &run.force[3 * j..3 * j + 3], "tick {i} from {j}");
+                    decoded += 1;
+                }
+            }
+            assert!(decoded > 0);
+        }
+    }
+
+    #[test]
+    fn garbage_datagrams_are_counted_and_change_nothing() {
+        let (x, v) = track(Material::Foam, Motion::Tap, 2.0, 0);
+        let codec = pd(0.1, PredictorKind::Zoh);
+        let make = || OperatorSide::new(&codec, &codec, Hand::DEFAULT_IMPEDANCE, f64::INFINITY, 1e-3).unwrap();
+        let (mut clean, mut noisy) = (make(), make());
+        let mut state: u64 = 7;
+        let mut junk = |len: usize| -> Vec<u8> {
+            (0..len)
+                .map(|_| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    state as u8
+                })
+                .collect()
+        };
+        let mut a = Vec::new();
+        let mut b = Vec::new();
+        let mut fed = 0;
+        for i in 0..x.len() / 3 {
+            for len in [0, 5, 22, 46, 200] {
+                let mut g = junk(len);
+                if len >= 2 {
+                    g[0] = b'K';
+                    g[1] = b'R';
+                }
+                noisy.receive(&g);
+                fed += 1;
+            }
+            let t = i as u64 * 1000;
+            let oa = clean.tick(t, row(&x, i), row(&v, i), false, &mut a);
+            let ob = noisy.tick(t, row(&x, i), row(&v, i), false, &mut b);
+            assert_eq!(oa, ob);
+        }
+        assert_eq!(a, b);
+        assert_eq!(noisy.force_stats().malformed, fed);
+    }
+
+    fn model(name: &str) -> Arc<LstmModel> {
+        let path = format!("{}/../../python/kinred_rs/models/{name}", env!("CARGO_MANIFEST_DIR"));
+        Arc::new(LstmModel::load(path).unwrap())
+    }
+
+    #[test]
+    fn the_lstm_codec_plugs_into_both_directions() {
+        let (x, v) = track(Material::Marble, Motion::Tap, 3.0, 9);
+        let cfg = LoopConfig {
+            position_codec: StreamCodec::Lstm { model: model("lstm_velocity_streaming.json"), receiver: PredictorKind::Zoh },
+            force_codec: StreamCodec::Lstm { model: model("lstm_force_streaming.json"), receiver: PredictorKind::Zoh },
+            ..LoopConfig::new(Material::Marble.params())
+        };
+        let run = run_loop(&cfg, &x, &v).unwrap();
+        let m = run.metrics(nominal_lag(&cfg)).unwrap();
+        assert!(m.finite && m.force_rate > 0.0 && m.force_rate < 1.0 && m.position_rate < 1.0, "{m:?}");
+        assert!(m.hpw_psnr_aligned > 10.0, "{m:?}");
+    }
+
+    #[test]
+    fn bad_configurations_are_refused() {
+        let (x, v) = track(Material::Marble, Motion::Tap, 0.1, 0);
+        let base = LoopConfig::new(Material::Marble.params());
+        let field = |cfg: &LoopConfig| match run_loop(cfg, &x, &v) {
+            Err(Error::Config { field, .. }) => field,
+            other => panic!("expected a config error, got {other:?}"),
+        };
+        assert_eq!(field(&LoopConfig { position_codec: pd(0.1, PredictorKind::Folp), ..base.clone() }), "position codec");
+        let five = StreamCodec::Pd(DeadbandConfig::new(0.1, 5));
+        assert_eq!(field(&LoopConfig { force_codec: five, ..base.clone() }), "force codec");
+        assert_eq!(field(&LoopConfig { drift_m: -1.0, ..base.clone() }), "drift");
+        assert_eq!(field(&LoopConfig { slave: Slave { mass: 0.0, ..Slave::default() }, ..base.clone() }), "slave mass");
+        let hand = Hand::Impedance { mass: 0.3, stiffness: f64::NAN, damping: 1.0 };
+        assert_eq!(field(&LoopConfig { hand, ..base.clone() }), "hand stiffness");
+        assert_eq!(field(&LoopConfig { rate_hz: 10.0, ..base.clone() }), "rate_hz");
+        assert!(matches!(run_loop(&base, &x[3..], &v), Err(Error::Shape(_))));
+        let mut nan = x.clone();
+        nan[4] = f64::NAN;
+        assert!(matches!(run_loop(&base, &nan, &v), Err(Error::NonFinite { .. })));
+    }
+}
