@@ -517,6 +517,104 @@ impl DeadbandEncoder {
     }
 }
 
+/// The state of one 3-DoF PD + ZOH encoder in 32 bytes (the last sent sample and its cached
+/// radius), for a server running many streams side by side ([`crate::teleop::sessions`]):
+/// the general [`DeadbandEncoder`] keeps 288 bytes so that any DoF and FOLP fit, and at 100 000
+/// streams that state no longer fits the caches. [`ZohKernel3::step`] runs the same eq. 2.2
+/// test (the same radius and distance functions) and makes the same decisions (tested).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C)]
+pub struct ZohState3 {
+    last: [f64; 3],
+    /// The deadband radius around `last`; < 0: nothing sent yet (the first sample goes); NaN:
+    /// ‖last‖² is beyond the range squares are trusted in, take the careful path.
+    radius: f64,
+}
+
+/// The configuration half of [`ZohState3`]: PD with ZOH and the reference magnitude (eq. 2.2,
+/// the thesis's classic codec) on 3 DoF.
+#[derive(Debug, Clone, Copy)]
+pub struct ZohKernel3 {
+    params: Params,
+    fresh: ZohState3,
+}
+
+impl ZohKernel3 {
+    /// `cfg` must be 3 DoF, ZOH, reference magnitude (strict or TUM comparison).
+    pub fn new(cfg: DeadbandConfig) -> Result<Self> {
+        cfg.validate()?;
+        if cfg.dof != 3 || cfg.predictor != PredictorKind::Zoh || cfg.magnitude != Magnitude::Reference {
+            return Err(Error::config("config", "the compact kernel is 3 DoF, ZOH, reference magnitude"));
+        }
+        let params = Params {
+            k: cfg.k,
+            guard: cfg.guard(),
+            floor: cfg.floor,
+            strict: cfg.comparison == Comparison::Strict,
+            current: false,
+            folp: false,
+        };
+        let fresh = if params.strict {
+            ZohState3 { last: [0.0; 3], radius: -1.0 }
+        } else {
+            let last = [TUM_INITIAL; 3];
+            ZohState3 { last, radius: Self::radius(&params, &last) }
+        };
+        Ok(ZohKernel3 { params, fresh })
+    }
+
+    #[inline(always)]
+    fn radius(p: &Params, last: &[f64; 3]) -> f64 {
+        radius_of::<3>(p, last).unwrap_or(f64::NAN)
+    }
+
+    /// A fresh encoder's state.
+    pub fn fresh(&self) -> ZohState3 {
+        self.fresh
+    }
+
+    /// One tick of one stream (`x` finite): true when it is sent (eq. 2.2). The common cases
+    /// (a trusted distance, or an exact repeat) are decided here as [`outside`] decides them;
+    /// the rest (the first sample, magnitudes beyond 1e±140) go to the same careful path.
+    #[inline(always)]
+    pub fn step(&self, s: &mut ZohState3, x: &[f64; 3]) -> bool {
+        let p = &self.params;
+        let e = [x[0] - s.last[0], x[1] - s.last[1], x[2] - s.last[2]];
+        let d2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+        let r = s.radius;
+        // An exact repeat (d2 = 0 with x = last) is decided by the same comparison with d = 0.
+        let repeat = (d2 == 0.0) & (x[0] == s.last[0]) & (x[1] == s.last[1]) & (x[2] == s.last[2]);
+        let fast = (r >= 0.0) & (trusted(d2) | repeat);
+        let send = if fast {
+            let d = d2.sqrt();
+            if p.strict {
+                d > r
+            } else {
+                d >= r
+            }
+        } else {
+            self.step_careful(s, x)
+        };
+        if send {
+            s.last = *x;
+            s.radius = Self::radius(p, x);
+        }
+        send
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn step_careful(&self, s: &ZohState3, x: &[f64; 3]) -> bool {
+        if s.radius < 0.0 {
+            return true; // nothing sent yet: the first sample goes
+        }
+        let mut c = [0.0; MAX_DOF];
+        c[..3].copy_from_slice(&s.last);
+        let r = if s.radius.is_nan() { None } else { Some(s.radius) };
+        outside::<3>(&self.params, x, &c, r, &c)
+    }
+}
+
 /// The receiving side: one output sample per tick, whether a packet arrived or not.
 #[derive(Debug, Clone)]
 pub struct DeadbandDecoder {
@@ -578,6 +676,53 @@ impl DeadbandDecoder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_compact_kernel_decides_as_the_general_encoder() {
+        let mut state: u64 = 0x2545_F491_4F6C_DD1D;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        // Smooth stretches, rests (repeats, zeros) and extreme magnitudes.
+        let mut x = vec![0.0; 3 * 20_000];
+        let mut walk = [0.0f64; 3];
+        for (i, row) in x.chunks_exact_mut(3).enumerate() {
+            let mode = (i / 500) % 6;
+            for (a, v) in row.iter_mut().enumerate() {
+                let u = (next() >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                walk[a] += 0.02 * u;
+                *v = match mode {
+                    0 | 1 => walk[a],
+                    2 => 0.0,
+                    3 => (walk[a] * 10.0).round() / 10.0,
+                    4 => walk[a] * 1e-160,
+                    _ => walk[a] * 1e160,
+                };
+            }
+        }
+        for comparison in [Comparison::Strict, Comparison::Tum] {
+            for (k, floor) in [(0.1, 0.0), (0.0, 0.0), (0.05, 0.01), (0.3, 0.0)] {
+                let cfg = DeadbandConfig { comparison, floor, ..DeadbandConfig::new(k, 3) };
+                let mut general = DeadbandEncoder::new(cfg).unwrap();
+                let kernel = ZohKernel3::new(cfg).unwrap();
+                let mut s = kernel.fresh();
+                let mut sent = 0;
+                for (i, row) in x.chunks_exact(3).enumerate() {
+                    let r = [row[0], row[1], row[2]];
+                    let a = general.push_unchecked(row);
+                    assert_eq!(kernel.step(&mut s, &r), a, "{comparison:?} k={k} floor={floor} at {i}");
+                    sent += a as usize;
+                }
+                assert!(sent > 100 && sent < 20_000, "{sent}");
+            }
+        }
+        let folp = DeadbandConfig { predictor: PredictorKind::Folp, ..DeadbandConfig::new(0.1, 3) };
+        assert!(ZohKernel3::new(folp).is_err());
+        assert!(ZohKernel3::new(DeadbandConfig::new(0.1, 2)).is_err());
+    }
 
     fn naive_pd(x: &[f64], k: f64) -> Vec<bool> {
         let mut r = x[0];

@@ -226,28 +226,43 @@ impl PacketReceiver {
                 return None;
             }
         };
-        if let Some(last) = self.last {
-            let ahead = header.sequence.wrapping_sub(last) as i32;
-            if ahead == 0 {
-                self.stats.duplicate += 1;
-                return None;
-            }
-            if ahead < 0 {
-                self.stats.stale += 1;
-                return None;
-            }
-            self.stats.gaps += (ahead - 1) as u64;
+        if !admit(&mut self.last, header.sequence, &mut self.stats) {
+            return None;
         }
-        self.last = Some(header.sequence);
         self.stats.accepted += 1;
         Some((header, &self.values[..header.values()]))
     }
 }
 
-/// CRC-32 (IEEE 802.3, reflected, polynomial 0xEDB88320), table-driven.
+/// The receiver's sequence rule: a packet is admitted iff it is newer than the newest admitted
+/// one (`last`, None before the first) in serial-number arithmetic (RFC 1982: the u32 wraps), so
+/// stale and duplicate packets never reach a decoder; `stats` counts what was dropped and the
+/// sequence numbers skipped. [`PacketReceiver`] uses it; a server holding many streams'
+/// states in its own layout calls it directly.
+#[inline]
+pub fn admit(last: &mut Option<u32>, sequence: u32, stats: &mut ReceiverStats) -> bool {
+    if let Some(l) = *last {
+        let ahead = sequence.wrapping_sub(l) as i32;
+        if ahead == 0 {
+            stats.duplicate += 1;
+            return false;
+        }
+        if ahead < 0 {
+            stats.stale += 1;
+            return false;
+        }
+        stats.gaps += (ahead - 1) as u64;
+    }
+    *last = Some(sequence);
+    true
+}
+
+/// CRC-32 (IEEE 802.3, reflected, polynomial 0xEDB88320), slicing by 8: eight bytes per step
+/// through eight tables (about 3× the speed of the byte-at-a-time table on a 40-byte packet,
+/// which matters when a server checks 100 000 streams' packets; the result is the same).
 pub fn crc32(data: &[u8]) -> u32 {
-    const TABLE: [u32; 256] = {
-        let mut t = [0u32; 256];
+    const TABLES: [[u32; 256]; 8] = {
+        let mut t = [[0u32; 256]; 8];
         let mut i = 0;
         while i < 256 {
             let mut c = i as u32;
@@ -256,14 +271,36 @@ pub fn crc32(data: &[u8]) -> u32 {
                 c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
                 k += 1;
             }
-            t[i] = c;
+            t[0][i] = c;
             i += 1;
+        }
+        let mut j = 1;
+        while j < 8 {
+            let mut i = 0;
+            while i < 256 {
+                let prev = t[j - 1][i];
+                t[j][i] = t[0][(prev & 0xFF) as usize] ^ (prev >> 8);
+                i += 1;
+            }
+            j += 1;
         }
         t
     };
     let mut c = !0u32;
-    for &b in data {
-        c = TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
+    let mut chunks = data.chunks_exact(8);
+    for w in &mut chunks {
+        let lo = c ^ u32::from_le_bytes([w[0], w[1], w[2], w[3]]);
+        c = TABLES[7][(lo & 0xFF) as usize]
+            ^ TABLES[6][((lo >> 8) & 0xFF) as usize]
+            ^ TABLES[5][((lo >> 16) & 0xFF) as usize]
+            ^ TABLES[4][(lo >> 24) as usize]
+            ^ TABLES[3][w[4] as usize]
+            ^ TABLES[2][w[5] as usize]
+            ^ TABLES[1][w[6] as usize]
+            ^ TABLES[0][w[7] as usize];
+    }
+    for &b in chunks.remainder() {
+        c = TABLES[0][((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
     }
     !c
 }
@@ -279,6 +316,23 @@ mod tests {
     #[test]
     fn crc32_check_value() {
         assert_eq!(crc32(b"123456789"), 0xCBF4_3926); // the standard check value
+        // Slicing by 8 against the bit-at-a-time definition, at every length and alignment.
+        let bitwise = |data: &[u8]| {
+            let mut c = !0u32;
+            for &b in data {
+                c ^= b as u32;
+                for _ in 0..8 {
+                    c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+                }
+            }
+            !c
+        };
+        let data: Vec<u8> = (0..300u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+        for start in 0..8 {
+            for len in 0..140 {
+                assert_eq!(crc32(&data[start..start + len]), bitwise(&data[start..start + len]), "{start} {len}");
+            }
+        }
     }
 
     #[test]

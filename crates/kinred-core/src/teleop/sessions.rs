@@ -1,0 +1,336 @@
+//! Many independent streams in one process (issue 7, "many streams"): S sessions, each a coded
+//! force stream end to end — encoder, packet written, packet parsed by its [`PacketReceiver`],
+//! decoder — advanced one 1 kHz tick at a time, every session once per tick, as a server
+//! relaying S teleoperation sessions must. The sessions are split across a pool of threads,
+//! each thread owning a contiguous block of them.
+//!
+//! PD with ZOH and the reference magnitude (the thesis's codec) runs on a compact layout: 72
+//! bytes per session (the encoder's [`ZohState3`], the decoder's output, the sequence numbers,
+//! the read cursor), so 100 000 sessions are 7 MB; the general encoder's 288 bytes plus the
+//! decoder's and receiver's 300 would be 60 MB, and a tick would wait on memory. The packet is
+//! still written by [`write_packet`], parsed by [`read_packet`] and admitted by the receiver's
+//! sequence rule ([`admit`]). Other configurations (FOLP, current magnitude) and the LSTM run
+//! the general objects.
+//!
+//! Run as fast as possible over T ticks, the wall time W gives the throughput S·T/W session
+//! ticks per second; divided by the threads and by 1000, the number of 1 kHz sessions one core
+//! sustains in real time (each tick's work must fit in its millisecond: a server would run the
+//! same loop paced by a clock).
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use crate::deadband::{check_samples, DeadbandConfig, DeadbandDecoder, DeadbandEncoder, Magnitude, ZohKernel3, ZohState3};
+use crate::lstm_codec::LstmEncoder;
+use crate::nn::{LstmMode, LstmModel};
+use crate::packet::{admit, read_packet, write_packet, CodecId, Header, PacketReceiver, ReceiverStats, MAX_PACKET_BYTES, MAX_VALUES};
+use crate::predict::PredictorKind;
+use crate::{Error, Result};
+
+use super::stream::DOF;
+
+/// The codec every session runs.
+#[derive(Debug, Clone)]
+pub enum SessionCodec {
+    /// PD (eq. 2.2) with its predictor on both sides.
+    Pd(DeadbandConfig),
+    /// The streaming LSTM (one step per tick, (h, c) carried) with a ZOH receiver.
+    Lstm(Arc<LstmModel>),
+}
+
+/// What a many-sessions run measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SessionsReport {
+    pub sessions: usize,
+    pub ticks: usize,
+    pub threads: usize,
+    /// Wall time of the ticks, s.
+    pub seconds: f64,
+    /// Session ticks per second, all threads.
+    pub session_ticks_per_second: f64,
+    /// 1 kHz sessions one core keeps in real time: session ticks per second / threads / 1000.
+    pub sessions_per_core: f64,
+    /// Packets sent over all sessions, and those accepted by the receivers (all of them: no
+    /// channel in between).
+    pub packets: u64,
+    pub accepted: u64,
+    /// The compact PD layout ran (see the module's documentation).
+    pub compact: bool,
+    /// The sum of every decoded value, a check that the work was done (and the same for any
+    /// number of threads).
+    pub checksum: f64,
+}
+
+/// One PD + ZOH session in the compact layout.
+#[derive(Clone, Copy)]
+struct PdSession {
+    encoder: ZohState3,
+    out: [f64; 3],
+    sequence: u32,
+    cursor: u32,
+    last_admitted: Option<u32>,
+    sum: f64,
+}
+
+/// What one thread's block of compact sessions did.
+#[derive(Default)]
+struct BlockTotals {
+    packets: u64,
+    accepted: u64,
+}
+
+fn run_compact_block(
+    kernel: &ZohKernel3,
+    block: &mut [PdSession],
+    signal: &[f64],
+    ticks: usize,
+) -> BlockTotals {
+    let n = (signal.len() / DOF) as u32;
+    let mut buf = Vec::with_capacity(MAX_PACKET_BYTES);
+    let mut values = [0.0; MAX_VALUES];
+    let mut stats = ReceiverStats::default();
+    let mut totals = BlockTotals::default();
+    for _ in 0..ticks {
+        for s in block.iter_mut() {
+            let i = s.cursor as usize * DOF;
+            s.cursor = if s.cursor + 1 == n { 0 } else { s.cursor + 1 };
+            let x = [signal[i], signal[i + 1], signal[i + 2]];
+            if kernel.step(&mut s.encoder, &x) {
+                buf.clear();
+                let header = Header {
+                    codec: CodecId::Pd,
+                    dof: DOF as u8,
+                    with_velocity: false,
+                    end: false,
+                    sequence: s.sequence,
+                    timestamp_us: 0,
+                };
+                write_packet(&header, &x, &mut buf).expect("finite 3-DoF samples make packets");
+                s.sequence = s.sequence.wrapping_add(1);
+                totals.packets += 1;
+                if let Ok(h) = read_packet(&buf, &mut values) {
+                    if h.codec == CodecId::Pd && h.dof as usize == DOF && !h.with_velocity
+                        && admit(&mut s.last_admitted, h.sequence, &mut stats)
+                    {
+                        s.out = [values[0], values[1], values[2]];
+                        totals.accepted += 1;
+                    }
+                }
+            }
+            s.sum += s.out[0] + s.out[1] + s.out[2];
+        }
+    }
+    totals
+}
+
+enum Encoder {
+    Pd(DeadbandEncoder),
+    Lstm(Box<LstmEncoder>),
+}
+
+struct Session {
+    encoder: Encoder,
+    codec: CodecId,
+    sequence: u32,
+    receiver: PacketReceiver,
+    decoder: DeadbandDecoder,
+    /// Where in the shared signal this session reads (sessions are staggered).
+    offset: usize,
+    accepted: u64,
+    sum: f64,
+}
+
+impl Session {
+    #[inline]
+    fn tick(&mut self, sample: &[f64], buf: &mut Vec<u8>) {
+        let send = match &mut self.encoder {
+            Encoder::Pd(e) => e.push_unchecked(sample),
+            Encoder::Lstm(e) => e.push_unchecked(sample),
+        };
+        let mut received = None;
+        if send {
+            buf.clear();
+            let header = Header {
+                codec: self.codec,
+                dof: DOF as u8,
+                with_velocity: false,
+                end: false,
+                sequence: self.sequence,
+                timestamp_us: 0,
+            };
+            write_packet(&header, sample, buf).expect("finite 3-DoF samples make packets");
+            self.sequence = self.sequence.wrapping_add(1);
+            received = self.receiver.accept(buf).map(|(_, v)| [v[0], v[1], v[2]]);
+            self.accepted += received.is_some() as u64;
+        }
+        let out = self.decoder.decode_unchecked(received.as_ref().map(|r| &r[..]));
+        self.sum += out[0] + out[1] + out[2];
+    }
+}
+
+/// Runs `sessions` sessions of `codec` over `ticks` ticks on `threads` threads (≥ 1). Every
+/// session reads `signal` (row-major N × 3, finite, N ≥ 1; wrapping around), starting at its own
+/// offset.
+pub fn run_sessions(
+    codec: &SessionCodec,
+    signal: &[f64],
+    sessions: usize,
+    ticks: usize,
+    threads: usize,
+) -> Result<SessionsReport> {
+    let n = check_samples(signal, DOF, "signal")?;
+    if n == 0 {
+        return Err(Error::Shape("an empty signal".into()));
+    }
+    if sessions == 0 || ticks == 0 || threads == 0 {
+        return Err(Error::config("sessions", "sessions, ticks and threads must be >= 1"));
+    }
+    let (id, predictor) = match codec {
+        SessionCodec::Pd(cfg) => {
+            if cfg.dof != DOF {
+                return Err(Error::config("dof", format!("sessions carry {DOF}-DoF force, got {}", cfg.dof)));
+            }
+            cfg.validate()?;
+            (if cfg.predictor == PredictorKind::Folp { CodecId::PdFolp } else { CodecId::Pd }, cfg.predictor)
+        }
+        SessionCodec::Lstm(model) => {
+            if model.input_size() != DOF || model.mode() != LstmMode::Streaming {
+                return Err(Error::config("model", "the sessions' LSTM must be a streaming model of 3 inputs"));
+            }
+            (CodecId::Lstm, PredictorKind::Zoh)
+        }
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| Error::config("threads", e.to_string()))?;
+    let per = sessions.div_ceil(threads);
+    let offset = |i: usize| (i * 7919) % n;
+    if let SessionCodec::Pd(cfg) = codec {
+        if cfg.predictor == PredictorKind::Zoh && cfg.magnitude == Magnitude::Reference {
+            let kernel = ZohKernel3::new(*cfg)?;
+            let fresh = |i: usize| PdSession {
+                encoder: kernel.fresh(),
+                out: [0.0; 3],
+                sequence: 0,
+                cursor: offset(i) as u32,
+                last_admitted: None,
+                sum: 0.0,
+            };
+            let mut all: Vec<PdSession> = (0..sessions).map(fresh).collect();
+            let mut totals: Vec<BlockTotals> = (0..sessions.div_ceil(per)).map(|_| BlockTotals::default()).collect();
+            let start = Instant::now();
+            pool.scope(|scope| {
+                for (block, slot) in all.chunks_mut(per).zip(totals.iter_mut()) {
+                    let kernel = &kernel;
+                    scope.spawn(move |_| *slot = run_compact_block(kernel, block, signal, ticks));
+                }
+            });
+            let seconds = start.elapsed().as_secs_f64();
+            return Ok(report(
+                sessions,
+                ticks,
+                threads,
+                seconds,
+                totals.iter().map(|t| t.packets).sum(),
+                totals.iter().map(|t| t.accepted).sum(),
+                all.iter().map(|s| s.sum).sum(),
+                true,
+            ));
+        }
+    }
+    let make = |i: usize| -> Result<Session> {
+        Ok(Session {
+            encoder: match codec {
+                SessionCodec::Pd(cfg) => Encoder::Pd(DeadbandEncoder::new(*cfg)?),
+                SessionCodec::Lstm(model) => Encoder::Lstm(Box::new(LstmEncoder::new(model.clone()))),
+            },
+            codec: id,
+            sequence: 0,
+            receiver: PacketReceiver::new(id, DOF)?,
+            decoder: DeadbandDecoder::new(predictor, DOF)?,
+            offset: offset(i),
+            accepted: 0,
+            sum: 0.0,
+        })
+    };
+    let mut all: Vec<Session> = (0..sessions).map(make).collect::<Result<_>>()?;
+    let start = Instant::now();
+    pool.scope(|scope| {
+        for block in all.chunks_mut(per) {
+            scope.spawn(move |_| {
+                let mut buf = Vec::with_capacity(MAX_PACKET_BYTES);
+                for t in 0..ticks {
+                    for s in block.iter_mut() {
+                        let i = (s.offset + t) % n;
+                        s.tick(&signal[3 * i..3 * i + 3], &mut buf);
+                    }
+                }
+            });
+        }
+    });
+    let seconds = start.elapsed().as_secs_f64();
+    Ok(report(
+        sessions,
+        ticks,
+        threads,
+        seconds,
+        all.iter().map(|s| s.sequence as u64).sum(),
+        all.iter().map(|s| s.accepted).sum(),
+        all.iter().map(|s| s.sum).sum(),
+        false,
+    ))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn report(
+    sessions: usize,
+    ticks: usize,
+    threads: usize,
+    seconds: f64,
+    packets: u64,
+    accepted: u64,
+    checksum: f64,
+    compact: bool,
+) -> SessionsReport {
+    let rate = (sessions * ticks) as f64 / seconds;
+    SessionsReport {
+        sessions,
+        ticks,
+        threads,
+        seconds,
+        session_ticks_per_second: rate,
+        sessions_per_core: rate / threads as f64 / 1000.0,
+        packets,
+        accepted,
+        compact,
+        checksum,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::codec::run_deadband;
+    use crate::sim::{simulate, Material, Motion, SimConfig};
+
+    #[test]
+    fn every_session_decodes_what_one_stream_does_for_any_thread_count() {
+        let f = simulate(&SimConfig::new(Material::Marble, Motion::Tap, 2.0, 0)).unwrap().force;
+        let n = f.len() / 3;
+        let cfg = DeadbandConfig::new(0.1, 3);
+        let codec = SessionCodec::Pd(cfg);
+        let one = run_sessions(&codec, &f, 1, n, 1).unwrap();
+        let reference = run_deadband(&cfg, &f).unwrap();
+        let expected = reference.reconstruction.chunks_exact(3).fold(0.0, |acc, r| acc + (r[0] + r[1] + r[2]));
+        assert_eq!(one.checksum, expected);
+        assert_eq!(one.packets, reference.transmitted() as u64);
+        assert_eq!(one.accepted, one.packets);
+        let a = run_sessions(&codec, &f, 37, 500, 1).unwrap();
+        let b = run_sessions(&codec, &f, 37, 500, 3).unwrap();
+        assert_eq!((a.packets, a.checksum.to_bits()), (b.packets, b.checksum.to_bits()));
+        assert!(matches!(run_sessions(&codec, &f, 0, 1, 1), Err(Error::Config { .. })));
+        let five = SessionCodec::Pd(DeadbandConfig::new(0.1, 5));
+        assert!(matches!(run_sessions(&five, &f, 1, 1, 1), Err(Error::Config { field: "dof", .. })));
+    }
+}
