@@ -164,9 +164,11 @@ pub fn read_packet(bytes: &[u8], values: &mut [f64; MAX_VALUES]) -> Result<Heade
 pub struct ReceiverStats {
     /// Packets passed on to the decoder.
     pub accepted: u64,
-    /// Well-formed packets older than the newest accepted one (reordered), dropped.
+    /// Well-formed packets older than the newest accepted one, arriving for the first time
+    /// (reordered, late), dropped. Beyond the [`SequenceWindow`]'s 64 packets a copy cannot be
+    /// told from a first arrival and counts here too.
     pub stale: u64,
-    /// Well-formed packets with the sequence number of the newest accepted one, dropped.
+    /// Well-formed packets whose sequence number was seen before (within the window), dropped.
     pub duplicate: u64,
     /// Datagrams that failed to parse, or were for another codec or DoF, dropped.
     pub malformed: u64,
@@ -181,7 +183,7 @@ pub struct ReceiverStats {
 pub struct PacketReceiver {
     codec: CodecId,
     dof: u8,
-    last: Option<u32>,
+    window: SequenceWindow,
     values: [f64; MAX_VALUES],
     stats: ReceiverStats,
 }
@@ -194,7 +196,7 @@ impl PacketReceiver {
         Ok(PacketReceiver {
             codec,
             dof: dof as u8,
-            last: None,
+            window: SequenceWindow::default(),
             values: [0.0; MAX_VALUES],
             stats: ReceiverStats::default(),
         })
@@ -202,6 +204,11 @@ impl PacketReceiver {
 
     pub fn stats(&self) -> ReceiverStats {
         self.stats
+    }
+
+    /// The sequence number of the newest accepted packet.
+    pub fn last_sequence(&self) -> Option<u32> {
+        self.window.newest
     }
 
     /// One datagram: the header and payload when it is accepted, None when it is dropped
@@ -218,7 +225,9 @@ impl PacketReceiver {
 
     fn accept_checked(&mut self, bytes: &[u8], with_velocity: Option<bool>) -> Option<(Header, &[f64])> {
         let header = match read_packet(bytes, &mut self.values) {
-            Ok(h) if h.codec == self.codec && h.dof == self.dof && with_velocity.is_none_or(|w| w == h.with_velocity) => {
+            Ok(h)
+                if h.codec == self.codec && h.dof == self.dof && with_velocity.is_none_or(|w| w == h.with_velocity) =>
+            {
                 h
             }
             _ => {
@@ -226,7 +235,7 @@ impl PacketReceiver {
                 return None;
             }
         };
-        if !admit(&mut self.last, header.sequence, &mut self.stats) {
+        if !self.window.admit(header.sequence, &mut self.stats) {
             return None;
         }
         self.stats.accepted += 1;
@@ -235,26 +244,57 @@ impl PacketReceiver {
 }
 
 /// The receiver's sequence rule: a packet is admitted iff it is newer than the newest admitted
-/// one (`last`, None before the first) in serial-number arithmetic (RFC 1982: the u32 wraps), so
-/// stale and duplicate packets never reach a decoder; `stats` counts what was dropped and the
-/// sequence numbers skipped. [`PacketReceiver`] uses it; a server holding many streams'
-/// states in its own layout calls it directly.
-#[inline]
-pub fn admit(last: &mut Option<u32>, sequence: u32, stats: &mut ReceiverStats) -> bool {
-    if let Some(l) = *last {
-        let ahead = sequence.wrapping_sub(l) as i32;
+/// one in serial-number arithmetic (RFC 1982: the u32 wraps), so stale and duplicate packets
+/// never reach a decoder. A 64-packet window of the sequence numbers seen below the newest (as
+/// the anti-replay window of IPsec, RFC 4303) tells a late first arrival (`stale`) from a copy
+/// (`duplicate`), so that accepted + stale counts the distinct packets that arrived.
+/// [`PacketReceiver`] uses it; a server holding many streams in its own layout uses it directly.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SequenceWindow {
+    /// The newest admitted sequence number (None before the first).
+    pub newest: Option<u32>,
+    /// Bit i: `newest − 1 − i` has arrived.
+    seen: u64,
+}
+
+impl SequenceWindow {
+    /// Whether `sequence` goes to the decoder; `stats` counts what is dropped and the sequence
+    /// numbers skipped.
+    #[inline]
+    pub fn admit(&mut self, sequence: u32, stats: &mut ReceiverStats) -> bool {
+        let Some(newest) = self.newest else {
+            self.newest = Some(sequence);
+            return true;
+        };
+        let ahead = sequence.wrapping_sub(newest) as i32;
+        if ahead > 0 {
+            stats.gaps += (ahead - 1) as u64;
+            // shift the window: the old newest becomes bit ahead − 1
+            self.seen = if ahead >= 64 { 0 } else { (self.seen << ahead) | (1u64 << (ahead - 1)) };
+            if ahead == 64 {
+                self.seen = 1u64 << 63;
+            }
+            self.newest = Some(sequence);
+            return true;
+        }
         if ahead == 0 {
             stats.duplicate += 1;
             return false;
         }
-        if ahead < 0 {
+        let back = (-(ahead as i64) - 1) as u64; // 0 for newest − 1
+        if back < 64 {
+            let bit = 1u64 << back;
+            if self.seen & bit != 0 {
+                stats.duplicate += 1;
+            } else {
+                self.seen |= bit;
+                stats.stale += 1;
+            }
+        } else {
             stats.stale += 1;
-            return false;
         }
-        stats.gaps += (ahead - 1) as u64;
+        false
     }
-    *last = Some(sequence);
-    true
 }
 
 /// CRC-32 (IEEE 802.3, reflected, polynomial 0xEDB88320), slicing by 8: eight bytes per step
@@ -310,13 +350,20 @@ mod tests {
     use super::*;
 
     fn header(seq: u32) -> Header {
-        Header { codec: CodecId::Pd, dof: 3, with_velocity: false, end: false, sequence: seq, timestamp_us: 1_000 * seq as u64 }
+        Header {
+            codec: CodecId::Pd,
+            dof: 3,
+            with_velocity: false,
+            end: false,
+            sequence: seq,
+            timestamp_us: 1_000 * seq as u64,
+        }
     }
 
     #[test]
     fn crc32_check_value() {
         assert_eq!(crc32(b"123456789"), 0xCBF4_3926); // the standard check value
-        // Slicing by 8 against the bit-at-a-time definition, at every length and alignment.
+                                                      // Slicing by 8 against the bit-at-a-time definition, at every length and alignment.
         let bitwise = |data: &[u8]| {
             let mut c = !0u32;
             for &b in data {
@@ -372,6 +419,49 @@ mod tests {
     }
 
     #[test]
+    fn the_window_tells_late_arrivals_from_copies() {
+        // Against a model that remembers every sequence number seen: within 64 of the newest
+        // the window classifies exactly.
+        let mut state: u64 = 99;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut w = SequenceWindow::default();
+        let mut stats = ReceiverStats::default();
+        let mut seen = std::collections::HashSet::new();
+        let mut newest: i64 = 1_000;
+        assert!(w.admit(1_000, &mut stats));
+        seen.insert(newest);
+        let (mut admitted, mut late, mut copies) = (0, 0, 0);
+        for _ in 0..200_000 {
+            let r = next();
+            let seq: i64 = match r % 10 {
+                0..=5 => newest + 1 + (r >> 8) as i64 % 3,
+                6..=8 => newest - (r >> 8) as i64 % 64,
+                _ => newest - (r >> 8) as i64 % 40,
+            };
+            let first = seen.insert(seq);
+            let before = stats;
+            let ok = w.admit(seq as u32, &mut stats);
+            if seq > newest {
+                assert!(ok && first);
+                newest = seq;
+                admitted += 1;
+            } else if first {
+                assert!(!ok && stats.stale == before.stale + 1, "{seq} vs {newest}");
+                late += 1;
+            } else {
+                assert!(!ok && stats.duplicate == before.duplicate + 1, "{seq} vs {newest}");
+                copies += 1;
+            }
+        }
+        assert!(admitted > 1000 && late > 1000 && copies > 1000);
+    }
+
+    #[test]
     fn receiver_drops_stale_duplicates_and_garbage_and_counts_gaps() {
         let mut r = PacketReceiver::new(CodecId::Pd, 3).unwrap();
         let pkt = |s: u32| {
@@ -380,7 +470,7 @@ mod tests {
             b
         };
         let mut got = Vec::new();
-        for s in [u32::MAX - 1, u32::MAX, u32::MAX, 0, 3, 2, 4] {
+        for s in [u32::MAX - 1, u32::MAX, u32::MAX, 0, 3, 2, 4, 2, 1] {
             if let Some((h, v)) = r.accept(&pkt(s)) {
                 got.push((h.sequence, v[0]));
             }
@@ -390,7 +480,9 @@ mod tests {
         write_packet(&Header { dof: 2, ..header(9) }, &[0.0, 0.0], &mut other).unwrap();
         assert!(r.accept(&other).is_none());
         assert_eq!(got.iter().map(|g| g.0).collect::<Vec<_>>(), [u32::MAX - 1, u32::MAX, 0, 3, 4]); // wraps
-        assert_eq!(r.stats(), ReceiverStats { accepted: 5, stale: 1, duplicate: 1, malformed: 2, gaps: 2 });
+                                                                                                    // 2 arrives late (stale), then again (a copy: duplicate), 1 late (stale)
+        assert_eq!(r.stats(), ReceiverStats { accepted: 5, stale: 2, duplicate: 2, malformed: 2, gaps: 2 });
+        assert_eq!(r.last_sequence(), Some(4));
     }
 
     /// At least ten million random or mutated datagrams: the parser never panics, and whatever

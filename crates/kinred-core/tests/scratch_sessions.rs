@@ -1,7 +1,7 @@
 use kinred_core::deadband::DeadbandConfig;
+use kinred_core::nn::LstmModel;
 use kinred_core::sim::{simulate, Material, Motion, SimConfig};
 use kinred_core::teleop::sessions::*;
-use kinred_core::nn::LstmModel;
 use std::sync::Arc;
 #[test]
 fn show() {
@@ -12,7 +12,10 @@ fn show() {
             println!("pd {s} {t} {th}: {:.0} per core, {:.3}s, packets {}", r.sessions_per_core, r.seconds, r.packets);
         }
     }
-    let m = Arc::new(LstmModel::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../../benches/fixtures/lstm_2x64_streaming.json")).unwrap());
+    let m = Arc::new(
+        LstmModel::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../../benches/fixtures/lstm_2x64_streaming.json"))
+            .unwrap(),
+    );
     for th in [1, 2] {
         let r = run_sessions(&SessionCodec::Lstm(m.clone()), &f, 500, 1000, th).unwrap();
         println!("lstm 500 1000 {th}: {:.0} per core, {:.3}s packets {}", r.sessions_per_core, r.seconds, r.packets);

@@ -180,7 +180,7 @@ pub fn run_loop(cfg: &LoopConfig, position: &[f64], velocity: &[f64]) -> Result<
             top.receive(&d);
         }
         packet.clear();
-        let t = top.tick(now, &mut packet);
+        let t = top.tick(now, false, &mut packet);
         if t.sent {
             backward.send(now, &packet);
         }
@@ -398,7 +398,9 @@ mod tests {
         let k = 0.1;
         let codec = pd(k, PredictorKind::Zoh);
         let mut op = OperatorSide::new(&codec, &StreamCodec::Raw, Hand::Track, f64::INFINITY, 1e-3).unwrap();
-        let mut top = TeleoperatorSide::new(&codec, &StreamCodec::Raw, Slave::default(), Material::Ceramic.params(), 1e-3).unwrap();
+        let mut top =
+            TeleoperatorSide::new(&codec, &StreamCodec::Raw, Slave::default(), Material::Ceramic.params(), 1e-3)
+                .unwrap();
         let mut buf = Vec::new();
         for i in 0..x.len() / 3 {
             buf.clear();
@@ -406,7 +408,7 @@ mod tests {
             if o.sent {
                 top.receive(&buf);
             }
-            let t = top.tick(i as u64 * 1000, &mut Vec::new());
+            let t = top.tick(i as u64 * 1000, false, &mut Vec::new());
             let err: f64 = (0..3).map(|a| (o.velocity[a] - t.command_velocity[a]).powi(2)).sum::<f64>().sqrt();
             let held: f64 = t.command_velocity.iter().map(|c| c * c).sum::<f64>().sqrt();
             assert!(err <= k * held, "tick {i}");
@@ -522,7 +524,10 @@ mod tests {
     fn the_lstm_codec_plugs_into_both_directions() {
         let (x, v) = track(Material::Marble, Motion::Tap, 3.0, 9);
         let cfg = LoopConfig {
-            position_codec: StreamCodec::Lstm { model: model("lstm_velocity_streaming.json"), receiver: PredictorKind::Zoh },
+            position_codec: StreamCodec::Lstm {
+                model: model("lstm_velocity_streaming.json"),
+                receiver: PredictorKind::Zoh,
+            },
             force_codec: StreamCodec::Lstm { model: model("lstm_force_streaming.json"), receiver: PredictorKind::Zoh },
             ..LoopConfig::new(Material::Marble.params())
         };
@@ -540,7 +545,10 @@ mod tests {
             Err(Error::Config { field, .. }) => field,
             other => panic!("expected a config error, got {other:?}"),
         };
-        assert_eq!(field(&LoopConfig { position_codec: pd(0.1, PredictorKind::Folp), ..base.clone() }), "position codec");
+        assert_eq!(
+            field(&LoopConfig { position_codec: pd(0.1, PredictorKind::Folp), ..base.clone() }),
+            "position codec"
+        );
         let five = StreamCodec::Pd(DeadbandConfig::new(0.1, 5));
         assert_eq!(field(&LoopConfig { force_codec: five, ..base.clone() }), "force codec");
         assert_eq!(field(&LoopConfig { drift_m: -1.0, ..base.clone() }), "drift");

@@ -4,12 +4,12 @@
 //! relaying S teleoperation sessions must. The sessions are split across a pool of threads,
 //! each thread owning a contiguous block of them.
 //!
-//! PD with ZOH and the reference magnitude (the thesis's codec) runs on a compact layout: 72
+//! PD with ZOH and the reference magnitude (the thesis's codec) runs on a compact layout: 88
 //! bytes per session (the encoder's [`ZohState3`], the decoder's output, the sequence numbers,
-//! the read cursor), so 100 000 sessions are 7 MB; the general encoder's 288 bytes plus the
+//! the read cursor), so 100 000 sessions are 9 MB; the general encoder's 288 bytes plus the
 //! decoder's and receiver's 300 would be 60 MB, and a tick would wait on memory. The packet is
 //! still written by [`write_packet`], parsed by [`read_packet`] and admitted by the receiver's
-//! sequence rule ([`admit`]). Other configurations (FOLP, current magnitude) and the LSTM run
+//! sequence rule ([`SequenceWindow`]). Other configurations (FOLP, current magnitude) and the LSTM run
 //! the general objects.
 //!
 //! Run as fast as possible over T ticks, the wall time W gives the throughput S·T/W session
@@ -20,10 +20,15 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use crate::deadband::{check_samples, DeadbandConfig, DeadbandDecoder, DeadbandEncoder, Magnitude, ZohKernel3, ZohState3};
+use crate::deadband::{
+    check_samples, DeadbandConfig, DeadbandDecoder, DeadbandEncoder, Magnitude, ZohKernel3, ZohState3,
+};
 use crate::lstm_codec::LstmEncoder;
 use crate::nn::{LstmMode, LstmModel};
-use crate::packet::{admit, read_packet, write_packet, CodecId, Header, PacketReceiver, ReceiverStats, MAX_PACKET_BYTES, MAX_VALUES};
+use crate::packet::{
+    read_packet, write_packet, CodecId, Header, PacketReceiver, ReceiverStats, SequenceWindow, MAX_PACKET_BYTES,
+    MAX_VALUES,
+};
 use crate::predict::PredictorKind;
 use crate::{Error, Result};
 
@@ -68,7 +73,7 @@ struct PdSession {
     out: [f64; 3],
     sequence: u32,
     cursor: u32,
-    last_admitted: Option<u32>,
+    window: SequenceWindow,
     sum: f64,
 }
 
@@ -79,12 +84,7 @@ struct BlockTotals {
     accepted: u64,
 }
 
-fn run_compact_block(
-    kernel: &ZohKernel3,
-    block: &mut [PdSession],
-    signal: &[f64],
-    ticks: usize,
-) -> BlockTotals {
+fn run_compact_block(kernel: &ZohKernel3, block: &mut [PdSession], signal: &[f64], ticks: usize) -> BlockTotals {
     let n = (signal.len() / DOF) as u32;
     let mut buf = Vec::with_capacity(MAX_PACKET_BYTES);
     let mut values = [0.0; MAX_VALUES];
@@ -109,8 +109,10 @@ fn run_compact_block(
                 s.sequence = s.sequence.wrapping_add(1);
                 totals.packets += 1;
                 if let Ok(h) = read_packet(&buf, &mut values) {
-                    if h.codec == CodecId::Pd && h.dof as usize == DOF && !h.with_velocity
-                        && admit(&mut s.last_admitted, h.sequence, &mut stats)
+                    if h.codec == CodecId::Pd
+                        && h.dof as usize == DOF
+                        && !h.with_velocity
+                        && s.window.admit(h.sequence, &mut stats)
                     {
                         s.out = [values[0], values[1], values[2]];
                         totals.accepted += 1;
@@ -214,7 +216,7 @@ pub fn run_sessions(
                 out: [0.0; 3],
                 sequence: 0,
                 cursor: offset(i) as u32,
-                last_admitted: None,
+                window: SequenceWindow::default(),
                 sum: 0.0,
             };
             let mut all: Vec<PdSession> = (0..sessions).map(fresh).collect();

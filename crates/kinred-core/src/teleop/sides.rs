@@ -127,7 +127,12 @@ impl Master {
     /// One tick: the track's position and velocity, and the force displayed this tick; returns
     /// the master's measured position and velocity.
     #[inline]
-    pub(crate) fn tick(&mut self, track_x: [f64; DOF], track_v: [f64; DOF], felt: [f64; DOF]) -> ([f64; DOF], [f64; DOF]) {
+    pub(crate) fn tick(
+        &mut self,
+        track_x: [f64; DOF],
+        track_v: [f64; DOF],
+        felt: [f64; DOF],
+    ) -> ([f64; DOF], [f64; DOF]) {
         match self.hand {
             Hand::Track => (track_x, track_v),
             Hand::Impedance { mass, stiffness, damping } => {
@@ -245,8 +250,16 @@ impl OperatorSide {
     pub fn position_sent(&self) -> u32 {
         self.sender.sent()
     }
+    /// The TOP's last packet has arrived.
+    pub fn ended(&self) -> bool {
+        self.receiver.ended()
+    }
     pub fn force_stats(&self) -> crate::packet::ReceiverStats {
         self.receiver.stats()
+    }
+    /// The TOP's sent count, once its end packet has arrived.
+    pub fn peer_sent(&self) -> Option<u64> {
+        self.receiver.peer_sent()
     }
 }
 
@@ -275,7 +288,13 @@ pub struct TeleoperatorSide {
 }
 
 impl TeleoperatorSide {
-    pub fn new(position: &StreamCodec, force: &StreamCodec, slave: Slave, material: MaterialParams, ts: f64) -> Result<Self> {
+    pub fn new(
+        position: &StreamCodec,
+        force: &StreamCodec,
+        slave: Slave,
+        material: MaterialParams,
+        ts: f64,
+    ) -> Result<Self> {
         slave.validate()?;
         Ok(TeleoperatorSide {
             receiver: PositionReceiver::new(position, ts)?,
@@ -296,12 +315,12 @@ impl TeleoperatorSide {
     }
 
     /// One tick: recover the command, move the probe, measure and code the force; a packet, if
-    /// any, is appended to `out`.
-    pub fn tick(&mut self, now_us: u64, out: &mut Vec<u8>) -> TopTick {
+    /// any, is appended to `out`. `end` sends the stream's last packet.
+    pub fn tick(&mut self, now_us: u64, end: bool, out: &mut Vec<u8>) -> TopTick {
         let (command, command_velocity, decoded) = self.receiver.tick();
         self.commanded |= decoded.is_some();
         let (probe, force) = self.plant.tick(command, command_velocity, self.commanded);
-        let sent = self.commanded && self.sender.push(now_us, &force, out);
+        let sent = (self.commanded || end) && self.sender.push(now_us, &force, end, out);
         TopTick { command, command_velocity, probe, force, sent, decoded }
     }
 
@@ -310,6 +329,10 @@ impl TeleoperatorSide {
     }
     pub fn position_stats(&self) -> crate::packet::ReceiverStats {
         self.receiver.stats()
+    }
+    /// The OP's sent count, once its end packet has arrived.
+    pub fn peer_sent(&self) -> Option<u64> {
+        self.receiver.peer_sent()
     }
 }
 

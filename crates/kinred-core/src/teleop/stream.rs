@@ -138,16 +138,16 @@ impl ForceSender {
     }
 
     /// One tick (`force` finite, 3 values): appends a packet to `out` and returns true when the
-    /// codec sends this sample.
-    pub fn push(&mut self, timestamp_us: u64, force: &[f64; DOF], out: &mut Vec<u8>) -> bool {
-        if !self.trigger.push(force) {
+    /// codec sends this sample. `end` sends it regardless, as the stream's last packet.
+    pub fn push(&mut self, timestamp_us: u64, force: &[f64; DOF], end: bool, out: &mut Vec<u8>) -> bool {
+        if !self.trigger.push(force) && !end {
             return false;
         }
         let header = Header {
             codec: self.codec,
             dof: DOF as u8,
             with_velocity: false,
-            end: false,
+            end,
             sequence: self.sequence,
             timestamp_us,
         };
@@ -163,6 +163,7 @@ pub struct ForceReceiver {
     packets: PacketReceiver,
     decoder: DeadbandDecoder,
     pending: Option<([f64; DOF], u64)>,
+    ended: bool,
 }
 
 impl ForceReceiver {
@@ -171,6 +172,7 @@ impl ForceReceiver {
             packets: PacketReceiver::new(codec.id(), DOF)?,
             decoder: DeadbandDecoder::new(codec.receiver(), DOF)?,
             pending: None,
+            ended: false,
         })
     }
 
@@ -180,7 +182,13 @@ impl ForceReceiver {
     pub fn receive(&mut self, bytes: &[u8]) -> Option<u64> {
         let (h, v) = self.packets.accept_with(bytes, false)?;
         self.pending = Some(([v[0], v[1], v[2]], h.timestamp_us));
+        self.ended |= h.end;
         Some(h.timestamp_us)
+    }
+
+    /// The sender's last packet has been accepted.
+    pub fn ended(&self) -> bool {
+        self.ended
     }
 
     /// One tick: the force to display, and the timestamp of the packet decoded this tick.
@@ -192,6 +200,15 @@ impl ForceReceiver {
 
     pub fn stats(&self) -> ReceiverStats {
         self.packets.stats()
+    }
+
+    /// How many packets the sender sent, once its end packet (the newest) has been accepted.
+    pub fn peer_sent(&self) -> Option<u64> {
+        if self.ended {
+            self.packets.last_sequence().map(|s| s as u64 + 1)
+        } else {
+            None
+        }
     }
 }
 
@@ -322,5 +339,14 @@ impl PositionReceiver {
 
     pub fn stats(&self) -> ReceiverStats {
         self.packets.stats()
+    }
+
+    /// How many packets the sender sent, once its end packet (the newest) has been accepted.
+    pub fn peer_sent(&self) -> Option<u64> {
+        if self.ended {
+            self.packets.last_sequence().map(|s| s as u64 + 1)
+        } else {
+            None
+        }
     }
 }
