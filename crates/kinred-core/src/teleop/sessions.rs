@@ -126,7 +126,7 @@ fn run_compact_block(kernel: &ZohKernel3, block: &mut [PdSession], signal: &[f64
 }
 
 enum Encoder {
-    Pd(DeadbandEncoder),
+    Pd(Box<DeadbandEncoder>),
     Lstm(Box<LstmEncoder>),
 }
 
@@ -244,7 +244,7 @@ pub fn run_sessions(
     let make = |i: usize| -> Result<Session> {
         Ok(Session {
             encoder: match codec {
-                SessionCodec::Pd(cfg) => Encoder::Pd(DeadbandEncoder::new(*cfg)?),
+                SessionCodec::Pd(cfg) => Encoder::Pd(Box::new(DeadbandEncoder::new(*cfg)?)),
                 SessionCodec::Lstm(model) => Encoder::Lstm(Box::new(LstmEncoder::new(model.clone()))),
             },
             codec: id,

@@ -102,9 +102,9 @@ impl Body {
     /// Semi-implicit Euler: v += Ts·F/m, then x += Ts·v.
     #[inline]
     pub(crate) fn step(&mut self, force: [f64; DOF], mass: f64, ts: f64) {
-        for a in 0..DOF {
-            self.v[a] += ts * force[a] / mass;
-            self.x[a] += ts * self.v[a];
+        for ((v, x), f) in self.v.iter_mut().zip(&mut self.x).zip(force) {
+            *v += ts * f / mass;
+            *x += ts * *v;
         }
     }
 }

@@ -73,7 +73,7 @@ impl StreamCodec {
                 if cfg.dof != DOF {
                     return Err(Error::config(what, format!("the PD codec has {} DoF, the stream {DOF}", cfg.dof)));
                 }
-                Trigger::Pd(DeadbandEncoder::new(*cfg)?)
+                Trigger::Pd(Box::new(DeadbandEncoder::new(*cfg)?))
             }
             StreamCodec::Lstm { model, .. } => {
                 if model.input_size() != DOF {
@@ -102,7 +102,7 @@ impl StreamCodec {
 #[derive(Debug, Clone)]
 enum Trigger {
     Raw,
-    Pd(DeadbandEncoder),
+    Pd(Box<DeadbandEncoder>),
     Lstm(Box<LstmEncoder>),
     Cluster(ClusterEncoder),
 }
