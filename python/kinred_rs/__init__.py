@@ -13,7 +13,9 @@ metrics (:func:`hpw_psnr`, :func:`transmission_rate`, :func:`bits`), recordings
 Errors: every error of kinred is a :class:`KinredError` (a ``ValueError``):
 :class:`ConfigError` (bad parameter), :class:`InputError` (bad array shape, NaN or Inf),
 :class:`RecordingError` (malformed file: names file, line and problem), :class:`WeightsError`
-(malformed weights file: names file, field and problem). Missing files raise
+(malformed weights file: names file, field and problem), :class:`PacketError` (a datagram
+that is not a well-formed packet: names the field). The closed teleoperation loop, its
+network and the UDP ends are in :mod:`kinred_rs.teleop`. Missing files raise
 ``FileNotFoundError``, other OS failures ``OSError``.
 """
 
@@ -31,6 +33,7 @@ from ._kinred_rs import (
     LstmModel,
     Mlp,
     PacketError,
+    PacketReceiver,
     PositionRecovery,
     RecordingError,
     TreeEnsemble,
@@ -48,8 +51,10 @@ from ._kinred_rs import (
     position_velocity_codec,
     predictive_rate,
     predictive_scheme,
+    read_packet,
     reconstruct,
     transmission_rate,
+    write_packet,
 )
 from .codecs import CODECS, CodecResult, encode, evaluate
 from .recording import (
@@ -84,6 +89,7 @@ __all__ = [
     "LstmModel",
     "Mlp",
     "PacketError",
+    "PacketReceiver",
     "PositionRecovery",
     "Recording",
     "RecordingError",
@@ -107,9 +113,11 @@ __all__ = [
     "predictive_rate",
     "predictive_scheme",
     "read_lever_log",
+    "read_packet",
     "read_recording",
     "reconstruct",
     "simulate",
     "transmission_rate",
+    "write_packet",
     "write_recording",
 ]

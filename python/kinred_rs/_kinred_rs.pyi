@@ -20,9 +20,11 @@ __all__ = [
     "LstmModel",
     "Mlp",
     "PacketError",
+    "PacketReceiver",
     "PositionRecovery",
     "RecordingError",
     "TreeEnsemble",
+    "UdpEnd",
     "WeightsError",
     "__version__",
     "bits",
@@ -41,9 +43,15 @@ __all__ = [
     "predictive_rate",
     "predictive_scheme",
     "read_recording_raw",
+    "read_packet",
     "reconstruct",
+    "run_op",
+    "run_sessions",
+    "serve_top",
     "simulate_raw",
+    "teleop_loop",
     "transmission_rate",
+    "write_packet",
     "write_recording_raw",
 ]
 
@@ -413,3 +421,53 @@ def simulate_raw(
 ) -> dict[str, Any]: ...
 def materials() -> list[str]: ...
 def motions() -> list[str]: ...
+
+
+# ---------------------------------------------------------------- the closed loop (core teleop)
+
+def teleop_loop(position: _Matrix, velocity: _Matrix, *, material: str, position_codec: dict[str, Any],
+                force_codec: dict[str, Any], forward: dict[str, Any], backward: dict[str, Any],
+                hand: str = "track", hand_stiffness: Optional[float] = None, drift_m: float = ...,
+                rate_hz: float = 1000.0, uncoded: bool = False) -> dict[str, Any]:
+    """The closed bilateral loop in simulated time (see kinred_rs.teleop.run_loop)."""
+
+def run_sessions(codec: dict[str, Any], signal: _Matrix, sessions: int, ticks: int,
+                 threads: int = 1) -> dict[str, Any]:
+    """Many coded 3-DoF force sessions across threads; the sessions one core sustains at 1 kHz."""
+
+def write_packet(codec: str, sequence: int, timestamp_us: int, values: npt.NDArray[np.float64], *, dof: int = 3,
+                 with_velocity: bool = False, end: bool = False) -> bytes:
+    """One packet's bytes (docs/packet.md)."""
+
+def read_packet(data: bytes) -> tuple[dict[str, Any], npt.NDArray[np.float64]]:
+    """Parse one datagram; a malformed one raises PacketError naming the field."""
+
+@final
+class PacketReceiver:
+    """The defensive receiving end of one stream: drops malformed, stale and duplicate
+    datagrams and counts them."""
+
+    def __new__(cls, codec: str, dof: int = 3) -> PacketReceiver: ...
+    def accept(self, data: bytes) -> Optional[tuple[dict[str, Any], npt.NDArray[np.float64]]]:
+        """(header, values) when accepted, None when dropped (counted in ``stats``)."""
+    @property
+    def stats(self) -> dict[str, int]: ...
+
+@final
+class UdpEnd:
+    """A bound UDP socket for one end of the loop."""
+
+    def __new__(cls, address: str) -> UdpEnd: ...
+    @property
+    def address(self) -> str: ...
+
+def serve_top(end: UdpEnd, *, material: str, position_codec: dict[str, Any], force_codec: dict[str, Any],
+              channel: dict[str, Any], rate_hz: float = 1000.0, linger_s: float = 10.0,
+              max_seconds: float = 3600.0) -> dict[str, Any]:
+    """The teleoperator end over UDP (blocks; the GIL is released)."""
+
+def run_op(end: UdpEnd, peer: str, position: _Matrix, velocity: _Matrix, *, position_codec: dict[str, Any],
+           force_codec: dict[str, Any], channel: dict[str, Any], hand: str = "track",
+           hand_stiffness: Optional[float] = None, drift_m: float = ..., rate_hz: float = 1000.0,
+           linger_s: float = 2.0) -> dict[str, Any]:
+    """The operator end over UDP (blocks; the GIL is released)."""

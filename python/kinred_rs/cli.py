@@ -229,6 +229,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_reproduce)
+
+    from .teleop import add_commands
+
+    add_commands(sub)
     return p
 
 

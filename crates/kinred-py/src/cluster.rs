@@ -18,7 +18,7 @@ use crate::errors::{InputError, IntoPy};
 /// A validated codebook: K centroids of D values and which clusters' samples are sent.
 #[pyclass(module = "kinred_rs._kinred_rs", frozen)]
 pub struct Codebook {
-    inner: CoreCodebook,
+    pub(crate) inner: CoreCodebook,
 }
 
 #[pymethods]

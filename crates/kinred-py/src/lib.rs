@@ -10,6 +10,7 @@ mod gbdt;
 mod lstm;
 mod metrics;
 mod recording;
+mod teleop;
 
 use pyo3::prelude::*;
 
@@ -47,6 +48,14 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(recording::simulate_raw, m)?)?;
     m.add_function(wrap_pyfunction!(recording::materials, m)?)?;
     m.add_function(wrap_pyfunction!(recording::motions, m)?)?;
+    m.add_class::<teleop::PacketReceiver>()?;
+    m.add_class::<teleop::UdpEnd>()?;
+    m.add_function(wrap_pyfunction!(teleop::teleop_loop, m)?)?;
+    m.add_function(wrap_pyfunction!(teleop::run_sessions, m)?)?;
+    m.add_function(wrap_pyfunction!(teleop::write_packet, m)?)?;
+    m.add_function(wrap_pyfunction!(teleop::read_packet, m)?)?;
+    m.add_function(wrap_pyfunction!(teleop::serve_top, m)?)?;
+    m.add_function(wrap_pyfunction!(teleop::run_op, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

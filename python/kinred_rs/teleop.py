@@ -1,0 +1,279 @@
+"""The bilateral loop, closed (issue 7): the operator side codes position and velocity, the
+network carries packets, the teleoperator side recovers the command (eq. 2.7), follows it under a
+position controller, touches the simulator's material and codes the force back.
+
+Everything per tick runs in the Rust core (``kinred_core::teleop``); this module describes
+codecs and channels, runs the loop in simulated time (:func:`run_loop`), runs the two ends as
+processes over UDP (:func:`serve_top`, :func:`run_op`; the CLI's ``kinred serve-top`` and
+``kinred run-op``), runs many sessions across cores (:func:`run_sessions`) and makes the
+report's delay/loss study (:func:`loop_study`). See docs/teleop.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import asdict, dataclass
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from . import _kinred_rs as _rs
+from .lstm import default_model
+from .recording import Recording, read_recording, simulate
+
+#: Codec names for either direction; "pd-folp" / "lstm-folp" / "cluster-folp" are for force only
+#: (the OP→TOP receiver is eq. 2.7, which holds velocity).
+CODEC_NAMES = ("raw", "pd", "pd-folp", "lstm", "lstm-folp", "cluster", "cluster-folp")
+
+
+@dataclass
+class Channel:
+    """One direction of the emulated network (kinred_core::channel): constant delay, Gaussian
+    jitter, Bernoulli loss (``loss``) or Gilbert-Elliott loss (``gilbert`` = (p_gb, p_bg,
+    loss_good, loss_bad)), reordering (probability ``reorder``, held back ``reorder_gap_ms``),
+    duplication and a bandwidth cap (bits/s). Seeded: one seed, one result."""
+
+    delay_ms: float = 0.0
+    jitter_ms: float = 0.0
+    loss: float = 0.0
+    gilbert: Optional[tuple[float, float, float, float]] = None
+    reorder: float = 0.0
+    reorder_gap_ms: float = 2.0
+    duplicate: float = 0.0
+    bandwidth_bps: Optional[float] = None
+    seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def codec(name: str, k: float = 0.1, *, signal: str = "force", model: Optional[_rs.LstmModel] = None,
+          codebook: Optional[_rs.Codebook] = None, floor: float = 0.0) -> dict[str, Any]:
+    """The description of a codec the core takes. ``name`` is one of :data:`CODEC_NAMES`;
+    ``lstm`` defaults to the shipped streaming model of ``signal`` (velocity for the OP→TOP
+    stream, force for the TOP→OP one); ``cluster`` needs a codebook (hold or FOLP receiver)."""
+    if name not in CODEC_NAMES:
+        raise _rs.ConfigError(f"invalid codec: unknown codec {name!r} (expected one of {', '.join(CODEC_NAMES)})")
+    kind, _, pred = name.partition("-")
+    spec: dict[str, Any] = {"kind": kind, "k": float(k), "predictor": pred or "zoh", "floor": float(floor)}
+    if kind == "lstm":
+        spec["model"] = model if model is not None else default_model(signal, "streaming")
+    if kind == "cluster":
+        if codebook is None:
+            raise _rs.ConfigError("invalid codec: the cluster codec needs a codebook (kinred train codebook)")
+        spec["codebook"] = codebook
+    return spec
+
+
+def _track(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
+    if rec.position is None or rec.velocity is None or rec.position.shape[1] != 3:
+        raise _rs.InputError("the loop needs a 3-DoF position track (and its velocity) in the recording")
+    return np.ascontiguousarray(rec.position), np.ascontiguousarray(rec.velocity)
+
+
+def run_loop(track: Recording, material: str, *, position_codec: Optional[dict[str, Any]] = None,
+             force_codec: Optional[dict[str, Any]] = None, forward: Optional[Channel] = None,
+             backward: Optional[Channel] = None, hand: str = "track", hand_stiffness: Optional[float] = None,
+             drift_m: float = math.inf, uncoded: bool = False) -> dict[str, Any]:
+    """The closed loop over ``track``'s position/velocity against ``material``, in simulated
+    time. Returns per-tick arrays (master, command, probe, force, felt; flags), ``stats``
+    (packets, receivers, channels, latency) and ``metrics`` (packet rates, HPW-PSNR of the felt
+    force against the TOP's, tracking error). Codecs default to raw (every tick), channels to
+    transparent; ``uncoded=True`` is the reference loop with no codec, packet or channel."""
+    x, v = _track(track)
+    fwd = forward or Channel()
+    bwd = backward or Channel(seed=fwd.seed + 1)
+    return _rs.teleop_loop(x, v, material=material, position_codec=position_codec or codec("raw"),
+                           force_codec=force_codec or codec("raw"), forward=fwd.to_dict(), backward=bwd.to_dict(),
+                           hand=hand, hand_stiffness=hand_stiffness, drift_m=drift_m, uncoded=uncoded)
+
+
+def run_sessions(name: str, signal: np.ndarray, sessions: int, ticks: int, threads: int = 1,
+                 k: float = 0.1, model: Optional[_rs.LstmModel] = None) -> dict[str, Any]:
+    """``sessions`` independent coded force streams (``pd`` or ``lstm``, streaming) advanced
+    tick by tick on ``threads`` threads (the GIL released); returns the throughput and the
+    1 kHz sessions one core sustains in real time."""
+    spec = codec(name, k, signal="force", model=model)
+    return _rs.run_sessions(spec, np.ascontiguousarray(signal, dtype=np.float64), sessions, ticks, threads)
+
+
+# ---------------------------------------------------------------- the report's study
+
+#: The grid of the report: delay (ms) with no loss, then loss with no delay.
+STUDY_DELAYS_MS = (0.0, 10.0, 25.0, 50.0, 100.0)
+STUDY_LOSSES = (0.0, 0.05, 0.1, 0.2)
+
+
+def study_codecs(train: Optional[Recording] = None) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
+    """(label, OP→TOP codec, TOP→OP codec) for every codec that streams: uncoded, PD with ZOH and
+    FOLP, the streaming LSTM, and, when scikit-learn is there and ``train`` is given, the
+    streaming k-means codebook fitted on ``train``'s force (hold receiver)."""
+    rows = [("raw", codec("raw"), codec("raw")),
+            ("pd-zoh k=0.1", codec("pd", 0.1), codec("pd", 0.1)),
+            ("pd-folp k=0.1", codec("pd", 0.1), codec("pd-folp", 0.1)),
+            ("lstm (streaming)", codec("lstm", signal="velocity"), codec("lstm", signal="force"))]
+    if train is not None:
+        try:
+            from .cluster import StreamingClusterCodec, require
+
+            require()
+            book = StreamingClusterCodec(n_clusters=7, n_sent=2, receiver="hold",
+                                         signal="force").fit(train.signal("force")).codebook_
+            rows.append(("k-means K=7 TC=2 (force)", codec("pd", 0.1), codec("cluster", codebook=book)))
+        except _rs.ConfigError as e:
+            print(f"kinred reproduce: the loop study runs without the cluster codec: {e}", file=sys.stderr)
+    return rows
+
+
+def loop_study(datasets: Sequence[tuple[str, str, Recording]], train: Optional[Recording] = None,
+               seed: int = 0) -> list[dict[str, Any]]:
+    """Every codec of :func:`study_codecs` over delay 0–100 ms (no loss) and loss 0–20 % (no
+    delay) on each (name, material, track), both directions alike, the hand a position source."""
+    out = []
+    codecs = study_codecs(train)
+    grid = [(d, 0.0) for d in STUDY_DELAYS_MS] + [(0.0, p) for p in STUDY_LOSSES if p > 0]
+    for name, material, track in datasets:
+        for label, pc, fc in codecs:
+            for delay, loss in grid:
+                fwd = Channel(delay_ms=delay, loss=loss, seed=seed)
+                bwd = Channel(delay_ms=delay, loss=loss, seed=seed + 1)
+                r = run_loop(track, material, position_codec=pc, force_codec=fc, forward=fwd, backward=bwd)
+                m, s = r["metrics"], r["stats"]
+                out.append({"dataset": name, "codec": label, "delay_ms": delay, "loss": loss,
+                            "position_rate": m["position_rate"], "force_rate": m["force_rate"],
+                            "hpw_psnr": m["hpw_psnr"], "hpw_psnr_aligned": m["hpw_psnr_aligned"],
+                            "tracking_rms_mm": m["tracking_rms_mm"], "tracking_max_mm": m["tracking_max_mm"],
+                            "finite": m["finite"], "force_latency_ms": s["force_latency_ms"],
+                            "position_lost": s["forward"]["lost"], "force_lost": s["backward"]["lost"]})
+    return out
+
+
+def uncoded_check(track: Recording, material: str) -> bool:
+    """The check the report states: over a transparent channel, PD at k = 0 with a zero drift
+    bound gives the uncoded loop bit for bit."""
+    ref = run_loop(track, material, uncoded=True)
+    k0 = run_loop(track, material, position_codec=codec("pd", 0.0), force_codec=codec("pd", 0.0), drift_m=0.0)
+    return all(np.array_equal(ref[a], k0[a]) for a in ("master", "command", "probe", "force", "felt"))
+
+
+# ---------------------------------------------------------------- the two processes
+
+def _channel_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("channel emulator (on this end's outgoing datagrams)")
+    g.add_argument("--delay-ms", type=float, default=0.0)
+    g.add_argument("--jitter-ms", type=float, default=0.0)
+    g.add_argument("--loss", type=float, default=0.0, help="Bernoulli loss probability")
+    g.add_argument("--gilbert", type=float, nargs=4, metavar=("P_GB", "P_BG", "LOSS_GOOD", "LOSS_BAD"),
+                   help="Gilbert-Elliott loss instead of --loss")
+    g.add_argument("--reorder", type=float, default=0.0)
+    g.add_argument("--reorder-gap-ms", type=float, default=2.0)
+    g.add_argument("--duplicate", type=float, default=0.0)
+    g.add_argument("--bandwidth-bps", type=float)
+    g.add_argument("--channel-seed", type=int, default=0)
+
+
+def _codec_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("codecs (both ends must agree)")
+    g.add_argument("--position-codec", choices=[c for c in CODEC_NAMES if not c.endswith("folp")], default="pd")
+    g.add_argument("--force-codec", choices=list(CODEC_NAMES), default="pd")
+    g.add_argument("--k-position", type=float, default=0.1, help="PD deadband on velocity (default 0.1)")
+    g.add_argument("--k-force", type=float, default=0.1, help="PD deadband on force (default 0.1)")
+    g.add_argument("--codebook", help="codebook file for --force-codec cluster (kinred train codebook)")
+
+
+def _channel_of(a: argparse.Namespace) -> Channel:
+    return Channel(delay_ms=a.delay_ms, jitter_ms=a.jitter_ms, loss=a.loss,
+                   gilbert=tuple(a.gilbert) if a.gilbert else None, reorder=a.reorder,
+                   reorder_gap_ms=a.reorder_gap_ms, duplicate=a.duplicate, bandwidth_bps=a.bandwidth_bps,
+                   seed=a.channel_seed)
+
+
+def _codecs_of(a: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]]:
+    book = _rs.Codebook.load(a.codebook) if a.codebook else None
+    if a.position_codec.startswith("cluster"):
+        raise _rs.ConfigError("invalid position codec: the cluster codec is for force (--force-codec)")
+    return (codec(a.position_codec, a.k_position, signal="velocity"),
+            codec(a.force_codec, a.k_force, signal="force", codebook=book))
+
+
+def _summary(role: str, r: dict[str, Any]) -> str:
+    lat = r["latency_ms"]
+    rx = r["received"]
+    lines = [f"kinred {role}: {r['ticks']} ticks in {r['seconds']:.2f} s, {r['overruns']} overruns "
+             f"(worst {r['max_late_ms']:.2f} ms late)",
+             f"  sent {r['sent']} packets: emulator lost {r['channel']['lost']}, duplicated "
+             f"{r['channel']['duplicated']}; {r['datagrams_out']} datagrams out, {r['send_errors']} send errors",
+             f"  received: {rx['accepted']} accepted, {rx['stale']} late, {rx['duplicate']} duplicate, "
+             f"{rx['malformed']} malformed, {r['foreign']} foreign; peer sent "
+             f"{r['peer_sent'] if r['peer_sent'] is not None else 'unknown (no end packet)'}",
+             f"  one-way latency ms: mean {lat['mean']:.3f}, median {lat['median']:.3f}, "
+             f"p99 {lat['p99']:.3f}, max {lat['max']:.3f}"]
+    if r["peer_sent"] is not None:
+        lost = r["peer_sent"] - rx["accepted"] - rx["stale"]
+        lines.append(f"  from the peer: sent {r['peer_sent']} = received {rx['accepted'] + rx['stale']} "
+                     f"+ lost {lost}")
+    return "\n".join(lines)
+
+
+def cmd_serve_top(a: argparse.Namespace) -> int:
+    pc, fc = _codecs_of(a)
+    end = _rs.UdpEnd(f"{a.host}:{a.port}")
+    print(f"kinred serve-top: listening on {end.address}", flush=True)
+    r = _rs.serve_top(end, material=a.material, position_codec=pc, force_codec=fc,
+                      channel=_channel_of(a).to_dict(), linger_s=a.wait, max_seconds=a.max_seconds)
+    print(json.dumps(r) if a.json else _summary("serve-top", r), flush=True)
+    return 0
+
+
+def cmd_run_op(a: argparse.Namespace) -> int:
+    pc, fc = _codecs_of(a)
+    rec = read_recording(a.input) if a.input else simulate(a.material, a.motion, a.seconds or 5.0, a.seed)
+    x, v = _track(rec)
+    if a.input and a.seconds is not None:
+        n = max(1, int(round(a.seconds / rec.sample_interval())))
+        x, v = np.ascontiguousarray(x[:n]), np.ascontiguousarray(v[:n])
+    end = _rs.UdpEnd(f"{a.host}:0")
+    r = _rs.run_op(end, a.connect, x, v, position_codec=pc, force_codec=fc, channel=_channel_of(a).to_dict(),
+                   hand=a.hand, linger_s=a.wait)
+    if r["received"]["accepted"] == 0:
+        # a live teleoperator sends at least its first force sample and its end packet
+        raise _rs.ConfigError(f"invalid peer: no packet from the teleoperator at {a.connect} "
+                              f"({r['sent']} sent, {r['received']['malformed']} malformed received)")
+    print(json.dumps(r) if a.json else _summary("run-op", r), flush=True)
+    return 0
+
+
+def add_commands(sub: Any) -> None:
+    """``kinred serve-top`` and ``kinred run-op``."""
+    from .recording import MATERIALS, MOTIONS
+
+    t = sub.add_parser("serve-top", help="the teleoperator end over UDP: waits for an operator, runs its loop at "
+                                         "1 kHz until the operator's end packet, prints packets and latency")
+    t.add_argument("--host", default="127.0.0.1")
+    t.add_argument("--port", type=int, default=0, help="UDP port (0: a free one, printed)")
+    t.add_argument("--material", choices=list(MATERIALS), default="marble")
+    t.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the operator (default 30)")
+    t.add_argument("--max-seconds", type=float, default=3600.0)
+    t.add_argument("--json", action="store_true")
+    _codec_args(t)
+    _channel_args(t)
+    t.set_defaults(func=cmd_serve_top)
+
+    o = sub.add_parser("run-op", help="the operator end over UDP: follows a track (simulated, or --input) at "
+                                      "1 kHz against a serve-top, prints packets and latency")
+    o.add_argument("--connect", required=True, help="the serve-top's host:port")
+    o.add_argument("--host", default="127.0.0.1", help="local address to bind")
+    o.add_argument("--input", help="a recording with a 3-DoF position track (default: simulate)")
+    o.add_argument("--material", choices=list(MATERIALS), default="marble", help="simulated track's material")
+    o.add_argument("--motion", choices=list(MOTIONS), default="tap")
+    o.add_argument("--seconds", type=float, help="track length (default 5 s simulated, or the whole --input)")
+    o.add_argument("--seed", type=int, default=0)
+    o.add_argument("--hand", choices=["track", "impedance"], default="track")
+    o.add_argument("--wait", type=float, default=2.0, help="seconds to wait for the TOP's end packet")
+    o.add_argument("--json", action="store_true")
+    _codec_args(o)
+    _channel_args(o)
+    o.set_defaults(func=cmd_run_op)
