@@ -323,9 +323,12 @@ fn header_dict<'py>(py: Python<'py>, h: &Header) -> PyResult<Bound<'py, PyDict>>
     Ok(d)
 }
 
+/// A packet's header and payload as Python sees them.
+type Parsed<'py> = (Bound<'py, PyDict>, Bound<'py, PyArray1<f64>>);
+
 /// Parses one datagram: (header dict, values); a malformed one raises PacketError naming the field.
 #[pyfunction]
-pub fn read_packet<'py>(py: Python<'py>, data: &[u8]) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyArray1<f64>>)> {
+pub fn read_packet<'py>(py: Python<'py>, data: &[u8]) -> PyResult<Parsed<'py>> {
     let mut values = [0.0; packet::MAX_VALUES];
     let h = packet::read_packet(data, &mut values).py_err()?;
     Ok((header_dict(py, &h)?, PyArray1::from_slice(py, &values[..h.values()])))
@@ -347,11 +350,7 @@ impl PacketReceiver {
     }
 
     /// (header, values) when the datagram is accepted, None when it is dropped (counted).
-    fn accept<'py>(
-        &mut self,
-        py: Python<'py>,
-        data: &[u8],
-    ) -> PyResult<Option<(Bound<'py, PyDict>, Bound<'py, PyArray1<f64>>)>> {
+    fn accept<'py>(&mut self, py: Python<'py>, data: &[u8]) -> PyResult<Option<Parsed<'py>>> {
         match self.inner.accept(data) {
             Some((h, v)) => Ok(Some((header_dict(py, &h)?, PyArray1::from_slice(py, v)))),
             None => Ok(None),
