@@ -60,7 +60,7 @@ $(LLEAVES_VENV)/.installed:
 
 bench: build $(LLEAVES_VENV)/.installed ## criterion and pytest-benchmark with the peers; prints the table
 	$(BIN)/python benches/make_gbdt_fixture.py target/gbdt_fixture
-	KINRED_GBDT_FIXTURE=$(abspath target/gbdt_fixture) cargo bench -p kinred-benches --bench hot_path --bench lstm --bench gbdt --bench cluster --bench drt -- --noplot
+	KINRED_GBDT_FIXTURE=$(abspath target/gbdt_fixture) cargo bench -p kinred-benches --bench hot_path --bench lstm --bench gbdt --bench cluster --bench drt --bench teleop -- --noplot
 	$(BIN)/pytest -q benches --ignore=benches/test_bench_lleaves.py --benchmark-only --benchmark-json=target/pybench.json -p no:cacheprovider
 	cd benches && $(LLEAVES_VENV)/bin/pytest -q test_bench_lleaves.py --noconftest --benchmark-only --benchmark-json=../target/pybench_lleaves.json -p no:cacheprovider -o addopts=""
 	$(BIN)/python benches/table.py target/criterion target/pybench.json target/pybench_lleaves.json

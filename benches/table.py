@@ -43,6 +43,12 @@ SECTIONS = {
     "cluster_assign/batch": "Nearest centroid, K = 7, 6-D: 60 000 samples (per sample)",
     "gbdt_batch_shuffled/fixture": "GBDT force, 3 × 1000 trees × 31 leaves: the 10 000 samples shuffled, 3 axes "
     "(per sample)",
+    "packet_encode/3dof": "Packet, 3-DoF force: write (header, payload, CRC-32)",
+    "packet_parse/3dof": "Packet, 3-DoF force: parse (checks, CRC-32)",
+    "closed_loop/pd_zoh_60s": "Closed loop, PD + ZOH both ways, transparent channels: one tick (60 000 ticks)",
+    "sessions_pd/100k": "100 000 PD + ZOH force sessions, one thread: one session tick (streams per core = "
+    "sessions one core keeps at 1 kHz)",
+    "sessions_lstm/2x64": "300 streaming LSTM 2 × 64 force sessions, one thread: one session tick",
 }
 
 #: Criterion variants that name an evaluation rather than a forced instruction set.
@@ -58,6 +64,10 @@ CORE_LABELS = {
     "push_unchecked": "kinred-core `DeadbandEncoder::push_unchecked`",
     "push": "kinred-core `DeadbandEncoder::push` (checked)",
     "hpw_psnr": "kinred-core `metrics::hpw_psnr`",
+    "packet_encode": "kinred-core `packet::write_packet`",
+    "packet_parse": "kinred-core `packet::read_packet`",
+    "closed_loop": "kinred-core `teleop::run_loop`",
+    "sessions_pd": "kinred-core `teleop::sessions::run_sessions`",
     "lstm_streaming": "kinred-core `LstmEncoder::push_unchecked`, streaming",
     "lstm_window": "kinred-core `LstmEncoder::push_unchecked`, window (full)",
     "gbdt_single": "kinred-core `TreeEnsemble::predict_unchecked` × 3",

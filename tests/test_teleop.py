@@ -172,7 +172,8 @@ def test_sessions_decode_as_one_stream_for_any_thread_count(foam_tap):
     assert one["packets"] == flags.sum() == one["accepted"]
     assert one["checksum"] == pytest.approx(recon.sum(), rel=1e-12)
     a, b = (tp.run_sessions("pd", f, 501, 300, threads=t) for t in (1, 2))
-    assert a["compact"] and (a["packets"], a["checksum"]) == (b["packets"], b["checksum"])
+    assert a["compact"] and a["packets"] == b["packets"]
+    assert a["checksum"] == pytest.approx(b["checksum"], rel=1e-12)
     folp = kr._kinred_rs.run_sessions(tp.codec("pd-folp"), f, 10, 100, 1)
     assert not folp["compact"] and folp["packets"] > 0
     lstm = tp.run_sessions("lstm", f, 3, 200)

@@ -432,7 +432,7 @@ def teleop_loop(position: _Matrix, velocity: _Matrix, *, material: str, position
     """The closed bilateral loop in simulated time (see kinred_rs.teleop.run_loop)."""
 
 def run_sessions(codec: dict[str, Any], signal: _Matrix, sessions: int, ticks: int,
-                 threads: int = 1) -> dict[str, Any]:
+                 threads: int = 1, stride: int = 3) -> dict[str, Any]:
     """Many coded 3-DoF force sessions across threads; the sessions one core sustains at 1 kHz."""
 
 def write_packet(codec: str, sequence: int, timestamp_us: int, values: npt.NDArray[np.float64], *, dof: int = 3,

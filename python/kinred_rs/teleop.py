@@ -92,12 +92,13 @@ def run_loop(track: Recording, material: str, *, position_codec: Optional[dict[s
 
 
 def run_sessions(name: str, signal: np.ndarray, sessions: int, ticks: int, threads: int = 1,
-                 k: float = 0.1, model: Optional[_rs.LstmModel] = None) -> dict[str, Any]:
+                 k: float = 0.1, model: Optional[_rs.LstmModel] = None, stride: int = 3) -> dict[str, Any]:
     """``sessions`` independent coded force streams (``pd`` or ``lstm``, streaming) advanced
-    tick by tick on ``threads`` threads (the GIL released); returns the throughput and the
-    1 kHz sessions one core sustains in real time."""
+    tick by tick on ``threads`` threads (the GIL released); session i reads ``signal`` from
+    sample ``i * stride`` on. Returns the throughput and the 1 kHz sessions one core sustains
+    in real time."""
     spec = codec(name, k, signal="force", model=model)
-    return _rs.run_sessions(spec, np.ascontiguousarray(signal, dtype=np.float64), sessions, ticks, threads)
+    return _rs.run_sessions(spec, np.ascontiguousarray(signal, dtype=np.float64), sessions, ticks, threads, stride)
 
 
 # ---------------------------------------------------------------- the report's study

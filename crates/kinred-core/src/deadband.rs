@@ -517,18 +517,21 @@ impl DeadbandEncoder {
     }
 }
 
-/// The state of one 3-DoF PD + ZOH encoder in 32 bytes (the last sent sample and its cached
-/// radius), for a server running many streams side by side ([`crate::teleop::sessions`]):
-/// the general [`DeadbandEncoder`] keeps 288 bytes so that any DoF and FOLP fit, and at 100 000
-/// streams that state no longer fits the caches. [`ZohKernel3::step`] runs the same eq. 2.2
-/// test (the same radius and distance functions) and makes the same decisions (tested).
+/// The state of one 3-DoF PD + ZOH encoder in 40 bytes, for a server running many streams side
+/// by side ([`crate::teleop::sessions`]): the general [`DeadbandEncoder`] keeps 288 bytes so
+/// that any DoF and FOLP fit, and at 100 000 streams that state no longer fits the caches.
+/// [`ZohKernel3::step`] makes the same decisions (tested against the general encoder).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
 pub struct ZohState3 {
     last: [f64; 3],
-    /// The deadband radius around `last`; < 0: nothing sent yet (the first sample goes); NaN:
-    /// ‖last‖² is beyond the range squares are trusted in, take the careful path.
-    radius: f64,
+    /// Bounds on the squared distance d² to `last` that decide without a square root: d² < lo
+    /// is surely inside the deadband radius r (√d² ≤ r after rounding), d² > hi surely outside;
+    /// between them the exact test of eq. 2.2 decides. (−∞, +∞): r is beyond the range squares
+    /// are trusted in, always the exact test. (−∞, 0): r = 0. A fresh strict state has
+    /// hi = −1, so the first sample is always sent.
+    lo: f64,
+    hi: f64,
 }
 
 /// The configuration half of [`ZohState3`]: PD with ZOH and the reference magnitude (eq. 2.2,
@@ -538,6 +541,10 @@ pub struct ZohKernel3 {
     params: Params,
     fresh: ZohState3,
 }
+
+/// The relative margin of the square-free bounds: far above the few rounding errors between
+/// (r(1 ± m))² and r², far below any deadband that matters.
+const SQUARE_MARGIN: f64 = 1e-12;
 
 impl ZohKernel3 {
     /// `cfg` must be 3 DoF, ZOH, reference magnitude (strict or TUM comparison).
@@ -555,17 +562,29 @@ impl ZohKernel3 {
             folp: false,
         };
         let fresh = if params.strict {
-            ZohState3 { last: [0.0; 3], radius: -1.0 }
+            ZohState3 { last: [0.0; 3], lo: f64::NEG_INFINITY, hi: -1.0 }
         } else {
-            let last = [TUM_INITIAL; 3];
-            ZohState3 { last, radius: Self::radius(&params, &last) }
+            Self::centred(&params, [TUM_INITIAL; 3])
         };
         Ok(ZohKernel3 { params, fresh })
     }
 
+    /// The state whose last sent sample is `last`.
     #[inline(always)]
-    fn radius(p: &Params, last: &[f64; 3]) -> f64 {
-        radius_of::<3>(p, last).unwrap_or(f64::NAN)
+    fn centred(p: &Params, last: [f64; 3]) -> ZohState3 {
+        let radius = radius_of::<3>(p, &last).unwrap_or(f64::NAN);
+        // (the comparisons are false for NaN: the last branch)
+        let (lo, hi) = if radius == 0.0 {
+            // Strict: any change is sent (d > 0); an exact repeat is decided below.
+            (f64::NEG_INFINITY, 0.0)
+        } else if radius * radius > 1e6 * crate::norm::TINY && radius * radius < 1e-6 * crate::norm::BIG {
+            let below = radius * (1.0 - SQUARE_MARGIN);
+            let above = radius * (1.0 + SQUARE_MARGIN);
+            (below * below, above * above)
+        } else {
+            (f64::NEG_INFINITY, f64::INFINITY) // NaN or extreme: always the exact test
+        };
+        ZohState3 { last, lo, hi }
     }
 
     /// A fresh encoder's state.
@@ -573,45 +592,35 @@ impl ZohKernel3 {
         self.fresh
     }
 
-    /// One tick of one stream (`x` finite): true when it is sent (eq. 2.2). The common cases
-    /// (a trusted distance, or an exact repeat) are decided here as [`outside`] decides them;
-    /// the rest (the first sample, magnitudes beyond 1e±140) go to the same careful path.
+    /// One tick of one stream (`x` finite): true when it is sent (eq. 2.2). Most ticks are
+    /// decided by one comparison of d² with the state's bounds; an exact repeat of the last
+    /// sent sample is not sent (as [`outside`] decides it: 0 > r, or 0 ≥ r with the TUM
+    /// guard, are false for every r the bounds describe); the rest by the exact test.
     #[inline(always)]
     pub fn step(&self, s: &mut ZohState3, x: &[f64; 3]) -> bool {
-        let p = &self.params;
         let e = [x[0] - s.last[0], x[1] - s.last[1], x[2] - s.last[2]];
         let d2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
-        let r = s.radius;
-        // An exact repeat (d2 = 0 with x = last) is decided by the same comparison with d = 0.
-        let repeat = (d2 == 0.0) & (x[0] == s.last[0]) & (x[1] == s.last[1]) & (x[2] == s.last[2]);
-        let fast = (r >= 0.0) & (trusted(d2) | repeat);
-        let send = if fast {
-            let d = d2.sqrt();
-            if p.strict {
-                d > r
-            } else {
-                d >= r
-            }
+        let send = if d2 < s.lo {
+            false
+        } else if d2 > s.hi {
+            true
+        } else if d2 == 0.0 && *x == s.last && s.hi != f64::INFINITY {
+            false
         } else {
-            self.step_careful(s, x)
+            self.step_exact(s, x)
         };
         if send {
-            s.last = *x;
-            s.radius = Self::radius(p, x);
+            *s = Self::centred(&self.params, *x);
         }
         send
     }
 
     #[cold]
     #[inline(never)]
-    fn step_careful(&self, s: &ZohState3, x: &[f64; 3]) -> bool {
-        if s.radius < 0.0 {
-            return true; // nothing sent yet: the first sample goes
-        }
+    fn step_exact(&self, s: &ZohState3, x: &[f64; 3]) -> bool {
         let mut c = [0.0; MAX_DOF];
         c[..3].copy_from_slice(&s.last);
-        let r = if s.radius.is_nan() { None } else { Some(s.radius) };
-        outside::<3>(&self.params, x, &c, r, &c)
+        outside::<3>(&self.params, x, &c, radius_of::<3>(&self.params, &c), &c)
     }
 }
 
@@ -718,6 +727,36 @@ mod tests {
                 }
                 assert!(sent > 100 && sent < 20_000, "{sent}");
             }
+        }
+        // On the boundary: x at distance r(1 + t·1e-16) from the last sent sample, where the
+        // square-free bounds hand over to the exact test.
+        for comparison in [Comparison::Strict, Comparison::Tum] {
+            let cfg = DeadbandConfig { comparison, ..DeadbandConfig::new(0.1, 3) };
+            let kernel = ZohKernel3::new(cfg).unwrap();
+            let mut general = DeadbandEncoder::new(cfg).unwrap();
+            let (mut inside, mut outside) = (0, 0);
+            for trial in 0..3000 {
+                let u = |n: u64| (n >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                let last = [u(next()) * 4.0, u(next()) * 4.0, u(next()) * 4.0];
+                let dir = [u(next()), u(next()), u(next())];
+                let norm = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+                let r = 0.1 * (last[0] * last[0] + last[1] * last[1] + last[2] * last[2]).sqrt()
+                    + if comparison == Comparison::Tum { TUM_GUARD } else { 0.0 };
+                let t = (trial % 41) as f64 - 20.0;
+                let x = [0, 1, 2].map(|a| last[a] + dir[a] / norm * r * (1.0 + t * 1e-16));
+                general.reset();
+                let mut s = kernel.fresh();
+                // `last` is sent first (strict: the first sample; TUM: far from (10, 10, 10))
+                assert!(general.push_unchecked(&last) && kernel.step(&mut s, &last));
+                let a = general.push_unchecked(&x);
+                assert_eq!(kernel.step(&mut s, &x), a, "{comparison:?} trial {trial}");
+                if a {
+                    outside += 1
+                } else {
+                    inside += 1
+                }
+            }
+            assert!(inside > 300 && outside > 300, "{inside} {outside}");
         }
         let folp = DeadbandConfig { predictor: PredictorKind::Folp, ..DeadbandConfig::new(0.1, 3) };
         assert!(ZohKernel3::new(folp).is_err());

@@ -93,18 +93,35 @@ pub fn write_packet(header: &Header, values: &[f64], out: &mut Vec<u8>) -> Resul
     if let Some(i) = values.iter().position(|v| !v.is_finite()) {
         return Err(bad("payload", format!("value {i} is not finite")));
     }
-    let start = out.len();
-    out.extend_from_slice(&MAGIC);
-    out.push(PACKET_VERSION);
-    out.push(header.codec as u8);
-    out.push(header.dof);
-    out.push(if header.with_velocity { FLAG_VELOCITY } else { 0 } | if header.end { FLAG_END } else { 0 });
-    out.extend_from_slice(&header.sequence.to_le_bytes());
-    out.extend_from_slice(&header.timestamp_us.to_le_bytes());
+    // The CRC is computed from the body's 8-byte words built in registers: read back from the
+    // buffer, each word would span several smaller stores, and every load would wait for them
+    // (a failed store-to-load forward costs more than the CRC itself).
+    let seq = header.sequence as u64;
+    let flags = if header.with_velocity { FLAG_VELOCITY } else { 0 } | if header.end { FLAG_END } else { 0 };
+    let w0 = MAGIC[0] as u64
+        | (MAGIC[1] as u64) << 8
+        | (PACKET_VERSION as u64) << 16
+        | (header.codec as u64) << 24
+        | (header.dof as u64) << 32
+        | (flags as u64) << 40
+        | (seq & 0xFFFF) << 48;
+    let w1 = seq >> 16 | header.timestamp_us << 16;
+    let mut c = !0u32;
+    c = crc_word(c, w0);
+    c = crc_word(c, w1);
+    let mut prev = header.timestamp_us;
+    for v in values {
+        let bits = v.to_bits();
+        c = crc_word(c, prev >> 48 | bits << 16);
+        prev = bits;
+    }
+    let crc = !crc_tail(c, &((prev >> 48) as u16).to_le_bytes());
+    out.extend_from_slice(&w0.to_le_bytes());
+    out.extend_from_slice(&w1.to_le_bytes());
+    out.extend_from_slice(&((header.timestamp_us >> 48) as u16).to_le_bytes());
     for v in values {
         out.extend_from_slice(&v.to_le_bytes());
     }
-    let crc = crc32(&out[start..]);
     out.extend_from_slice(&crc.to_le_bytes());
     Ok(())
 }
@@ -298,51 +315,74 @@ impl SequenceWindow {
 }
 
 /// CRC-32 (IEEE 802.3, reflected, polynomial 0xEDB88320), slicing by 8: eight bytes per step
-/// through eight tables (about 3× the speed of the byte-at-a-time table on a 40-byte packet,
-/// which matters when a server checks 100 000 streams' packets; the result is the same).
+/// through eight tables, and the tail in one step (a 42-byte body is six steps instead of 42
+/// dependent table lookups, which matters when a server checks 100 000 streams' packets; the
+/// result is the same, tested against the bit-at-a-time definition).
 pub fn crc32(data: &[u8]) -> u32 {
-    const TABLES: [[u32; 256]; 8] = {
-        let mut t = [[0u32; 256]; 8];
-        let mut i = 0;
-        while i < 256 {
-            let mut c = i as u32;
-            let mut k = 0;
-            while k < 8 {
-                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
-                k += 1;
-            }
-            t[0][i] = c;
-            i += 1;
-        }
-        let mut j = 1;
-        while j < 8 {
-            let mut i = 0;
-            while i < 256 {
-                let prev = t[j - 1][i];
-                t[j][i] = t[0][(prev & 0xFF) as usize] ^ (prev >> 8);
-                i += 1;
-            }
-            j += 1;
-        }
-        t
-    };
     let mut c = !0u32;
     let mut chunks = data.chunks_exact(8);
     for w in &mut chunks {
-        let lo = c ^ u32::from_le_bytes([w[0], w[1], w[2], w[3]]);
-        c = TABLES[7][(lo & 0xFF) as usize]
-            ^ TABLES[6][((lo >> 8) & 0xFF) as usize]
-            ^ TABLES[5][((lo >> 16) & 0xFF) as usize]
-            ^ TABLES[4][(lo >> 24) as usize]
-            ^ TABLES[3][w[4] as usize]
-            ^ TABLES[2][w[5] as usize]
-            ^ TABLES[1][w[6] as usize]
-            ^ TABLES[0][w[7] as usize];
+        c = crc_word(c, u64::from_le_bytes(w.try_into().expect("8 bytes")));
     }
-    for &b in chunks.remainder() {
-        c = TABLES[0][((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
+    !crc_tail(c, chunks.remainder())
+}
+
+const CRC_TABLES: [[u32; 256]; 8] = {
+    let mut t = [[0u32; 256]; 8];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u32;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+            k += 1;
+        }
+        t[0][i] = c;
+        i += 1;
     }
-    !c
+    let mut j = 1;
+    while j < 8 {
+        let mut i = 0;
+        while i < 256 {
+            let prev = t[j - 1][i];
+            t[j][i] = t[0][(prev & 0xFF) as usize] ^ (prev >> 8);
+            i += 1;
+        }
+        j += 1;
+    }
+    t
+};
+
+/// One slicing-by-8 step: the (pre-inverted) CRC `c` after the 8 bytes of `w` (little-endian).
+#[inline(always)]
+fn crc_word(c: u32, w: u64) -> u32 {
+    let t = &CRC_TABLES;
+    let lo = c ^ w as u32;
+    let hi = (w >> 32) as u32;
+    t[7][(lo & 0xFF) as usize]
+        ^ t[6][((lo >> 8) & 0xFF) as usize]
+        ^ t[5][((lo >> 16) & 0xFF) as usize]
+        ^ t[4][(lo >> 24) as usize]
+        ^ t[3][(hi & 0xFF) as usize]
+        ^ t[2][((hi >> 8) & 0xFF) as usize]
+        ^ t[1][((hi >> 16) & 0xFF) as usize]
+        ^ t[0][(hi >> 24) as usize]
+}
+
+/// The r < 8 bytes left, in one step (slicing by r): byte j meets table r − 1 − j, the first
+/// four XORed with the CRC's bytes; what of the CRC is not consumed shifts down.
+#[inline(always)]
+fn crc_tail(c: u32, rest: &[u8]) -> u32 {
+    let r = rest.len();
+    if r == 0 {
+        return c;
+    }
+    let mut next = if r < 4 { c >> (8 * r) } else { 0 };
+    for (j, &b) in rest.iter().enumerate() {
+        let cb = if j < 4 { (c >> (8 * j)) & 0xFF } else { 0 };
+        next ^= CRC_TABLES[r - 1 - j][((b as u32) ^ cb) as usize];
+    }
+    next
 }
 
 #[cfg(test)]

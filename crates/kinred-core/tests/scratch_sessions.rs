@@ -6,9 +6,11 @@ use std::sync::Arc;
 #[test]
 fn show() {
     let f = simulate(&SimConfig::new(Material::Marble, Motion::Tap, 60.0, 0)).unwrap().force;
-    for (s, t) in [(1000, 10000), (100_000, 200), (200_000, 100)] {
+    for (s, t) in [(1000, 10000), (100_000, 1000), (200_000, 500)] {
         for th in [1, 2] {
-            let r = run_sessions(&SessionCodec::Pd(DeadbandConfig::new(0.1, 3)), &f, s, t, th).unwrap();
+            let r = run_sessions(&SessionCodec::Pd(DeadbandConfig::new(0.1, 3)), &f, s, t, th, 3).unwrap();
+            let q = run_sessions(&SessionCodec::Pd(DeadbandConfig::new(0.1, 3)), &f, s, t, th, 7919).unwrap();
+            println!("   scattered {:.0}", q.sessions_per_core);
             println!("pd {s} {t} {th}: {:.0} per core, {:.3}s, packets {}", r.sessions_per_core, r.seconds, r.packets);
         }
     }
@@ -17,7 +19,7 @@ fn show() {
             .unwrap(),
     );
     for th in [1, 2] {
-        let r = run_sessions(&SessionCodec::Lstm(m.clone()), &f, 500, 1000, th).unwrap();
+        let r = run_sessions(&SessionCodec::Lstm(m.clone()), &f, 500, 1000, th, 3).unwrap();
         println!("lstm 500 1000 {th}: {:.0} per core, {:.3}s packets {}", r.sessions_per_core, r.seconds, r.packets);
     }
 }

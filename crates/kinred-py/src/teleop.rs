@@ -234,7 +234,7 @@ pub fn teleop_loop<'py>(
 /// Many sessions of a coded 3-DoF force stream on `threads` threads: {"codec": pd|lstm, "k",
 /// "predictor", "model"}; returns the throughput and the sessions one core keeps at 1 kHz.
 #[pyfunction]
-#[pyo3(signature = (codec, signal, sessions, ticks, threads=1))]
+#[pyo3(signature = (codec, signal, sessions, ticks, threads=1, stride=3))]
 pub fn run_sessions<'py>(
     py: Python<'py>,
     codec: CodecArgs<'_>,
@@ -242,6 +242,7 @@ pub fn run_sessions<'py>(
     sessions: usize,
     ticks: usize,
     threads: usize,
+    stride: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (s, _, d) = matrix(&signal, "signal")?;
     if d != 3 {
@@ -252,11 +253,12 @@ pub fn run_sessions<'py>(
         StreamCodec::Lstm { model, .. } => SessionCodec::Lstm(model),
         _ => return Err(config_err("codec", "sessions run pd or lstm")),
     };
-    let r = py.detach(|| core_sessions(&c, s, sessions, ticks, threads)).py_err()?;
+    let r = py.detach(|| core_sessions(&c, s, sessions, ticks, threads, stride)).py_err()?;
     let out = PyDict::new(py);
     out.set_item("sessions", r.sessions)?;
     out.set_item("ticks", r.ticks)?;
     out.set_item("threads", r.threads)?;
+    out.set_item("stride", stride)?;
     out.set_item("seconds", r.seconds)?;
     out.set_item("session_ticks_per_second", r.session_ticks_per_second)?;
     out.set_item("sessions_per_core", r.sessions_per_core)?;

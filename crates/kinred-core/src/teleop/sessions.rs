@@ -4,10 +4,12 @@
 //! relaying S teleoperation sessions must. The sessions are split across a pool of threads,
 //! each thread owning a contiguous block of them.
 //!
-//! PD with ZOH and the reference magnitude (the thesis's codec) runs on a compact layout: 88
-//! bytes per session (the encoder's [`ZohState3`], the decoder's output, the sequence numbers,
-//! the read cursor), so 100 000 sessions are 9 MB; the general encoder's 288 bytes plus the
-//! decoder's and receiver's 300 would be 60 MB, and a tick would wait on memory. The packet is
+//! PD with ZOH and the reference magnitude (the thesis's codec) runs on a compact layout: what
+//! a tick touches is one 64-byte line per session (the encoder's [`ZohState3`] and the
+//! decoder's output) and a 4-byte read cursor; the sequence numbers and the receiver's window
+//! sit apart and are touched only when a packet goes. 100 000 sessions are then 6.8 MB per
+//! tick; the general encoder's 288 bytes plus the decoder's and receiver's 300 would be 60 MB,
+//! and a tick would wait on memory. The packet is
 //! still written by [`write_packet`], parsed by [`read_packet`] and admitted by the receiver's
 //! sequence rule ([`SequenceWindow`]). Other configurations (FOLP, current magnitude) and the LSTM run
 //! the general objects.
@@ -61,20 +63,26 @@ pub struct SessionsReport {
     pub accepted: u64,
     /// The compact PD layout ran (see the module's documentation).
     pub compact: bool,
-    /// The sum of every decoded value, a check that the work was done (and the same for any
-    /// number of threads).
+    /// The sum of every decoded value, a check that the work was done (the same for any number
+    /// of threads up to the order of the additions).
     pub checksum: f64,
 }
 
-/// One PD + ZOH session in the compact layout.
+/// What one PD + ZOH session touches every tick, one cache line: the encoder's state and the
+/// decoder's output.
 #[derive(Clone, Copy)]
-struct PdSession {
+#[repr(C, align(64))]
+struct PdHot {
     encoder: ZohState3,
     out: [f64; 3],
+}
+
+/// What it touches only when a packet goes: the sender's sequence number and the receiver's
+/// window.
+#[derive(Clone, Copy, Default)]
+struct PdCold {
     sequence: u32,
-    cursor: u32,
     window: SequenceWindow,
-    sum: f64,
 }
 
 /// What one thread's block of compact sessions did.
@@ -82,45 +90,56 @@ struct PdSession {
 struct BlockTotals {
     packets: u64,
     accepted: u64,
+    /// Σ over ticks of Σ over the block's sessions of the decoded values.
+    sum: f64,
 }
 
-fn run_compact_block(kernel: &ZohKernel3, block: &mut [PdSession], signal: &[f64], ticks: usize) -> BlockTotals {
+fn run_compact_block(
+    kernel: &ZohKernel3,
+    hot: &mut [PdHot],
+    cold: &mut [PdCold],
+    cursors: &mut [u32],
+    signal: &[f64],
+    ticks: usize,
+) -> BlockTotals {
     let n = (signal.len() / DOF) as u32;
     let mut buf = Vec::with_capacity(MAX_PACKET_BYTES);
     let mut values = [0.0; MAX_VALUES];
     let mut stats = ReceiverStats::default();
     let mut totals = BlockTotals::default();
     for _ in 0..ticks {
-        for s in block.iter_mut() {
-            let i = s.cursor as usize * DOF;
-            s.cursor = if s.cursor + 1 == n { 0 } else { s.cursor + 1 };
+        let mut sum = 0.0;
+        for ((h, c), cursor) in hot.iter_mut().zip(cold.iter_mut()).zip(cursors.iter_mut()) {
+            let i = *cursor as usize * DOF;
+            *cursor = if *cursor + 1 == n { 0 } else { *cursor + 1 };
             let x = [signal[i], signal[i + 1], signal[i + 2]];
-            if kernel.step(&mut s.encoder, &x) {
+            if kernel.step(&mut h.encoder, &x) {
                 buf.clear();
                 let header = Header {
                     codec: CodecId::Pd,
                     dof: DOF as u8,
                     with_velocity: false,
                     end: false,
-                    sequence: s.sequence,
+                    sequence: c.sequence,
                     timestamp_us: 0,
                 };
                 write_packet(&header, &x, &mut buf).expect("finite 3-DoF samples make packets");
-                s.sequence = s.sequence.wrapping_add(1);
+                c.sequence = c.sequence.wrapping_add(1);
                 totals.packets += 1;
-                if let Ok(h) = read_packet(&buf, &mut values) {
-                    if h.codec == CodecId::Pd
-                        && h.dof as usize == DOF
-                        && !h.with_velocity
-                        && s.window.admit(h.sequence, &mut stats)
+                if let Ok(p) = read_packet(&buf, &mut values) {
+                    if p.codec == CodecId::Pd
+                        && p.dof as usize == DOF
+                        && !p.with_velocity
+                        && c.window.admit(p.sequence, &mut stats)
                     {
-                        s.out = [values[0], values[1], values[2]];
+                        h.out = [values[0], values[1], values[2]];
                         totals.accepted += 1;
                     }
                 }
             }
-            s.sum += s.out[0] + s.out[1] + s.out[2];
+            sum += h.out[0] + h.out[1] + h.out[2];
         }
+        totals.sum += sum;
     }
     totals
 }
@@ -171,14 +190,17 @@ impl Session {
 }
 
 /// Runs `sessions` sessions of `codec` over `ticks` ticks on `threads` threads (≥ 1). Every
-/// session reads `signal` (row-major N × 3, finite, N ≥ 1; wrapping around), starting at its own
-/// offset.
+/// session reads `signal` (row-major N × 3, finite, N ≥ 1; wrapping around), session i from
+/// sample `i · stride` on: a small stride (3, the default of the benchmarks) lays a tick's
+/// inputs out in address order, as a server's per-session receive buffers would be; a large
+/// one (7919) scatters them, each input a cache miss.
 pub fn run_sessions(
     codec: &SessionCodec,
     signal: &[f64],
     sessions: usize,
     ticks: usize,
     threads: usize,
+    stride: usize,
 ) -> Result<SessionsReport> {
     let n = check_samples(signal, DOF, "signal")?;
     if n == 0 {
@@ -207,25 +229,20 @@ pub fn run_sessions(
         .build()
         .map_err(|e| Error::config("threads", e.to_string()))?;
     let per = sessions.div_ceil(threads);
-    let offset = |i: usize| (i * 7919) % n;
+    let offset = |i: usize| (i % n) * (stride % n) % n;
     if let SessionCodec::Pd(cfg) = codec {
         if cfg.predictor == PredictorKind::Zoh && cfg.magnitude == Magnitude::Reference {
             let kernel = ZohKernel3::new(*cfg)?;
-            let fresh = |i: usize| PdSession {
-                encoder: kernel.fresh(),
-                out: [0.0; 3],
-                sequence: 0,
-                cursor: offset(i) as u32,
-                window: SequenceWindow::default(),
-                sum: 0.0,
-            };
-            let mut all: Vec<PdSession> = (0..sessions).map(fresh).collect();
+            let mut hot = vec![PdHot { encoder: kernel.fresh(), out: [0.0; 3] }; sessions];
+            let mut cold = vec![PdCold::default(); sessions];
+            let mut cursors: Vec<u32> = (0..sessions).map(|i| offset(i) as u32).collect();
             let mut totals: Vec<BlockTotals> = (0..sessions.div_ceil(per)).map(|_| BlockTotals::default()).collect();
             let start = Instant::now();
             pool.scope(|scope| {
-                for (block, slot) in all.chunks_mut(per).zip(totals.iter_mut()) {
+                let blocks = hot.chunks_mut(per).zip(cold.chunks_mut(per)).zip(cursors.chunks_mut(per));
+                for (((h, c), cur), slot) in blocks.zip(totals.iter_mut()) {
                     let kernel = &kernel;
-                    scope.spawn(move |_| *slot = run_compact_block(kernel, block, signal, ticks));
+                    scope.spawn(move |_| *slot = run_compact_block(kernel, h, c, cur, signal, ticks));
                 }
             });
             let seconds = start.elapsed().as_secs_f64();
@@ -236,7 +253,7 @@ pub fn run_sessions(
                 seconds,
                 totals.iter().map(|t| t.packets).sum(),
                 totals.iter().map(|t| t.accepted).sum(),
-                all.iter().map(|s| s.sum).sum(),
+                totals.iter().map(|t| t.sum).sum(),
                 true,
             ));
         }
@@ -322,17 +339,18 @@ mod tests {
         let n = f.len() / 3;
         let cfg = DeadbandConfig::new(0.1, 3);
         let codec = SessionCodec::Pd(cfg);
-        let one = run_sessions(&codec, &f, 1, n, 1).unwrap();
+        let one = run_sessions(&codec, &f, 1, n, 1, 3).unwrap();
         let reference = run_deadband(&cfg, &f).unwrap();
         let expected = reference.reconstruction.chunks_exact(3).fold(0.0, |acc, r| acc + (r[0] + r[1] + r[2]));
         assert_eq!(one.checksum, expected);
         assert_eq!(one.packets, reference.transmitted() as u64);
         assert_eq!(one.accepted, one.packets);
-        let a = run_sessions(&codec, &f, 37, 500, 1).unwrap();
-        let b = run_sessions(&codec, &f, 37, 500, 3).unwrap();
-        assert_eq!((a.packets, a.checksum.to_bits()), (b.packets, b.checksum.to_bits()));
-        assert!(matches!(run_sessions(&codec, &f, 0, 1, 1), Err(Error::Config { .. })));
+        let a = run_sessions(&codec, &f, 37, 500, 1, 3).unwrap();
+        let b = run_sessions(&codec, &f, 37, 500, 3, 3).unwrap();
+        assert_eq!(a.packets, b.packets);
+        assert!((a.checksum - b.checksum).abs() <= 1e-12 * a.checksum.abs(), "{a:?} {b:?}");
+        assert!(matches!(run_sessions(&codec, &f, 0, 1, 1, 3), Err(Error::Config { .. })));
         let five = SessionCodec::Pd(DeadbandConfig::new(0.1, 5));
-        assert!(matches!(run_sessions(&five, &f, 1, 1, 1), Err(Error::Config { field: "dof", .. })));
+        assert!(matches!(run_sessions(&five, &f, 1, 1, 1, 3), Err(Error::Config { field: "dof", .. })));
     }
 }

@@ -1,0 +1,64 @@
+//! Criterion benches of issue 7 (`kinred_core::packet`, `kinred_core::teleop`):
+//!
+//! - `packet_encode/3dof`: `write_packet` of one 3-DoF force packet into a reused buffer;
+//! - `packet_parse/3dof`: `read_packet` of it (checks and CRC-32 included);
+//! - `closed_loop/pd_zoh_60s`: `teleop::run_loop`, PD + ZOH both ways over transparent
+//!   channels, the simulated marble tapping (seed 0, 60 s), `Throughput::Elements(60 000)`: per
+//!   element = one loop tick (both ends, both channels, the probe and the material);
+//! - `sessions_pd/100k`: `teleop::sessions::run_sessions`, 100 000 PD + ZOH force sessions × 50
+//!   ticks on one thread, inputs in address order, per element = one session tick (what one
+//!   core spends per 1 kHz session per tick).
+
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use kinred_core::deadband::DeadbandConfig;
+use kinred_core::packet::{read_packet, write_packet, CodecId, Header, MAX_VALUES};
+use kinred_core::sim::{simulate, Material, Motion, SimConfig};
+use kinred_core::teleop::sessions::{run_sessions, SessionCodec};
+use kinred_core::teleop::{run_loop, LoopConfig, StreamCodec};
+
+fn bench(c: &mut Criterion) {
+    let header =
+        Header { codec: CodecId::Pd, dof: 3, with_velocity: false, end: false, sequence: 7, timestamp_us: 7000 };
+    let values = [0.25, -1.5, 3.0];
+    let mut g = c.benchmark_group("packet_encode");
+    g.throughput(Throughput::Elements(1));
+    let mut buf = Vec::with_capacity(64);
+    g.bench_function("3dof", |b| {
+        b.iter(|| {
+            buf.clear();
+            write_packet(black_box(&header), black_box(&values), &mut buf).unwrap();
+            buf.len()
+        })
+    });
+    g.finish();
+    let mut g = c.benchmark_group("packet_parse");
+    g.throughput(Throughput::Elements(1));
+    let mut out = [0.0; MAX_VALUES];
+    g.bench_function("3dof", |b| b.iter(|| read_packet(black_box(&buf), &mut out).unwrap().sequence));
+    g.finish();
+
+    let rec = simulate(&SimConfig::new(Material::Marble, Motion::Tap, 60.0, 0)).expect("simulate");
+    let pd = StreamCodec::Pd(DeadbandConfig::new(0.1, 3));
+    let cfg = LoopConfig { position_codec: pd.clone(), force_codec: pd, ..LoopConfig::new(Material::Marble.params()) };
+    let mut g = c.benchmark_group("closed_loop");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements((rec.position.len() / 3) as u64));
+    g.bench_function("pd_zoh_60s", |b| {
+        b.iter(|| run_loop(&cfg, &rec.position, &rec.velocity).unwrap().stats.force_sent)
+    });
+    g.finish();
+
+    let foam = simulate(&SimConfig::new(Material::Foam, Motion::Tap, 60.0, 0)).expect("simulate").force;
+    let (sessions, ticks) = (100_000, 50);
+    let mut g = c.benchmark_group("sessions_pd");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements((sessions * ticks) as u64));
+    let codec = SessionCodec::Pd(DeadbandConfig::new(0.1, 3));
+    g.bench_function("100k", |b| b.iter(|| run_sessions(&codec, &foam, sessions, ticks, 1, 3).unwrap().packets));
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
