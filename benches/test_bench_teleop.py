@@ -15,8 +15,8 @@ force, seed 0, 60 s).
   torch ``nn.LSTM`` batched over the 300 sessions (one (300, 1, 3) step per tick, (h, c)
   carried, float32 and float64; the decision only).
 - ``packet_encode`` / ``packet_parse``: one 3-DoF packet through the binding
-  (``kr.write_packet`` / ``kr.read_packet``) against ``struct`` + ``zlib.crc32``, in a Python
-  loop over 2 000 packets.
+  (``kr.write_packet`` from a 3-float tuple / ``kr.read_packet`` to a header and a tuple)
+  against ``struct`` + ``zlib.crc32``, in a Python loop over 2 000 packets.
 
 After the timing, the peers' decisions are checked against kinred's.
 """
@@ -161,7 +161,7 @@ def test_torch_sessions_lstm(benchmark, force, lstm_doc, dtype):
 def test_kinred_packet_encode(benchmark):
     benchmark.group = "packet_encode/3dof"
     info(benchmark, "kinred_rs write_packet, in a Python loop", "kinred_rs", PACKETS, reference=True)
-    v = np.array([0.25, -1.5, 3.0])
+    v = (0.25, -1.5, 3.0)
     benchmark.pedantic(lambda: [kr.write_packet("pd", i, 1000 * i, v) for i in range(PACKETS)],
                        rounds=30, warmup_rounds=2)
 
@@ -177,7 +177,7 @@ def test_struct_packet_encode(benchmark):
     v = (0.25, -1.5, 3.0)
     out = benchmark.pedantic(lambda: [_struct_packet(i, 1000 * i, v) for i in range(PACKETS)],
                              rounds=30, warmup_rounds=2)
-    assert out[7] == kr.write_packet("pd", 7, 7000, np.array(v))
+    assert out[7] == kr.write_packet("pd", 7, 7000, v)
 
 
 def _struct_parse(b):
@@ -188,7 +188,7 @@ def _struct_parse(b):
 
 @pytest.fixture(scope="module")
 def packets():
-    return [kr.write_packet("pd", i, 1000 * i, np.array([0.25, -1.5, float(i)])) for i in range(PACKETS)]
+    return [kr.write_packet("pd", i, 1000 * i, (0.25, -1.5, float(i))) for i in range(PACKETS)]
 
 
 def test_kinred_packet_parse(benchmark, packets):

@@ -126,9 +126,10 @@ def test_packets_match_an_independent_encoder():
     got = kr.write_packet("raw", 2**32 - 1, 5, pv, with_velocity=True, end=True)
     assert got == _reference_packet(7, 2**32 - 1, 5, pv, flags=3)
     h, values = kr.read_packet(got)
-    assert h == {"codec": "raw", "dof": 3, "with_velocity": True, "end": True, "sequence": 2**32 - 1,
-                 "timestamp_us": 5}
-    assert np.array_equal(values, pv)
+    assert (h.codec, h.dof, h.with_velocity, h.end, h.sequence, h.timestamp_us) == ("raw", 3, True, True,
+                                                                                 2**32 - 1, 5)
+    assert values == tuple(pv) and "sequence=4294967295" in repr(h)
+    assert kr.write_packet("pd", 7, 123456, (0.25, -1.5, 3.0)) == _reference_packet(1, 7, 123456, v)
 
 
 @pytest.mark.parametrize("mutate, field", [
@@ -156,7 +157,7 @@ def test_the_receiver_drops_and_counts(rng):
     r = kr.PacketReceiver("pd")
     pkt = {s: kr.write_packet("pd", s, s * 1000, np.array([s, 0.0, 0.0])) for s in range(6)}
     got = [r.accept(pkt[s]) for s in (0, 2, 1, 2, 5, 4)]
-    assert [g[0]["sequence"] if g else None for g in got] == [0, 2, None, None, 5, None]
+    assert [g[0].sequence if g else None for g in got] == [0, 2, None, None, 5, None]
     for _ in range(1000):
         assert r.accept(rng.integers(0, 256, rng.integers(0, 80), dtype=np.uint8).tobytes()) is None
     assert r.accept(kr.write_packet("lstm", 9, 0, np.zeros(3))) is None  # another stream's codec

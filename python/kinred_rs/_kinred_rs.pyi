@@ -20,6 +20,7 @@ __all__ = [
     "LstmModel",
     "Mlp",
     "PacketError",
+    "PacketHeader",
     "PacketReceiver",
     "PositionRecovery",
     "RecordingError",
@@ -435,12 +436,29 @@ def run_sessions(codec: dict[str, Any], signal: _Matrix, sessions: int, ticks: i
                  threads: int = 1, stride: int = 3) -> dict[str, Any]:
     """Many coded 3-DoF force sessions across threads; the sessions one core sustains at 1 kHz."""
 
-def write_packet(codec: str, sequence: int, timestamp_us: int, values: npt.NDArray[np.float64], *, dof: int = 3,
+def write_packet(codec: str, sequence: int, timestamp_us: int, values: Sequence[float], *, dof: int = 3,
                  with_velocity: bool = False, end: bool = False) -> bytes:
     """One packet's bytes (docs/packet.md)."""
 
-def read_packet(data: bytes) -> tuple[dict[str, Any], npt.NDArray[np.float64]]:
-    """Parse one datagram; a malformed one raises PacketError naming the field."""
+@final
+class PacketHeader:
+    """A packet's header fields."""
+
+    @property
+    def codec(self) -> str: ...
+    @property
+    def dof(self) -> int: ...
+    @property
+    def with_velocity(self) -> bool: ...
+    @property
+    def end(self) -> bool: ...
+    @property
+    def sequence(self) -> int: ...
+    @property
+    def timestamp_us(self) -> int: ...
+
+def read_packet(data: bytes) -> tuple[PacketHeader, tuple[float, ...]]:
+    """Parse one datagram: (header, values); a malformed one raises PacketError naming the field."""
 
 @final
 class PacketReceiver:
@@ -448,7 +466,7 @@ class PacketReceiver:
     datagrams and counts them."""
 
     def __new__(cls, codec: str, dof: int = 3) -> PacketReceiver: ...
-    def accept(self, data: bytes) -> Optional[tuple[dict[str, Any], npt.NDArray[np.float64]]]:
+    def accept(self, data: bytes) -> Optional[tuple[PacketHeader, tuple[float, ...]]]:
         """(header, values) when accepted, None when dropped (counted in ``stats``)."""
     @property
     def stats(self) -> dict[str, int]: ...

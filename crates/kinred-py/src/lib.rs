@@ -48,6 +48,7 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(recording::simulate_raw, m)?)?;
     m.add_function(wrap_pyfunction!(recording::materials, m)?)?;
     m.add_function(wrap_pyfunction!(recording::motions, m)?)?;
+    m.add_class::<teleop::PacketHeader>()?;
     m.add_class::<teleop::PacketReceiver>()?;
     m.add_class::<teleop::UdpEnd>()?;
     m.add_function(wrap_pyfunction!(teleop::teleop_loop, m)?)?;

@@ -13,12 +13,12 @@ use kinred_core::sim::Material;
 use kinred_core::teleop::sessions::{run_sessions as core_sessions, SessionCodec};
 use kinred_core::teleop::udp::{self, EndConfig, EndReport};
 use kinred_core::teleop::{self as core, Hand, LoopConfig, LoopRun, Slave, StreamCodec};
-use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{PyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyDict};
+use pyo3::types::{PyBytes, PyDict, PyTuple};
 
-use crate::arrays::{matrix, to_matrix, vector};
+use crate::arrays::{matrix, to_matrix};
 use crate::cluster::Codebook;
 use crate::errors::{ConfigError, IntoPy};
 use crate::lstm::LstmModel;
@@ -303,37 +303,65 @@ pub fn write_packet<'py>(
     codec: &str,
     sequence: u32,
     timestamp_us: u64,
-    values: PyReadonlyArray1<'_, f64>,
+    values: Vec<f64>,
     dof: u8,
     with_velocity: bool,
     end: bool,
 ) -> PyResult<Bound<'py, PyBytes>> {
     let h = Header { codec: codec_id(codec)?, dof, with_velocity, end, sequence, timestamp_us };
     let mut out = Vec::new();
-    packet::write_packet(&h, vector(&values, "values")?, &mut out).py_err()?;
+    packet::write_packet(&h, &values, &mut out).py_err()?;
     Ok(PyBytes::new(py, &out))
 }
 
-fn header_dict<'py>(py: Python<'py>, h: &Header) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("codec", codec_name(h.codec))?;
-    d.set_item("dof", h.dof)?;
-    d.set_item("with_velocity", h.with_velocity)?;
-    d.set_item("end", h.end)?;
-    d.set_item("sequence", h.sequence)?;
-    d.set_item("timestamp_us", h.timestamp_us)?;
-    Ok(d)
+/// A packet's header fields (docs/packet.md).
+#[pyclass(module = "kinred_rs._kinred_rs", frozen, get_all, eq)]
+#[derive(PartialEq)]
+pub struct PacketHeader {
+    codec: &'static str,
+    dof: u8,
+    with_velocity: bool,
+    end: bool,
+    sequence: u32,
+    timestamp_us: u64,
+}
+
+#[pymethods]
+impl PacketHeader {
+    fn __repr__(&self) -> String {
+        format!(
+            "PacketHeader(codec={:?}, dof={}, with_velocity={}, end={}, sequence={}, timestamp_us={})",
+            self.codec,
+            self.dof,
+            if self.with_velocity { "True" } else { "False" },
+            if self.end { "True" } else { "False" },
+            self.sequence,
+            self.timestamp_us
+        )
+    }
+}
+
+fn header_of(h: &Header) -> PacketHeader {
+    PacketHeader {
+        codec: codec_name(h.codec),
+        dof: h.dof,
+        with_velocity: h.with_velocity,
+        end: h.end,
+        sequence: h.sequence,
+        timestamp_us: h.timestamp_us,
+    }
 }
 
 /// A packet's header and payload as Python sees them.
-type Parsed<'py> = (Bound<'py, PyDict>, Bound<'py, PyArray1<f64>>);
+type Parsed<'py> = (PacketHeader, Bound<'py, PyTuple>);
 
-/// Parses one datagram: (header dict, values); a malformed one raises PacketError naming the field.
+/// Parses one datagram: (header, values as a tuple of floats); a malformed one raises
+/// PacketError naming the field.
 #[pyfunction]
 pub fn read_packet<'py>(py: Python<'py>, data: &[u8]) -> PyResult<Parsed<'py>> {
     let mut values = [0.0; packet::MAX_VALUES];
     let h = packet::read_packet(data, &mut values).py_err()?;
-    Ok((header_dict(py, &h)?, PyArray1::from_slice(py, &values[..h.values()])))
+    Ok((header_of(&h), PyTuple::new(py, &values[..h.values()])?))
 }
 
 /// The defensive receiving end of one stream: drops malformed, stale and duplicate datagrams and
@@ -354,7 +382,7 @@ impl PacketReceiver {
     /// (header, values) when the datagram is accepted, None when it is dropped (counted).
     fn accept<'py>(&mut self, py: Python<'py>, data: &[u8]) -> PyResult<Option<Parsed<'py>>> {
         match self.inner.accept(data) {
-            Some((h, v)) => Ok(Some((header_dict(py, &h)?, PyArray1::from_slice(py, v)))),
+            Some((h, v)) => Ok(Some((header_of(&h), PyTuple::new(py, v)?))),
             None => Ok(None),
         }
     }
