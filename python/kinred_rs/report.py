@@ -15,7 +15,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from . import __version__
-from ._kinred_rs import ConfigError
+from ._kinred_rs import ConfigError, KinredError
 from .claims import CLAIMS
 from .cluster import require as require_cluster
 from .codecs import encode
@@ -41,6 +41,7 @@ from .experiments import (
     sweep,
 )
 from .recording import simulate, write_recording
+from .teleop import fig_loop, loop_markdown, loop_study, udp_demo, uncoded_check
 
 UNITS = {"force": "N", "velocity": "m/s", "position": "m"}
 CODEC_LABEL = {"pd": "PD + ZOH", "pd-folp": "PD + FOLP"}
@@ -549,7 +550,28 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
         drt_missing = str(e)
         print(f"kinred reproduce: dimensionality-reduction section not computed: {e}", file=sys.stderr)
 
+    # the closed loop (issue 7) on marble tapping and foam dragging; the codebook of the cluster
+    # codec is fitted on another recording of the same material and motion
+    loop_sets = [(d.name, d.material, d.recording, simulate(d.material, d.motion, seconds, seed + 300))
+                 for d in sim if d.name in ("marble_tap", "foam_drag")]
+    if not quiet:
+        print("closed loop: codecs under delay and loss", file=sys.stderr)
+    loop_rows = loop_study(loop_sets, seed=seed)
+    loop_exact = uncoded_check(loop_sets[0][2], loop_sets[0][1])
+    udp: Optional[dict[str, Any]] = None
+    udp_missing = ""
+    try:
+        udp = udp_demo()
+    except (OSError, KinredError) as e:  # no loopback networking here: say so
+        udp_missing = str(e)
+        print(f"kinred reproduce: the UDP run was not made: {e}", file=sys.stderr)
+
     figs: list[tuple[str, str]] = []
+    for name_, _, _, _ in loop_sets:
+        fname = f"loop_{name_}.png"
+        fig_loop(loop_rows, name_, out / "figures" / fname)
+        figs.append((fname, f"Closed loop, {name_}: HPW-PSNR of the felt force and tracking error against delay, "
+                            "HPW-PSNR and packet rates against loss, per codec"))
     foam_tap = next(d for d in sim if d.name == "foam_tap")
     foam_drag = next(d for d in sim if d.name == "foam_drag")
     for ds, sig, fig in ((foam_tap, "velocity", "3.5"), (foam_tap, "force", "3.7"),
@@ -609,14 +631,16 @@ def reproduce(out: Path, seconds: float = 60.0, seed: int = 0, quiet: bool = Fal
     elapsed = time.monotonic() - t0
     results = {"version": __version__, "seconds": seconds, "seed": seed, "rows": rows, "position": pos,
                "lstm": lrows, "lstm_sweep": lsweep, "predictive": prows, "cluster_k": krows, "cluster": crows,
-               "drt": drows, "elapsed_s": elapsed}
+               "drt": drows, "loop": loop_rows, "loop_exact": loop_exact,
+               "udp": ({k: v for k, v in udp.items()} if udp else None), "elapsed_s": elapsed}
     (out / "results.json").write_text(json.dumps(results, indent=1))
     md = _markdown(rows, pos, lrows, lsweep, prows, sim, real, figs, seconds, seed, elapsed,
                    (_cluster_markdown(krows, crows, rows, lrows) if krows else
                     f"## Clustering codecs (§2.5, §5.3–5.4)\n\n**Not computed:** {cluster_missing}\n")
                    + "\n" + (_drt_markdown(drows) if drows else
                               f"## Dimensionality-reduction codecs (§2.4, chapter 4)\n\n**Not computed:** "
-                              f"{drt_missing}\n"))
+                              f"{drt_missing}\n")
+                   + "\n" + loop_markdown(loop_rows, loop_exact, udp, udp_missing))
     path = out / "report.md"
     path.write_text(md)
     return path

@@ -471,7 +471,7 @@ fn end_config(
 #[allow(clippy::too_many_arguments)]
 pub fn serve_top<'py>(
     py: Python<'py>,
-    end: &mut UdpEnd,
+    end: &Bound<'py, UdpEnd>,
     material: &str,
     position_codec: CodecArgs<'_>,
     force_codec: CodecArgs<'_>,
@@ -482,7 +482,7 @@ pub fn serve_top<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let material: Material = material.parse().py_err()?;
     let cfg = end_config(&position_codec, &force_codec, &channel, rate_hz, linger_s)?;
-    let socket = end.take()?;
+    let socket = end.borrow_mut().take()?; // the borrow ends here: the run holds only the socket
     let r = py.detach(|| udp::serve_top(socket, &cfg, Slave::default(), material.params(), max_seconds)).py_err()?;
     end_dict(py, &r)
 }
@@ -495,7 +495,7 @@ pub fn serve_top<'py>(
 #[allow(clippy::too_many_arguments)]
 pub fn run_op<'py>(
     py: Python<'py>,
-    end: &mut UdpEnd,
+    end: &Bound<'py, UdpEnd>,
     peer: &str,
     position: PyReadonlyArray2<'_, f64>,
     velocity: PyReadonlyArray2<'_, f64>,
@@ -516,7 +516,7 @@ pub fn run_op<'py>(
     }
     let cfg = end_config(&position_codec, &force_codec, &channel, rate_hz, linger_s)?;
     let hand = hand_of(hand, hand_stiffness)?;
-    let socket = end.take()?;
+    let socket = end.borrow_mut().take()?;
     let r = py.detach(|| udp::run_op(socket, peer, &cfg, hand, drift_m, x, v)).py_err()?;
     end_dict(py, &r)
 }
