@@ -50,5 +50,7 @@ one_line_error "umap-learn" "$work/venv/bin/kinred" evaluate "$work/f.txt" --cod
 # PCA without scikit-learn: one line, exit 2; the shipped autoencoder needs nothing more
 one_line_error "scikit-learn" "$work/venv/bin/kinred" evaluate "$work/f.txt" --codec pca
 "$work/venv/bin/kinred" evaluate "$work/f.txt" --codec sae --json
+# the UDP ends: a teleoperator with no operator says so in one line on stderr (stdout has the address)
+one_line_error "no packet from an operator" sh -c "'$work/venv/bin/kinred' serve-top --port 0 --wait 0.3 >/dev/null"
 ls "$work/report/figures" | wc -l
 echo "== wheel OK: $(basename "$wheel")"

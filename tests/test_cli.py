@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import kinred_rs as kr
+from kinred_rs import teleop as tp
 from kinred_rs.lstm import default_model, model_for
 
 from reference import pd_flags_and_zoh
@@ -113,6 +114,18 @@ def test_reproduce_writes_a_report(tmp_path):
         if held is None or np.linalg.norm(x - held) > 0.1 * np.linalg.norm(x):
             held, updates = x, updates + 1
     assert row["updates"] == updates
+    # the closed loop: 2 datasets × 5 codecs × (5 delays + 3 losses), the k = 0 check, the UDP run,
+    # and one row recomputed from the data file the report wrote
+    assert len(res["loop"]) == 2 * 5 * 8 and res["loop_exact"] is True and "The closed loop" in text
+    assert res["udp"]["op"]["sent"] == (res["udp"]["top"]["received"]["accepted"]
+                                        + res["udp"]["top"]["received"]["stale"] + res["udp"]["op"]["channel"]["lost"])
+    row = next(r for r in res["loop"] if r["dataset"] == "marble_tap" and r["codec"] == "pd-zoh k=0.1"
+               and r["delay_ms"] == 25.0)
+    rec = kr.read_recording(tmp_path / "r" / "data" / "marble_tap.txt")
+    again = tp.run_loop(rec, "marble", position_codec=tp.codec("pd"), force_codec=tp.codec("pd"),
+                        forward=tp.Channel(delay_ms=25.0, seed=0), backward=tp.Channel(delay_ms=25.0, seed=1))
+    assert again["metrics"]["force_rate"] == row["force_rate"] and again["metrics"]["hpw_psnr"] == row["hpw_psnr"]
+    assert (tmp_path / "r" / "figures" / "loop_foam_drag.png").stat().st_size > 5000
 
 
 @pytest.mark.parametrize(

@@ -4,7 +4,10 @@
 //! with ZOH / FOLP prediction (eq. 2.3–2.6), velocity-assisted position recovery (eq. 2.7),
 //! HPW-PSNR and the rate/bits metrics (eq. 3.2–3.5, 4.11), the recording formats and the
 //! probe-on-material simulator, the LSTM transmit-flag codec (§2.3; `nn`, `lstm_codec`) and
-//! tree-ensemble evaluation of LightGBM models (§2.6; `gbdt`). The Python binding (`kinred-py`) is a thin shell over this crate.
+//! tree-ensemble evaluation of LightGBM models (§2.6; `gbdt`), the clustering and
+//! dimensionality-reduction codecs (`cluster`, `drt`), and the closed teleoperation loop with its
+//! packet format, channel emulator, UDP ends and many-sessions run (`packet`, `channel`,
+//! `teleop`). The Python binding (`kinred-py`) is a thin shell over this crate.
 //!
 //! No `unsafe` except in one place: the LSTM kernel's run-time choice of instruction set
 //! (`nn::lstm`: `LstmNet::step`, `run_window`, `pipeline_push`), which calls AVX2 / AVX-512 code only after
