@@ -108,6 +108,9 @@ STUDY_DELAYS_MS = (0.0, 10.0, 25.0, 50.0, 100.0)
 STUDY_LOSSES = (0.0, 0.05, 0.1, 0.2)
 
 
+_WARNED: list[bool] = []  # the missing-extra message, said once per process
+
+
 def study_codecs(train: Optional[Recording] = None) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
     """(label, OP→TOP codec, TOP→OP codec) for every codec that streams: uncoded, PD with ZOH and
     FOLP, the streaming LSTM, and, when scikit-learn is there and ``train`` is given, the
@@ -125,7 +128,9 @@ def study_codecs(train: Optional[Recording] = None) -> list[tuple[str, dict[str,
                                          signal="force").fit(train.signal("force")).codebook_
             rows.append(("k-means K=7 TC=2 (force)", codec("pd", 0.1), codec("cluster", codebook=book)))
         except _rs.ConfigError as e:
-            print(f"kinred reproduce: the loop study runs without the cluster codec: {e}", file=sys.stderr)
+            if not _WARNED:
+                print(f"kinred reproduce: the loop study runs without the cluster codec: {e}", file=sys.stderr)
+                _WARNED.append(True)
     return rows
 
 
