@@ -341,7 +341,7 @@ def loop_markdown(rows: Sequence[dict[str, Any]], exact: bool, udp: Optional[dic
     L.extend(_loop_reading(rows))
     if udp is not None:
         o, t = udp["op"], udp["top"]
-        L.append(f"**Two processes' worth over UDP** (both ends in this process's threads on loopback, "
+        L.append(f"**The two ends over UDP** (in two threads of this process, on loopback; "
                  f"{udp['seconds']:g} s of marble tapping, PD k = 0.1 both ways, each end's emulator adding "
                  f"{udp['delay_ms']:g} ms ± 1 ms and {100 * udp['loss']:g} % loss): "
                  f"OP sent {o['sent']} position packets, TOP received {t['received']['accepted']} + "
