@@ -80,6 +80,26 @@ def test_twenty_percent_loss_with_reordering_and_duplicates_stays_finite_and_res
         assert np.array_equal(r["felt"][ticks], r["force"][src])
 
 
+def test_the_learned_force_codecs_plug_in(marble_tap):
+    # the autoencoder: a code every tick, decoded at the OP (one tick later, loss-free)
+    sae = tp.run_loop(marble_tap, "marble", position_codec=tp.codec("pd"), force_codec=tp.codec("sae"))
+    assert sae["metrics"]["force_rate"] == 1.0
+    ae = kr.Autoencoder.load(str(kr.drt.default_sae_path("force")))
+    back = ae.decode(ae.encode(np.ascontiguousarray(sae["force"][:-1])))
+    assert np.allclose(sae["felt"][1:], back, rtol=0, atol=1e-12)
+    # the predictive scheme: on a tick without an update the operator feels the shipped model's
+    # prediction from the master's previous state (LightGBM's dumps evaluated by the core)
+    g = tp.run_loop(marble_tap, "marble", position_codec=tp.codec("pd"), force_codec=tp.codec("gbdt", floor=0.3))
+    fm = kr.gbdt.default_force_model()
+    pred = fm.predict(np.hstack([g["master"][:-1], marble_tap.velocity[:-1]]))
+    quiet = ~g["force_flags"][:-1]
+    assert 0.05 < quiet.mean() < 0.99, quiet.mean()
+    assert np.allclose(g["felt"][1:][quiet], pred[quiet], rtol=0, atol=1e-12)
+    for name in ("sae", "gbdt"):
+        with pytest.raises(kr.ConfigError, match="force only"):
+            tp.run_loop(marble_tap, "marble", position_codec=tp.codec(name))
+
+
 def test_the_channel_is_seeded(marble_tap):
     ch = dict(delay_ms=5.0, jitter_ms=2.0, loss=0.1, reorder=0.1, duplicate=0.05)
     runs = [tp.run_loop(marble_tap, "marble", position_codec=tp.codec("pd"), force_codec=tp.codec("pd"),

@@ -24,9 +24,10 @@ from . import _kinred_rs as _rs
 from .lstm import default_model
 from .recording import Recording, read_recording, simulate
 
-#: Codec names for either direction; "pd-folp" / "lstm-folp" / "cluster-folp" are for force only
-#: (the OP→TOP receiver is eq. 2.7, which holds velocity).
-CODEC_NAMES = ("raw", "pd", "pd-folp", "lstm", "lstm-folp", "cluster", "cluster-folp")
+#: Codec names; "pd-folp" / "lstm-folp" / "cluster-folp" are for force only (the OP→TOP receiver
+#: is eq. 2.7, which holds velocity), and so are "sae" (the stacked autoencoder's latent code
+#: crosses every tick) and "gbdt" (the predictive scheme, eq. 2.64–2.66).
+CODEC_NAMES = ("raw", "pd", "pd-folp", "lstm", "lstm-folp", "cluster", "cluster-folp", "sae", "gbdt")
 
 
 @dataclass
@@ -51,10 +52,14 @@ class Channel:
 
 
 def codec(name: str, k: float = 0.1, *, signal: str = "force", model: Optional[_rs.LstmModel] = None,
-          codebook: Optional[_rs.Codebook] = None, floor: float = 0.0) -> dict[str, Any]:
+          codebook: Optional[_rs.Codebook] = None, floor: float = 0.0,
+          autoencoder: Optional[_rs.Autoencoder] = None, force_model: Any = None,
+          alpha: float = 0.1) -> dict[str, Any]:
     """The description of a codec the core takes. ``name`` is one of :data:`CODEC_NAMES`;
     ``lstm`` defaults to the shipped streaming model of ``signal`` (velocity for the OP→TOP
-    stream, force for the TOP→OP one); ``cluster`` needs a codebook (hold or FOLP receiver)."""
+    stream, force for the TOP→OP one); ``cluster`` needs a codebook (hold or FOLP receiver);
+    ``sae`` defaults to the shipped force autoencoder; ``gbdt`` to the shipped force model
+    (:func:`kinred_rs.gbdt.default_force_model`), with the JND ``alpha`` and ``floor`` of eq. 2.66."""
     if name not in CODEC_NAMES:
         raise _rs.ConfigError(f"invalid codec: unknown codec {name!r} (expected one of {', '.join(CODEC_NAMES)})")
     kind, _, pred = name.partition("-")
@@ -65,6 +70,16 @@ def codec(name: str, k: float = 0.1, *, signal: str = "force", model: Optional[_
         if codebook is None:
             raise _rs.ConfigError("invalid codec: the cluster codec needs a codebook (kinred train codebook)")
         spec["codebook"] = codebook
+    if kind == "sae":
+        from .drt import default_sae_path
+
+        spec["autoencoder"] = autoencoder if autoencoder is not None else _rs.Autoencoder.load(
+            str(default_sae_path("force")))
+    if kind == "gbdt":
+        from .gbdt import default_force_model
+
+        spec["models"] = (force_model or default_force_model()).models
+        spec["alpha"] = float(alpha)
     return spec
 
 
@@ -113,12 +128,16 @@ _WARNED: list[bool] = []  # the missing-extra message, said once per process
 
 def study_codecs(train: Optional[Recording] = None) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
     """(label, OP→TOP codec, TOP→OP codec) for every codec that streams: uncoded, PD with ZOH and
-    FOLP, the streaming LSTM, and, when scikit-learn is there and ``train`` is given, the
-    streaming k-means codebook fitted on ``train``'s force (hold receiver)."""
+    FOLP, the streaming LSTM, the shipped force autoencoder, the GBDT predictive scheme (the
+    shipped model, α_f = 0.1, the thesis's floor of 0), and, when scikit-learn is there and
+    ``train`` is given, the streaming k-means codebook fitted on ``train``'s force (hold
+    receiver). The force-only codecs run with PD on the OP→TOP stream."""
     rows = [("raw", codec("raw"), codec("raw")),
             ("pd-zoh k=0.1", codec("pd", 0.1), codec("pd", 0.1)),
             ("pd-folp k=0.1", codec("pd", 0.1), codec("pd-folp", 0.1)),
-            ("lstm (streaming)", codec("lstm", signal="velocity"), codec("lstm", signal="force"))]
+            ("lstm (streaming)", codec("lstm", signal="velocity"), codec("lstm", signal="force")),
+            ("sae 3-2-3 (force)", codec("pd", 0.1), codec("sae")),
+            ("gbdt α_f=0.1 (force)", codec("pd", 0.1), codec("gbdt", alpha=0.1))]
     if train is not None:
         try:
             from .cluster import StreamingClusterCodec, require
@@ -301,6 +320,22 @@ def _loop_reading(rows: Sequence[dict[str, Any]]) -> list[str]:
         out.append(f"- *The streaming LSTM* sends {pct(lstm, 0, 0, 'force_rate')} of force ticks against PD's "
                    f"{pct(pd, 0, 0, 'force_rate')} for {db(lstm, 0, 0)} dB against {db(pd, 0, 0)} dB on {ds}; its "
                    f"OP→TOP decisions on velocity are PD's ({pct(lstm, 0, 0, 'position_rate')} of ticks).")
+    sae = next((c for c in codecs if c.startswith("sae")), None)
+    if sae:
+        out.append(f"- *The autoencoder* sends a 2-value code every tick (100 % of ticks, 16 payload bytes instead "
+                   f"of 24): {db(sae, 0, 0)} dB on {ds}, {db(sae, 0, 0, d=last)} dB on {last}. The shipped network "
+                   "was trained on tapping, where the force is mostly normal; in dragging the three components "
+                   "vary independently and two values cannot hold them. Under loss the OP holds the last decoded "
+                   f"sample ({db(sae, 0, worst)} dB at {100 * worst:g} % on {ds}).")
+    gb = next((c for c in codecs if c.startswith("gbdt")), None)
+    if gb:
+        out.append(f"- *The GBDT predictive scheme* (eq. 2.64–2.66, floor 0 as the thesis) updates on "
+                   f"{pct(gb, 0, 0, 'force_rate')} of ticks on {ds} and {pct(gb, 0, 0, 'force_rate', d=last)} on "
+                   f"{last}: the model, trained on recorded marble tapping, rarely predicts the closed loop's "
+                   "force within 10 % (and never the exact 0 of free air), so it sends almost every sample, "
+                   f"and its HPW-PSNR ({db(gb, 0, 0)} dB) is that of sending everything. Under loss the OP shows "
+                   f"its own poor prediction instead ({db(gb, 0, worst)} dB at {100 * worst:g} % on {ds}, "
+                   f"{db(gb, 0, worst, d=last)} dB on {last}). Issue 4 found the same open-loop (docs/gbdt.md).")
     km = next((c for c in codecs if c.startswith("k-means")), None)
     if km:
         out.append(f"- *The k-means codec* (the two largest clusters sent, the rest held) sends "
@@ -383,11 +418,13 @@ def _channel_args(p: argparse.ArgumentParser) -> None:
 
 def _codec_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("codecs (both ends must agree)")
-    g.add_argument("--position-codec", choices=[c for c in CODEC_NAMES if not c.endswith("folp")], default="pd")
+    g.add_argument("--position-codec", choices=[c for c in CODEC_NAMES if c in ("raw", "pd", "lstm", "cluster")],
+                   default="pd")
     g.add_argument("--force-codec", choices=list(CODEC_NAMES), default="pd")
     g.add_argument("--k-position", type=float, default=0.1, help="PD deadband on velocity (default 0.1)")
     g.add_argument("--k-force", type=float, default=0.1, help="PD deadband on force (default 0.1)")
     g.add_argument("--codebook", help="codebook file for --force-codec cluster (kinred train codebook)")
+    g.add_argument("--alpha", type=float, default=0.1, help="--force-codec gbdt: the force JND alpha_f (default 0.1)")
 
 
 def _channel_of(a: argparse.Namespace) -> Channel:
@@ -402,7 +439,7 @@ def _codecs_of(a: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]]:
     if a.position_codec.startswith("cluster"):
         raise _rs.ConfigError("invalid position codec: the cluster codec is for force (--force-codec)")
     return (codec(a.position_codec, a.k_position, signal="velocity"),
-            codec(a.force_codec, a.k_force, signal="force", codebook=book))
+            codec(a.force_codec, a.k_force, signal="force", codebook=book, alpha=a.alpha))
 
 
 def _summary(role: str, r: dict[str, Any]) -> str:

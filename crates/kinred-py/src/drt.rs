@@ -64,7 +64,7 @@ impl Mlp {
 /// A validated encoder + decoder pair (`kinred.autoencoder`, docs/weights.md), immutable.
 #[pyclass(module = "kinred_rs._kinred_rs", frozen)]
 pub struct Autoencoder {
-    inner: CoreAutoencoder,
+    pub(crate) inner: CoreAutoencoder,
 }
 
 #[pymethods]

@@ -16,7 +16,7 @@ use crate::errors::{ConfigError, IntoPy};
 /// A validated tree ensemble (a LightGBM `dump_model()` JSON), immutable and shareable.
 #[pyclass(module = "kinred_rs._kinred_rs", frozen)]
 pub struct TreeEnsemble {
-    inner: Arc<CoreEnsemble>,
+    pub(crate) inner: Arc<CoreEnsemble>,
     info: LightGbmInfo,
 }
 

@@ -20,7 +20,9 @@ use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use crate::arrays::{matrix, to_matrix};
 use crate::cluster::Codebook;
+use crate::drt::Autoencoder;
 use crate::errors::{ConfigError, IntoPy};
+use crate::gbdt::TreeEnsemble;
 use crate::lstm::LstmModel;
 
 fn config_err(field: &str, reason: impl std::fmt::Display) -> PyErr {
@@ -43,6 +45,14 @@ pub struct CodecArgs<'py> {
     model: Option<PyRef<'py, LstmModel>>,
     #[pyo3(default)]
     codebook: Option<PyRef<'py, Codebook>>,
+    /// The stacked autoencoder of the "sae" codec.
+    #[pyo3(default)]
+    autoencoder: Option<PyRef<'py, Autoencoder>>,
+    /// The three per-axis force models of the "gbdt" codec, and its α_f.
+    #[pyo3(default)]
+    models: Option<(PyRef<'py, TreeEnsemble>, PyRef<'py, TreeEnsemble>, PyRef<'py, TreeEnsemble>)>,
+    #[pyo3(default = 0.1)]
+    alpha: f64,
 }
 
 impl CodecArgs<'_> {
@@ -66,8 +76,22 @@ impl CodecArgs<'_> {
                     self.codebook.as_ref().ok_or_else(|| config_err(which, "the cluster codec needs a codebook"))?;
                 StreamCodec::Cluster { codebook: Arc::new(book.inner.clone()), receiver: predictor }
             }
+            "sae" => {
+                let ae =
+                    self.autoencoder.as_ref().ok_or_else(|| config_err(which, "the sae codec needs an autoencoder"))?;
+                StreamCodec::Autoencoder(Arc::new(ae.inner.clone()))
+            }
+            "gbdt" => {
+                let (x, y, z) =
+                    self.models.as_ref().ok_or_else(|| config_err(which, "the gbdt codec needs three force models"))?;
+                let models = [(*x.inner).clone(), (*y.inner).clone(), (*z.inner).clone()];
+                StreamCodec::Predictive { models: Arc::new(models), alpha: self.alpha, floor: self.floor }
+            }
             other => {
-                return Err(config_err(which, format!("unknown codec {other:?} (expected raw, pd, lstm or cluster)")))
+                return Err(config_err(
+                    which,
+                    format!("unknown codec {other:?} (expected raw, pd, lstm, cluster, sae or gbdt)"),
+                ))
             }
         })
     }

@@ -537,6 +537,82 @@ mod tests {
         assert!(m.hpw_psnr_aligned > 10.0, "{m:?}");
     }
 
+    fn models_dir() -> String {
+        format!("{}/../../python/kinred_rs/models", env!("CARGO_MANIFEST_DIR"))
+    }
+
+    #[test]
+    fn the_autoencoder_codes_force_every_tick_and_the_op_decodes_it() {
+        use crate::nn::mlp::Autoencoder;
+        let (x, v) = track(Material::Foam, Motion::Tap, 3.0, 2);
+        let ae = Arc::new(Autoencoder::load(format!("{}/sae_force.json", models_dir())).unwrap());
+        let cfg = LoopConfig {
+            position_codec: pd(0.1, PredictorKind::Zoh),
+            force_codec: StreamCodec::Autoencoder(ae.clone()),
+            ..LoopConfig::new(Material::Foam.params())
+        };
+        let run = run_loop(&cfg, &x, &v).unwrap();
+        assert_eq!(run.stats.force_sent, run.stats.ticks as u64 - run.stats.first_command.unwrap() as u64);
+        // the OP feels decode(encode(F)) of the previous tick, computed here independently
+        let (mut se, mut sd) = (ae.encoder.new_scratch(), ae.decoder.new_scratch());
+        let d = ae.encoder.output_size();
+        for i in 1..run.stats.ticks {
+            let mut code = vec![0.0; d];
+            let mut back = [0.0; 3];
+            ae.encoder.forward(&run.force[3 * (i - 1)..3 * i], &mut se, &mut code);
+            ae.decoder.forward(&code, &mut sd, &mut back);
+            assert_eq!(&run.felt[3 * i..3 * i + 3], &back, "tick {i}");
+        }
+        let bad = LoopConfig { position_codec: StreamCodec::Autoencoder(ae), ..cfg };
+        assert!(matches!(run_loop(&bad, &x, &v), Err(Error::Config { field: "position codec", .. })));
+    }
+
+    #[test]
+    fn the_predictive_scheme_in_the_loop_is_the_open_loop_scheme_on_the_loops_signals() {
+        use crate::gbdt::TreeEnsemble;
+        use crate::predictive::{run_predictive, ForcePredictor};
+        let (x, v) = track(Material::Marble, Motion::Tap, 4.0, 5);
+        let load = |a: &str| TreeEnsemble::load_lightgbm(format!("{}/gbdt_force.{a}.json", models_dir())).unwrap().0;
+        let models = Arc::new([load("x"), load("y"), load("z")]);
+        let cfg = LoopConfig {
+            position_codec: pd(0.1, PredictorKind::Zoh),
+            force_codec: StreamCodec::Predictive { models: models.clone(), alpha: 0.1, floor: 0.05 },
+            ..LoopConfig::new(Material::Marble.params())
+        };
+        let run = run_loop(&cfg, &x, &v).unwrap();
+        let n = run.stats.ticks;
+        // Zero delay: the OP feels at tick i what the scheme (issue 4) gives for tick i − 1 with
+        // the OP's features = the master at i − 1, the TOP's = the command at i − 1.
+        let feats = |p: &[f64], q: &[f64]| -> Vec<f64> {
+            (0..n).flat_map(|i| [&p[3 * i..3 * i + 3], &q[3 * i..3 * i + 3]].concat()).collect()
+        };
+        let cmd_v: Vec<f64> = {
+            // the command velocity is the held master velocity of the last packet: rebuild it
+            let mut out = vec![0.0; 3 * n];
+            let mut held = [0.0; 3];
+            for i in 0..n {
+                if run.position_flags[i] {
+                    held.copy_from_slice(&v[3 * i..3 * i + 3]); // the hand is the track: master v = v
+                }
+                out[3 * i..3 * i + 3].copy_from_slice(&held);
+            }
+            out
+        };
+        let m = [&models[0], &models[1], &models[2]];
+        let open = run_predictive(
+            ForcePredictor::Gbdt(m),
+            0.1,
+            0.05,
+            &feats(&run.master, &v),
+            &feats(&run.command, &cmd_v),
+            &run.force,
+        )
+        .unwrap();
+        assert_eq!(&run.felt[3..], &open.felt[..3 * (n - 1)]);
+        assert_eq!(run.force_flags, open.updates);
+        assert!(run.stats.force_sent > 0 && (run.stats.force_sent as usize) < n);
+    }
+
     #[test]
     fn bad_configurations_are_refused() {
         let (x, v) = track(Material::Marble, Motion::Tap, 0.1, 0);

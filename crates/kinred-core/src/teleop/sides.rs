@@ -214,6 +214,7 @@ pub struct OperatorSide {
     master: Master,
     sender: PositionSender,
     receiver: ForceReceiver,
+    last: ([f64; DOF], [f64; DOF]),
 }
 
 impl OperatorSide {
@@ -223,6 +224,7 @@ impl OperatorSide {
             master: Master::new(hand, ts),
             sender: PositionSender::new(position, drift_m, ts)?,
             receiver: ForceReceiver::new(force)?,
+            last: ([0.0; DOF], [0.0; DOF]),
         })
     }
 
@@ -241,8 +243,11 @@ impl OperatorSide {
         end: bool,
         out: &mut Vec<u8>,
     ) -> OpTick {
-        let (felt, decoded) = self.receiver.tick();
+        // The predictive scheme predicts from the master's state as the operator feels it: the
+        // last measured one (this tick's is measured after the force is displayed).
+        let (felt, decoded) = self.receiver.tick((&self.last.0, &self.last.1));
         let (position, velocity) = self.master.tick(track_x, track_v, felt);
+        self.last = (position, velocity);
         let sent = self.sender.push(now_us, &position, &velocity, end, out);
         OpTick { felt, position, velocity, sent, decoded }
     }
@@ -320,7 +325,7 @@ impl TeleoperatorSide {
         let (command, command_velocity, decoded) = self.receiver.tick();
         self.commanded |= decoded.is_some();
         let (probe, force) = self.plant.tick(command, command_velocity, self.commanded);
-        let sent = (self.commanded || end) && self.sender.push(now_us, &force, end, out);
+        let sent = (self.commanded || end) && self.sender.push(now_us, &force, (&command, &command_velocity), end, out);
         TopTick { command, command_velocity, probe, force, sent, decoded }
     }
 

@@ -10,8 +10,10 @@
 use std::sync::Arc;
 
 use crate::cluster::{ClusterEncoder, Codebook, Receiver};
-use crate::deadband::{DeadbandConfig, DeadbandDecoder, DeadbandEncoder};
+use crate::deadband::{DeadbandConfig, DeadbandDecoder, DeadbandEncoder, MAX_DOF};
+use crate::gbdt::TreeEnsemble;
 use crate::lstm_codec::LstmEncoder;
+use crate::nn::mlp::{Autoencoder, MlpScratch};
 use crate::nn::LstmModel;
 use crate::packet::{write_packet, CodecId, Header, PacketReceiver, ReceiverStats};
 use crate::predict::PredictorKind;
@@ -33,6 +35,16 @@ pub enum StreamCodec {
     /// The streaming cluster codec with a hold or FOLP receiver (the centroid receiver needs an
     /// index on every unsent tick, i.e. a packet per tick, and is not offered here).
     Cluster { codebook: Arc<Codebook>, receiver: PredictorKind },
+    /// Force only: the stacked autoencoder (§2.4) codes every sample into its latent code, which
+    /// crosses instead of the sample; the receiver decodes it (and holds the last decoded
+    /// sample on a tick without a packet).
+    Autoencoder(Arc<Autoencoder>),
+    /// Force only: the predictive scheme (§2.6.2, eq. 2.64–2.66) with one tree ensemble per force
+    /// axis on (position, velocity). The TOP predicts from the command it recovered (eq. 2.65)
+    /// and sends the true force when the error is noticeable (eq. 2.66); the OP feels its own
+    /// prediction from the master's state (eq. 2.64), or the true force on a tick a packet
+    /// arrives.
+    Predictive { models: Arc<[TreeEnsemble; 3]>, alpha: f64, floor: f64 },
 }
 
 impl StreamCodec {
@@ -44,13 +56,15 @@ impl StreamCodec {
             StreamCodec::Pd(_) => CodecId::Pd,
             StreamCodec::Lstm { .. } => CodecId::Lstm,
             StreamCodec::Cluster { .. } => CodecId::Cluster,
+            StreamCodec::Autoencoder(_) => CodecId::Drt,
+            StreamCodec::Predictive { .. } => CodecId::Predictive,
         }
     }
 
     /// What the receiver runs between packets.
     pub fn receiver(&self) -> PredictorKind {
         match self {
-            StreamCodec::Raw => PredictorKind::Zoh,
+            StreamCodec::Raw | StreamCodec::Autoencoder(_) | StreamCodec::Predictive { .. } => PredictorKind::Zoh,
             StreamCodec::Pd(cfg) => cfg.predictor,
             StreamCodec::Lstm { receiver, .. } | StreamCodec::Cluster { receiver, .. } => *receiver,
         }
@@ -63,7 +77,47 @@ impl StreamCodec {
             StreamCodec::Pd(cfg) => format!("pd-{}", cfg.predictor.name()),
             StreamCodec::Lstm { receiver, .. } => format!("lstm-{}", receiver.name()),
             StreamCodec::Cluster { receiver, .. } => format!("cluster-{}", receiver.name()),
+            StreamCodec::Autoencoder(_) => "sae".into(),
+            StreamCodec::Predictive { .. } => "gbdt".into(),
         }
+    }
+
+    /// Values in this stream's force packets (the latent size for the autoencoder).
+    fn force_values(&self) -> usize {
+        match self {
+            StreamCodec::Autoencoder(ae) => ae.encoder.output_size(),
+            _ => DOF,
+        }
+    }
+
+    fn check_force_only(&self, what: &'static str) -> Result<()> {
+        match self {
+            StreamCodec::Autoencoder(ae) => {
+                if ae.encoder.input_size() != DOF || ae.encoder.output_size() > MAX_DOF {
+                    return Err(Error::config(
+                        what,
+                        format!(
+                            "the autoencoder maps {} → {}; the force stream needs 3 → at most {MAX_DOF}",
+                            ae.encoder.input_size(),
+                            ae.encoder.output_size()
+                        ),
+                    ));
+                }
+            }
+            StreamCodec::Predictive { models, alpha, floor } => {
+                if models.iter().any(|m| m.num_features() != 2 * DOF) {
+                    return Err(Error::config(what, "the force models take 6 features (position, velocity)"));
+                }
+                if !(alpha.is_finite() && *alpha >= 0.0 && floor.is_finite() && *floor >= 0.0) {
+                    return Err(Error::config(
+                        what,
+                        format!("alpha_f and floor must be finite and >= 0, got {alpha}, {floor}"),
+                    ));
+                }
+            }
+            _ => {}
+        }
+        Ok(())
     }
 
     fn trigger(&self, what: &'static str) -> Result<Trigger> {
@@ -94,6 +148,12 @@ impl StreamCodec {
                 let r = if *receiver == PredictorKind::Folp { Receiver::Folp } else { Receiver::Hold };
                 Trigger::Cluster(ClusterEncoder::new(codebook.clone(), r))
             }
+            StreamCodec::Autoencoder(_) | StreamCodec::Predictive { .. } => {
+                if what == "position codec" {
+                    return Err(Error::config(what, "the autoencoder and the predictive scheme code force only"));
+                }
+                Trigger::Raw // decided in the force sender
+            }
         })
     }
 }
@@ -119,17 +179,62 @@ impl Trigger {
     }
 }
 
+/// How a force stream codes a sample beyond the transmit decision.
+#[derive(Debug, Clone)]
+enum ForceCoding {
+    /// The sample itself crosses.
+    Sample,
+    /// Its latent code crosses; the receiver decodes it.
+    Latent { ae: Arc<Autoencoder>, enc: MlpScratch, dec: MlpScratch, code: [f64; MAX_DOF], out: [f64; DOF] },
+    /// The predictive scheme: the sample crosses when the prediction is noticeably wrong.
+    Predictive { models: Arc<[TreeEnsemble; 3]>, alpha: f64, floor: f64 },
+}
+
+impl ForceCoding {
+    fn of(codec: &StreamCodec) -> ForceCoding {
+        match codec {
+            StreamCodec::Autoencoder(ae) => ForceCoding::Latent {
+                enc: ae.encoder.new_scratch(),
+                dec: ae.decoder.new_scratch(),
+                ae: ae.clone(),
+                code: [0.0; MAX_DOF],
+                out: [0.0; DOF],
+            },
+            StreamCodec::Predictive { models, alpha, floor } => {
+                ForceCoding::Predictive { models: models.clone(), alpha: *alpha, floor: *floor }
+            }
+            _ => ForceCoding::Sample,
+        }
+    }
+}
+
+/// The force predictor's features: position then velocity.
+fn features(x: &[f64; DOF], v: &[f64; DOF]) -> [f64; 2 * DOF] {
+    [x[0], x[1], x[2], v[0], v[1], v[2]]
+}
+
+fn predict(models: &[TreeEnsemble; 3], f: &[f64; 2 * DOF]) -> [f64; DOF] {
+    std::array::from_fn(|a| models[a].predict_unchecked(f))
+}
+
 /// Sender of the TOP→OP force stream.
 #[derive(Debug, Clone)]
 pub struct ForceSender {
     trigger: Trigger,
+    coding: ForceCoding,
     codec: CodecId,
     sequence: u32,
 }
 
 impl ForceSender {
     pub fn new(codec: &StreamCodec) -> Result<Self> {
-        Ok(ForceSender { trigger: codec.trigger("force codec")?, codec: codec.id(), sequence: 0 })
+        codec.check_force_only("force codec")?;
+        Ok(ForceSender {
+            trigger: codec.trigger("force codec")?,
+            coding: ForceCoding::of(codec),
+            codec: codec.id(),
+            sequence: 0,
+        })
     }
 
     /// Packets sent so far.
@@ -137,40 +242,67 @@ impl ForceSender {
         self.sequence
     }
 
-    /// One tick (`force` finite, 3 values): appends a packet to `out` and returns true when the
-    /// codec sends this sample. `end` sends it regardless, as the stream's last packet.
-    pub fn push(&mut self, timestamp_us: u64, force: &[f64; DOF], end: bool, out: &mut Vec<u8>) -> bool {
-        if !self.trigger.push(force) && !end {
+    /// One tick (`force` finite, 3 values; `command` the TOP's recovered position and velocity,
+    /// which the predictive scheme predicts from): appends a packet to `out` and returns true
+    /// when the codec sends this sample. `end` sends it regardless, as the stream's last packet.
+    pub fn push(
+        &mut self,
+        timestamp_us: u64,
+        force: &[f64; DOF],
+        command: (&[f64; DOF], &[f64; DOF]),
+        end: bool,
+        out: &mut Vec<u8>,
+    ) -> bool {
+        let fired = match &self.coding {
+            ForceCoding::Predictive { models, alpha, floor } => {
+                let p = predict(models, &features(command.0, command.1));
+                crate::predictive::noticeable(force, &p, *alpha, *floor)
+            }
+            _ => self.trigger.push(force),
+        };
+        if !fired && !end {
             return false;
         }
+        let payload: &[f64] = match &mut self.coding {
+            ForceCoding::Latent { ae, enc, code, .. } => {
+                let d = ae.encoder.output_size();
+                ae.encoder.forward(force, enc, &mut code[..d]);
+                &code[..d]
+            }
+            _ => force,
+        };
         let header = Header {
             codec: self.codec,
-            dof: DOF as u8,
+            dof: payload.len() as u8,
             with_velocity: false,
             end,
             sequence: self.sequence,
             timestamp_us,
         };
-        write_packet(&header, force, out).expect("a finite 3-DoF sample always makes a packet");
+        write_packet(&header, payload, out).expect("a finite sample or code always makes a packet");
         self.sequence = self.sequence.wrapping_add(1);
         true
     }
 }
 
-/// Receiver of the force stream: the packet check, then a ZOH / FOLP decoder (eq. 2.4 / 2.6).
+/// Receiver of the force stream: the packet check, then a ZOH / FOLP decoder (eq. 2.4 / 2.6),
+/// the autoencoder's decoder, or the predictive scheme's own prediction.
 #[derive(Debug, Clone)]
 pub struct ForceReceiver {
     packets: PacketReceiver,
     decoder: DeadbandDecoder,
-    pending: Option<([f64; DOF], u64)>,
+    coding: ForceCoding,
+    pending: Option<([f64; MAX_DOF], u64)>,
     ended: bool,
 }
 
 impl ForceReceiver {
     pub fn new(codec: &StreamCodec) -> Result<Self> {
+        codec.check_force_only("force codec")?;
         Ok(ForceReceiver {
-            packets: PacketReceiver::new(codec.id(), DOF)?,
+            packets: PacketReceiver::new(codec.id(), codec.force_values())?,
             decoder: DeadbandDecoder::new(codec.receiver(), DOF)?,
+            coding: ForceCoding::of(codec),
             pending: None,
             ended: false,
         })
@@ -181,7 +313,9 @@ impl ForceReceiver {
     /// Returns the accepted packet's timestamp.
     pub fn receive(&mut self, bytes: &[u8]) -> Option<u64> {
         let (h, v) = self.packets.accept_with(bytes, false)?;
-        self.pending = Some(([v[0], v[1], v[2]], h.timestamp_us));
+        let mut p = [0.0; MAX_DOF];
+        p[..v.len()].copy_from_slice(v);
+        self.pending = Some((p, h.timestamp_us));
         self.ended |= h.end;
         Some(h.timestamp_us)
     }
@@ -192,10 +326,28 @@ impl ForceReceiver {
     }
 
     /// One tick: the force to display, and the timestamp of the packet decoded this tick.
-    pub fn tick(&mut self) -> ([f64; DOF], Option<u64>) {
+    /// `master` is the OP's own position and velocity, which the predictive scheme predicts from.
+    pub fn tick(&mut self, master: (&[f64; DOF], &[f64; DOF])) -> ([f64; DOF], Option<u64>) {
         let pending = self.pending.take();
-        let out = self.decoder.decode_unchecked(pending.as_ref().map(|(x, _)| &x[..]));
-        ([out[0], out[1], out[2]], pending.map(|(_, t)| t))
+        let stamp = pending.as_ref().map(|(_, t)| *t);
+        let shown = match &mut self.coding {
+            ForceCoding::Sample => {
+                let out = self.decoder.decode_unchecked(pending.as_ref().map(|(x, _)| &x[..DOF]));
+                [out[0], out[1], out[2]]
+            }
+            ForceCoding::Latent { ae, dec, out, .. } => {
+                if let Some((code, _)) = &pending {
+                    let d = ae.decoder.input_size();
+                    ae.decoder.forward(&code[..d], dec, out);
+                }
+                *out
+            }
+            ForceCoding::Predictive { models, .. } => match &pending {
+                Some((f, _)) => [f[0], f[1], f[2]],
+                None => predict(models, &features(master.0, master.1)),
+            },
+        };
+        (shown, stamp)
     }
 
     pub fn stats(&self) -> ReceiverStats {
@@ -210,6 +362,20 @@ impl ForceReceiver {
             None
         }
     }
+}
+
+/// The OP→TOP stream takes flag codecs with a ZOH receiver (eq. 2.7 holds velocity).
+fn check_position(codec: &StreamCodec) -> Result<()> {
+    if matches!(codec, StreamCodec::Autoencoder(_) | StreamCodec::Predictive { .. }) {
+        return Err(Error::config("position codec", "the autoencoder and the predictive scheme code force only"));
+    }
+    if codec.receiver() == PredictorKind::Folp {
+        return Err(Error::config(
+            "position codec",
+            "the OP→TOP receiver is eq. 2.7, which holds velocity: use a ZOH receiver",
+        ));
+    }
+    Ok(())
 }
 
 /// Sender of the OP→TOP stream: position and velocity in one packet, sent when the trigger
@@ -230,12 +396,7 @@ impl PositionSender {
     /// measured one before a packet goes regardless of the trigger; `f64::INFINITY` is the
     /// thesis's scheme (no bound), 0 makes a k = 0 loop lossless bit for bit.
     pub fn new(codec: &StreamCodec, drift_m: f64, ts: f64) -> Result<Self> {
-        if codec.receiver() == PredictorKind::Folp {
-            return Err(Error::config(
-                "position codec",
-                "the OP→TOP receiver is eq. 2.7, which holds velocity: use a ZOH receiver",
-            ));
-        }
+        check_position(codec)?;
         if drift_m.is_nan() || drift_m < 0.0 {
             return Err(Error::config("drift", format!("must be >= 0 m (inf: no bound), got {drift_m}")));
         }
@@ -302,6 +463,7 @@ pub struct PositionReceiver {
 
 impl PositionReceiver {
     pub fn new(codec: &StreamCodec, ts: f64) -> Result<Self> {
+        check_position(codec)?;
         Ok(PositionReceiver {
             packets: PacketReceiver::new(codec.id(), DOF)?,
             recovery: PositionRecovery::new(DOF, ts)?,
