@@ -324,9 +324,9 @@ def _loop_reading(rows: Sequence[dict[str, Any]]) -> list[str]:
     if sae:
         out.append(f"- *The autoencoder* sends a 2-value code every tick (100 % of ticks, 16 payload bytes instead "
                    f"of 24): {db(sae, 0, 0)} dB on {ds}, {db(sae, 0, 0, d=last)} dB on {last}. The shipped network "
-                   "was trained on simulated foam tapping, where the force is mostly normal; in dragging the three "
-                   "components vary independently and two values cannot hold them. Under loss the OP holds the last decoded "
-                   f"sample ({db(sae, 0, worst)} dB at {100 * worst:g} % on {ds}).")
+                   "was trained on simulated foam tapping, where the force is mostly normal; in dragging the "
+                   "three components vary independently and two values cannot hold them. Under loss the OP "
+                   f"holds the last decoded sample ({db(sae, 0, worst)} dB at {100 * worst:g} % on {ds}).")
     gb = next((c for c in codecs if c.startswith("gbdt")), None)
     if gb:
         out.append(f"- *The GBDT predictive scheme* (eq. 2.64–2.66, floor 0 as the thesis) updates on "

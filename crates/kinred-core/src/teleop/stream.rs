@@ -92,17 +92,15 @@ impl StreamCodec {
 
     fn check_force_only(&self, what: &'static str) -> Result<()> {
         match self {
-            StreamCodec::Autoencoder(ae) => {
-                if ae.encoder.input_size() != DOF || ae.encoder.output_size() > MAX_DOF {
-                    return Err(Error::config(
-                        what,
-                        format!(
-                            "the autoencoder maps {} → {}; the force stream needs 3 → at most {MAX_DOF}",
-                            ae.encoder.input_size(),
-                            ae.encoder.output_size()
-                        ),
-                    ));
-                }
+            StreamCodec::Autoencoder(ae) if ae.encoder.input_size() != DOF || ae.encoder.output_size() > MAX_DOF => {
+                return Err(Error::config(
+                    what,
+                    format!(
+                        "the autoencoder maps {} → {}; the force stream needs 3 → at most {MAX_DOF}",
+                        ae.encoder.input_size(),
+                        ae.encoder.output_size()
+                    ),
+                ));
             }
             StreamCodec::Predictive { models, alpha, floor } => {
                 if models.iter().any(|m| m.num_features() != 2 * DOF) {
