@@ -114,9 +114,9 @@ def test_reproduce_writes_a_report(tmp_path):
         if held is None or np.linalg.norm(x - held) > 0.1 * np.linalg.norm(x):
             held, updates = x, updates + 1
     assert row["updates"] == updates
-    # the closed loop: 2 datasets × 7 codecs × (5 delays + 3 losses), the k = 0 check, the UDP run,
+    # the closed loop: 2 datasets × 8 codecs × (5 delays + 3 losses), the k = 0 check, the UDP run,
     # and one row recomputed from the data file the report wrote
-    assert len(res["loop"]) == 2 * 7 * 8 and res["loop_exact"] is True and "The closed loop" in text
+    assert len(res["loop"]) == 2 * 8 * 8 and res["loop_exact"] is True and "The closed loop" in text
     assert res["udp"]["op"]["sent"] == (res["udp"]["top"]["received"]["accepted"]
                                         + res["udp"]["top"]["received"]["stale"] + res["udp"]["op"]["channel"]["lost"])
     row = next(r for r in res["loop"] if r["dataset"] == "marble_tap" and r["codec"] == "pd-zoh k=0.1"

@@ -100,6 +100,16 @@ def test_the_learned_force_codecs_plug_in(marble_tap):
             tp.run_loop(marble_tap, "marble", position_codec=tp.codec(name))
 
 
+def test_a_refresh_bounds_the_silence(marble_tap):
+    r = tp.run_loop(marble_tap, "marble", position_codec=tp.codec("pd"), force_codec=tp.codec("pd-folp"),
+                    refresh_ms=15)
+    for flags in (r["position_flags"], r["force_flags"]):
+        gaps = np.diff(np.flatnonzero(flags))
+        assert gaps.max() <= 15
+    with pytest.raises(kr.ConfigError, match="refresh"):
+        tp.run_loop(marble_tap, "marble", refresh_ms=0)
+
+
 def test_the_channel_is_seeded(marble_tap):
     ch = dict(delay_ms=5.0, jitter_ms=2.0, loss=0.1, reorder=0.1, duplicate=0.05)
     runs = [tp.run_loop(marble_tap, "marble", position_codec=tp.codec("pd"), force_codec=tp.codec("pd"),

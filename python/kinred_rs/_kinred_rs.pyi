@@ -429,7 +429,8 @@ def motions() -> list[str]: ...
 def teleop_loop(position: _Matrix, velocity: _Matrix, *, material: str, position_codec: dict[str, Any],
                 force_codec: dict[str, Any], forward: dict[str, Any], backward: dict[str, Any],
                 hand: str = "track", hand_stiffness: Optional[float] = None, drift_m: float = ...,
-                rate_hz: float = 1000.0, uncoded: bool = False) -> dict[str, Any]:
+                refresh_ms: Optional[float] = None, rate_hz: float = 1000.0,
+                uncoded: bool = False) -> dict[str, Any]:
     """The closed bilateral loop in simulated time (see kinred_rs.teleop.run_loop)."""
 
 def run_sessions(codec: dict[str, Any], signal: _Matrix, sessions: int, ticks: int,
@@ -481,11 +482,11 @@ class UdpEnd:
 
 def serve_top(end: UdpEnd, *, material: str, position_codec: dict[str, Any], force_codec: dict[str, Any],
               channel: dict[str, Any], rate_hz: float = 1000.0, linger_s: float = 10.0,
-              max_seconds: float = 3600.0) -> dict[str, Any]:
+              max_seconds: float = 3600.0, refresh_ms: Optional[float] = None) -> dict[str, Any]:
     """The teleoperator end over UDP (blocks; the GIL is released)."""
 
 def run_op(end: UdpEnd, peer: str, position: _Matrix, velocity: _Matrix, *, position_codec: dict[str, Any],
            force_codec: dict[str, Any], channel: dict[str, Any], hand: str = "track",
            hand_stiffness: Optional[float] = None, drift_m: float = ..., rate_hz: float = 1000.0,
-           linger_s: float = 2.0) -> dict[str, Any]:
+           linger_s: float = 2.0, refresh_ms: Optional[float] = None) -> dict[str, Any]:
     """The operator end over UDP (blocks; the GIL is released)."""

@@ -92,18 +92,21 @@ def _track(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
 def run_loop(track: Recording, material: str, *, position_codec: Optional[dict[str, Any]] = None,
              force_codec: Optional[dict[str, Any]] = None, forward: Optional[Channel] = None,
              backward: Optional[Channel] = None, hand: str = "track", hand_stiffness: Optional[float] = None,
-             drift_m: float = math.inf, uncoded: bool = False) -> dict[str, Any]:
+             drift_m: float = math.inf, refresh_ms: Optional[float] = None, uncoded: bool = False) -> dict[str, Any]:
     """The closed loop over ``track``'s position/velocity against ``material``, in simulated
     time. Returns per-tick arrays (master, command, probe, force, felt; flags), ``stats``
     (packets, receivers, channels, latency) and ``metrics`` (packet rates, HPW-PSNR of the felt
     force against the TOP's, tracking error). Codecs default to raw (every tick), channels to
-    transparent; ``uncoded=True`` is the reference loop with no codec, packet or channel."""
+    transparent; ``refresh_ms`` makes both streams send at least that often (for lossy links;
+    the thesis has no refresh); ``uncoded=True`` is the reference loop with no codec, packet or
+    channel."""
     x, v = _track(track)
     fwd = forward or Channel()
     bwd = backward or Channel(seed=fwd.seed + 1)
     return _rs.teleop_loop(x, v, material=material, position_codec=position_codec or codec("raw"),
                            force_codec=force_codec or codec("raw"), forward=fwd.to_dict(), backward=bwd.to_dict(),
-                           hand=hand, hand_stiffness=hand_stiffness, drift_m=drift_m, uncoded=uncoded)
+                           hand=hand, hand_stiffness=hand_stiffness, drift_m=drift_m, refresh_ms=refresh_ms,
+                           uncoded=uncoded)
 
 
 def run_sessions(name: str, signal: np.ndarray, sessions: int, ticks: int, threads: int = 1,
@@ -124,6 +127,9 @@ STUDY_LOSSES = (0.0, 0.05, 0.1, 0.2)
 
 
 _WARNED: list[bool] = []  # the missing-extra message, said once per process
+#: The study's row with a refresh (both streams at least every 20 ms: not in the thesis).
+REFRESHED = "pd-folp k=0.1, refresh 20 ms"
+REFRESH_MS = 20.0
 
 
 def study_codecs(train: Optional[Recording] = None) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
@@ -135,6 +141,7 @@ def study_codecs(train: Optional[Recording] = None) -> list[tuple[str, dict[str,
     rows = [("raw", codec("raw"), codec("raw")),
             ("pd-zoh k=0.1", codec("pd", 0.1), codec("pd", 0.1)),
             ("pd-folp k=0.1", codec("pd", 0.1), codec("pd-folp", 0.1)),
+            (REFRESHED, codec("pd", 0.1), codec("pd-folp", 0.1)),
             ("lstm (streaming)", codec("lstm", signal="velocity"), codec("lstm", signal="force")),
             ("sae 3-2-3 (force)", codec("pd", 0.1), codec("sae")),
             ("gbdt α_f=0.1 (force)", codec("pd", 0.1), codec("gbdt", alpha=0.1))]
@@ -171,7 +178,8 @@ def loop_study(datasets: Sequence[tuple[str, str, Recording, Optional[Recording]
             for delay, loss in grid:
                 fwd = Channel(delay_ms=delay, loss=loss, seed=seed)
                 bwd = Channel(delay_ms=delay, loss=loss, seed=seed + 1)
-                r = run_loop(track, material, position_codec=pc, force_codec=fc, forward=fwd, backward=bwd)
+                r = run_loop(track, material, position_codec=pc, force_codec=fc, forward=fwd, backward=bwd,
+                             refresh_ms=REFRESH_MS if label == REFRESHED else None)
                 m, s = r["metrics"], r["stats"]
                 out.append({"dataset": name, "codec": label, "delay_ms": delay, "loss": loss,
                             "position_rate": m["position_rate"], "force_rate": m["force_rate"],
@@ -308,13 +316,15 @@ def _loop_reading(rows: Sequence[dict[str, Any]]) -> list[str]:
            f"{100 * worst:g} % loss on {ds}, {db(pd, 0, 0, d=last)} → {db(pd, 0, worst, d=last)} dB on {last}; "
            f"its force packet rate rises ({pct(pd, 0, 0, 'force_rate')} → {pct(pd, 0, worst, 'force_rate')}) "
            "because a lossy command makes the probe, and so the contact force, move in jumps.",
-           f"- *PD + FOLP does not survive loss*: {db(folp, 0, 0)} dB loss-free, {db(folp, 0, 0.05)} dB at 5 % "
-           f"on {ds} ({db(folp, 0, 0.1, d=last)} dB at 10 % and {db(folp, 0, worst, d=last)} dB at "
+           f"- *PD + FOLP does not survive loss without a refresh*: {db(folp, 0, 0)} dB loss-free, "
+           f"{db(folp, 0, 0.05)} dB at 5 % on {ds} ({db(folp, 0, 0.1, d=last)} dB at 10 % and {db(folp, 0, worst, d=last)} dB at "
            f"{100 * worst:g} % on {last}). After a lost packet the OP extrapolates a line the TOP does not "
            "know of, and the TOP, predicting what it believes the OP shows, sees no reason to send: the "
            "error grows until the next packet, where ZOH's stays bounded by the change since the last one. "
-           "The predictive PD codec needs acknowledgements or a periodic refresh on a lossy link; neither is "
-           "in the thesis, and we did not add them.",
+           f"A periodic refresh, which the thesis does not have, repairs it: with both streams sending at least "
+           f"every {REFRESH_MS:g} ms, PD + FOLP keeps {db(REFRESHED, 0, 0.05)} dB at 5 % and "
+           f"{db(REFRESHED, 0, worst)} dB at {100 * worst:g} % loss for {pct(REFRESHED, 0, 0, 'force_rate')} of "
+           f"force ticks loss-free (against {pct(folp, 0, 0, 'force_rate')} without).",
     ]
     if lstm in codecs:
         out.append(f"- *The streaming LSTM* sends {pct(lstm, 0, 0, 'force_rate')} of force ticks against PD's "
@@ -425,6 +435,8 @@ def _codec_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--k-force", type=float, default=0.1, help="PD deadband on force (default 0.1)")
     g.add_argument("--codebook", help="codebook file for --force-codec cluster (kinred train codebook)")
     g.add_argument("--alpha", type=float, default=0.1, help="--force-codec gbdt: the force JND alpha_f (default 0.1)")
+    g.add_argument("--refresh-ms", type=float,
+                   help="send at least this often whatever the codec says (for lossy links; default: never)")
 
 
 def _channel_of(a: argparse.Namespace) -> Channel:
@@ -466,7 +478,8 @@ def cmd_serve_top(a: argparse.Namespace) -> int:
     end = _rs.UdpEnd(f"{a.host}:{a.port}")
     print(f"kinred serve-top: listening on {end.address}", flush=True)
     r = _rs.serve_top(end, material=a.material, position_codec=pc, force_codec=fc,
-                      channel=_channel_of(a).to_dict(), linger_s=a.wait, max_seconds=a.max_seconds)
+                      channel=_channel_of(a).to_dict(), linger_s=a.wait, max_seconds=a.max_seconds,
+                      refresh_ms=a.refresh_ms)
     print(json.dumps(r) if a.json else _summary("serve-top", r), flush=True)
     return 0
 
@@ -480,7 +493,7 @@ def cmd_run_op(a: argparse.Namespace) -> int:
         x, v = np.ascontiguousarray(x[:n]), np.ascontiguousarray(v[:n])
     end = _rs.UdpEnd(f"{a.host}:0")
     r = _rs.run_op(end, a.connect, x, v, position_codec=pc, force_codec=fc, channel=_channel_of(a).to_dict(),
-                   hand=a.hand, linger_s=a.wait)
+                   hand=a.hand, linger_s=a.wait, refresh_ms=a.refresh_ms)
     if r["received"]["accepted"] == 0:
         # a live teleoperator sends at least its first force sample and its end packet
         raise _rs.ConfigError(f"invalid peer: no packet from the teleoperator at {a.connect} "

@@ -437,6 +437,21 @@ impl DeadbandEncoder {
         })
     }
 
+    /// One tick on which `sample` is sent whatever the deadband says (a refresh, e.g. on a lossy
+    /// link): the state and the prediction follow as if it had left the deadband. The caller
+    /// guarantees `sample.len() == dof` and finite values.
+    pub fn push_forced_unchecked(&mut self, sample: &[f64]) {
+        let p = self.params;
+        specialise!(self.cfg.dof, p.folp, p.current, D, F, C => {
+            let _ = F;
+            let mut x = [0.0; MAX_DOF];
+            x[..D].copy_from_slice(&sample[..D]);
+            let t = self.state.tick;
+            self.state.accept::<D, C>(&p, x, t);
+            self.state.tick += 1;
+        })
+    }
+
     /// Whole signal at once (row-major N × dof): the same decisions as N pushes.
     pub fn encode_into(&mut self, samples: &[f64], flags: &mut Vec<bool>) -> Result<()> {
         let n = check_samples(samples, self.cfg.dof, "samples")?;

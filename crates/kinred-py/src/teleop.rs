@@ -141,6 +141,15 @@ impl ChannelArgs {
     }
 }
 
+/// A refresh period in ms as whole ticks at `rate_hz` (at least 1).
+fn refresh_ticks(refresh_ms: Option<f64>, rate_hz: f64) -> PyResult<Option<u32>> {
+    match refresh_ms {
+        None => Ok(None),
+        Some(ms) if ms.is_finite() && ms > 0.0 => Ok(Some(((ms * rate_hz / 1000.0).round() as u32).max(1))),
+        Some(ms) => Err(config_err("refresh", format!("must be a finite number of ms > 0, got {ms}"))),
+    }
+}
+
 fn hand_of(hand: &str, stiffness: Option<f64>) -> PyResult<Hand> {
     match (hand, stiffness) {
         ("track", _) => Ok(Hand::Track),
@@ -215,7 +224,7 @@ fn run_dict<'py>(py: Python<'py>, run: LoopRun, lag: usize) -> PyResult<Bound<'p
 /// simulated time; `uncoded=True` runs the reference loop with no codec, packet or channel.
 #[pyfunction]
 #[pyo3(signature = (position, velocity, *, material, position_codec, force_codec, forward, backward,
-    hand="track", hand_stiffness=None, drift_m=f64::INFINITY, rate_hz=1000.0, uncoded=false))]
+    hand="track", hand_stiffness=None, drift_m=f64::INFINITY, refresh_ms=None, rate_hz=1000.0, uncoded=false))]
 #[allow(clippy::too_many_arguments)]
 pub fn teleop_loop<'py>(
     py: Python<'py>,
@@ -229,6 +238,7 @@ pub fn teleop_loop<'py>(
     hand: &str,
     hand_stiffness: Option<f64>,
     drift_m: f64,
+    refresh_ms: Option<f64>,
     rate_hz: f64,
     uncoded: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -247,6 +257,7 @@ pub fn teleop_loop<'py>(
         slave: Slave::default(),
         material: material.params(),
         drift_m,
+        refresh_ticks: refresh_ticks(refresh_ms, rate_hz)?,
         rate_hz,
     };
     let lag = core::nominal_lag(&cfg);
@@ -475,6 +486,7 @@ fn end_config(
     channel: &ChannelArgs,
     rate_hz: f64,
     linger_s: f64,
+    refresh_ms: Option<f64>,
 ) -> PyResult<EndConfig> {
     if !(linger_s.is_finite() && linger_s > 0.0) {
         return Err(config_err("linger", format!("must be finite and > 0 s, got {linger_s}")));
@@ -485,13 +497,14 @@ fn end_config(
         channel: channel.build(),
         rate_hz,
         linger: Duration::from_secs_f64(linger_s),
+        refresh_ticks: refresh_ticks(refresh_ms, rate_hz)?,
     })
 }
 
 /// The teleoperator end on `end`'s socket: waits up to `linger_s` for the operator, runs until
 /// its end packet (at most `max_seconds`), returns what it did. The GIL is released.
 #[pyfunction]
-#[pyo3(signature = (end, *, material, position_codec, force_codec, channel, rate_hz=1000.0, linger_s=10.0, max_seconds=3600.0))]
+#[pyo3(signature = (end, *, material, position_codec, force_codec, channel, rate_hz=1000.0, linger_s=10.0, max_seconds=3600.0, refresh_ms=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn serve_top<'py>(
     py: Python<'py>,
@@ -503,9 +516,10 @@ pub fn serve_top<'py>(
     rate_hz: f64,
     linger_s: f64,
     max_seconds: f64,
+    refresh_ms: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let material: Material = material.parse().py_err()?;
-    let cfg = end_config(&position_codec, &force_codec, &channel, rate_hz, linger_s)?;
+    let cfg = end_config(&position_codec, &force_codec, &channel, rate_hz, linger_s, refresh_ms)?;
     let socket = end.borrow_mut().take()?; // the borrow ends here: the run holds only the socket
     let r = py.detach(|| udp::serve_top(socket, &cfg, Slave::default(), material.params(), max_seconds)).py_err()?;
     end_dict(py, &r)
@@ -515,7 +529,7 @@ pub fn serve_top<'py>(
 /// track at `rate_hz` in real time. The GIL is released.
 #[pyfunction]
 #[pyo3(signature = (end, peer, position, velocity, *, position_codec, force_codec, channel, hand="track",
-    hand_stiffness=None, drift_m=f64::INFINITY, rate_hz=1000.0, linger_s=2.0))]
+    hand_stiffness=None, drift_m=f64::INFINITY, rate_hz=1000.0, linger_s=2.0, refresh_ms=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn run_op<'py>(
     py: Python<'py>,
@@ -531,6 +545,7 @@ pub fn run_op<'py>(
     drift_m: f64,
     rate_hz: f64,
     linger_s: f64,
+    refresh_ms: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let peer: SocketAddr = peer.parse().map_err(|e| config_err("peer", format!("{peer:?}: {e}")))?;
     let (x, _, dx) = matrix(&position, "position")?;
@@ -538,7 +553,7 @@ pub fn run_op<'py>(
     if dx != 3 || dv != 3 {
         return Err(crate::errors::InputError::new_err("position and velocity must be (N, 3) arrays"));
     }
-    let cfg = end_config(&position_codec, &force_codec, &channel, rate_hz, linger_s)?;
+    let cfg = end_config(&position_codec, &force_codec, &channel, rate_hz, linger_s, refresh_ms)?;
     let hand = hand_of(hand, hand_stiffness)?;
     let socket = end.borrow_mut().take()?;
     let r = py.detach(|| udp::run_op(socket, peer, &cfg, hand, drift_m, x, v)).py_err()?;

@@ -33,6 +33,9 @@ pub struct LoopConfig {
     pub material: MaterialParams,
     /// See [`super::stream::PositionSender::new`]; `f64::INFINITY` is the thesis's scheme.
     pub drift_m: f64,
+    /// Both streams send at least every that many ticks (a refresh, for lossy links); None
+    /// (the thesis): only when the codec says.
+    pub refresh_ticks: Option<u32>,
     /// Loop rate, Hz (the thesis's 1 kHz).
     pub rate_hz: f64,
 }
@@ -49,6 +52,7 @@ impl LoopConfig {
             slave: Slave::default(),
             material,
             drift_m: f64::INFINITY,
+            refresh_ticks: None,
             rate_hz: 1000.0,
         }
     }
@@ -151,8 +155,10 @@ fn mean_ms(sum_us: u64, count: u64) -> f64 {
 pub fn run_loop(cfg: &LoopConfig, position: &[f64], velocity: &[f64]) -> Result<LoopRun> {
     let n = track_rows(position, velocity)?;
     let ts = cfg.ts()?;
-    let mut op = OperatorSide::new(&cfg.position_codec, &cfg.force_codec, cfg.hand, cfg.drift_m, ts)?;
-    let mut top = TeleoperatorSide::new(&cfg.position_codec, &cfg.force_codec, cfg.slave, cfg.material, ts)?;
+    let mut op =
+        OperatorSide::new(&cfg.position_codec, &cfg.force_codec, cfg.hand, cfg.drift_m, cfg.refresh_ticks, ts)?;
+    let mut top =
+        TeleoperatorSide::new(&cfg.position_codec, &cfg.force_codec, cfg.slave, cfg.material, cfg.refresh_ticks, ts)?;
     let mut forward = Channel::new(cfg.forward)?;
     let mut backward = Channel::new(cfg.backward)?;
     let mut run = LoopRun::with_capacity(n);
@@ -397,9 +403,9 @@ mod tests {
         let (x, v) = track(Material::Ceramic, Motion::Drag, 4.0, 2);
         let k = 0.1;
         let codec = pd(k, PredictorKind::Zoh);
-        let mut op = OperatorSide::new(&codec, &StreamCodec::Raw, Hand::Track, f64::INFINITY, 1e-3).unwrap();
+        let mut op = OperatorSide::new(&codec, &StreamCodec::Raw, Hand::Track, f64::INFINITY, None, 1e-3).unwrap();
         let mut top =
-            TeleoperatorSide::new(&codec, &StreamCodec::Raw, Slave::default(), Material::Ceramic.params(), 1e-3)
+            TeleoperatorSide::new(&codec, &StreamCodec::Raw, Slave::default(), Material::Ceramic.params(), None, 1e-3)
                 .unwrap();
         let mut buf = Vec::new();
         for i in 0..x.len() / 3 {
@@ -480,7 +486,7 @@ mod tests {
     fn garbage_datagrams_are_counted_and_change_nothing() {
         let (x, v) = track(Material::Foam, Motion::Tap, 2.0, 0);
         let codec = pd(0.1, PredictorKind::Zoh);
-        let make = || OperatorSide::new(&codec, &codec, Hand::DEFAULT_IMPEDANCE, f64::INFINITY, 1e-3).unwrap();
+        let make = || OperatorSide::new(&codec, &codec, Hand::DEFAULT_IMPEDANCE, f64::INFINITY, None, 1e-3).unwrap();
         let (mut clean, mut noisy) = (make(), make());
         let mut state: u64 = 7;
         let mut junk = |len: usize| -> Vec<u8> {
@@ -535,6 +541,36 @@ mod tests {
         let m = run.metrics(nominal_lag(&cfg)).unwrap();
         assert!(m.finite && m.force_rate > 0.0 && m.force_rate < 1.0 && m.position_rate < 1.0, "{m:?}");
         assert!(m.hpw_psnr_aligned > 10.0, "{m:?}");
+    }
+
+    #[test]
+    fn a_refresh_bounds_the_silence_and_rescues_folp_under_loss() {
+        let (x, v) = track(Material::Marble, Motion::Tap, 20.0, 0);
+        let lossy = |seed| ChannelConfig { loss: Loss::Bernoulli(0.05), seed, ..ChannelConfig::transparent() };
+        let base = LoopConfig {
+            position_codec: pd(0.1, PredictorKind::Zoh),
+            force_codec: pd(0.1, PredictorKind::Folp),
+            forward: lossy(1),
+            backward: lossy(2),
+            ..LoopConfig::new(Material::Marble.params())
+        };
+        let refreshed = LoopConfig { refresh_ticks: Some(20), ..base.clone() };
+        let (a, b) = (run_loop(&base, &x, &v).unwrap(), run_loop(&refreshed, &x, &v).unwrap());
+        let longest = |flags: &[bool]| {
+            let (mut run, mut worst) = (0, 0);
+            for &f in flags {
+                run = if f { 0 } else { run + 1 };
+                worst = worst.max(run);
+            }
+            worst
+        };
+        assert!(longest(&a.force_flags) > 200, "without a refresh PD is silent at rest");
+        assert!(longest(&b.force_flags) < 20 && longest(&b.position_flags) < 20);
+        let (ma, mb) = (a.metrics(1).unwrap(), b.metrics(1).unwrap());
+        assert!(mb.hpw_psnr > ma.hpw_psnr + 10.0, "{ma:?} {mb:?}");
+        assert!(mb.force_rate < 0.15, "{mb:?}");
+        let bad = LoopConfig { refresh_ticks: Some(0), ..base };
+        assert!(matches!(run_loop(&bad, &x, &v), Err(Error::Config { field: "refresh", .. })));
     }
 
     fn models_dir() -> String {

@@ -218,11 +218,20 @@ pub struct OperatorSide {
 }
 
 impl OperatorSide {
-    pub fn new(position: &StreamCodec, force: &StreamCodec, hand: Hand, drift_m: f64, ts: f64) -> Result<Self> {
+    /// `refresh`: the position stream sends at least every that many ticks (None: only when
+    /// its codec says).
+    pub fn new(
+        position: &StreamCodec,
+        force: &StreamCodec,
+        hand: Hand,
+        drift_m: f64,
+        refresh: Option<u32>,
+        ts: f64,
+    ) -> Result<Self> {
         hand.validate()?;
         Ok(OperatorSide {
             master: Master::new(hand, ts),
-            sender: PositionSender::new(position, drift_m, ts)?,
+            sender: PositionSender::new(position, drift_m, refresh, ts)?,
             receiver: ForceReceiver::new(force)?,
             last: ([0.0; DOF], [0.0; DOF]),
         })
@@ -293,18 +302,21 @@ pub struct TeleoperatorSide {
 }
 
 impl TeleoperatorSide {
+    /// `refresh`: the force stream sends at least every that many ticks (None: only when its
+    /// codec says).
     pub fn new(
         position: &StreamCodec,
         force: &StreamCodec,
         slave: Slave,
         material: MaterialParams,
+        refresh: Option<u32>,
         ts: f64,
     ) -> Result<Self> {
         slave.validate()?;
         Ok(TeleoperatorSide {
             receiver: PositionReceiver::new(position, ts)?,
             plant: Plant::new(slave, material, ts),
-            sender: ForceSender::new(force)?,
+            sender: ForceSender::new(force, refresh)?,
             commanded: false,
         })
     }

@@ -166,14 +166,44 @@ enum Trigger {
 }
 
 impl Trigger {
+    /// One tick; `force`: send whatever the codec says (a refresh), the codec's state following.
     #[inline]
-    fn push(&mut self, x: &[f64]) -> bool {
+    fn push(&mut self, x: &[f64], force: bool) -> bool {
         match self {
             Trigger::Raw => true,
+            Trigger::Pd(e) if force => {
+                e.push_forced_unchecked(x);
+                true
+            }
             Trigger::Pd(e) => e.push_unchecked(x),
-            Trigger::Lstm(e) => e.push_unchecked(x),
-            Trigger::Cluster(e) => e.push_unchecked(x).0,
+            Trigger::Lstm(e) => e.push_unchecked(x) || force,
+            Trigger::Cluster(e) => e.push_unchecked(x).0 || force,
         }
+    }
+}
+
+/// The refresh rule: a packet at least every `every` ticks (None: only when the codec says).
+#[derive(Debug, Clone, Copy, Default)]
+struct Refresh {
+    every: Option<u32>,
+    since: u32,
+}
+
+impl Refresh {
+    fn new(every: Option<u32>) -> Result<Self> {
+        if every == Some(0) {
+            return Err(Error::config("refresh", "must be at least 1 tick"));
+        }
+        Ok(Refresh { every, since: 0 })
+    }
+    /// Whether this tick must send.
+    #[inline]
+    fn due(&self) -> bool {
+        self.every.is_some_and(|e| self.since + 1 >= e)
+    }
+    #[inline]
+    fn tick(&mut self, sent: bool) {
+        self.since = if sent { 0 } else { self.since.saturating_add(1) };
     }
 }
 
@@ -222,16 +252,19 @@ pub struct ForceSender {
     coding: ForceCoding,
     codec: CodecId,
     sequence: u32,
+    refresh: Refresh,
 }
 
 impl ForceSender {
-    pub fn new(codec: &StreamCodec) -> Result<Self> {
+    /// `refresh`: send at least every that many ticks (None: only when the codec says).
+    pub fn new(codec: &StreamCodec, refresh: Option<u32>) -> Result<Self> {
         codec.check_force_only("force codec")?;
         Ok(ForceSender {
             trigger: codec.trigger("force codec")?,
             coding: ForceCoding::of(codec),
             codec: codec.id(),
             sequence: 0,
+            refresh: Refresh::new(refresh)?,
         })
     }
 
@@ -251,14 +284,16 @@ impl ForceSender {
         end: bool,
         out: &mut Vec<u8>,
     ) -> bool {
+        let due = self.refresh.due() || end;
         let fired = match &self.coding {
             ForceCoding::Predictive { models, alpha, floor } => {
                 let p = predict(models, &features(command.0, command.1));
-                crate::predictive::noticeable(force, &p, *alpha, *floor)
+                crate::predictive::noticeable(force, &p, *alpha, *floor) || due
             }
-            _ => self.trigger.push(force),
+            _ => self.trigger.push(force, due),
         };
-        if !fired && !end {
+        self.refresh.tick(fired);
+        if !fired {
             return false;
         }
         let payload: &[f64] = match &mut self.coding {
@@ -387,13 +422,14 @@ pub struct PositionSender {
     drift_m: f64,
     sequence: u32,
     payload: [f64; 2 * DOF],
+    refresh: Refresh,
 }
 
 impl PositionSender {
     /// `drift_m`: the largest distance, m, the receiver's recovered position may be from the
     /// measured one before a packet goes regardless of the trigger; `f64::INFINITY` is the
     /// thesis's scheme (no bound), 0 makes a k = 0 loop lossless bit for bit.
-    pub fn new(codec: &StreamCodec, drift_m: f64, ts: f64) -> Result<Self> {
+    pub fn new(codec: &StreamCodec, drift_m: f64, refresh: Option<u32>, ts: f64) -> Result<Self> {
         check_position(codec)?;
         if drift_m.is_nan() || drift_m < 0.0 {
             return Err(Error::config("drift", format!("must be >= 0 m (inf: no bound), got {drift_m}")));
@@ -405,6 +441,7 @@ impl PositionSender {
             drift_m,
             sequence: 0,
             payload: [0.0; 2 * DOF],
+            refresh: Refresh::new(refresh)?,
         })
     }
 
@@ -424,13 +461,16 @@ impl PositionSender {
     ) -> bool {
         // The trigger runs every tick (its state advances); the mirror steps as the receiver does
         // when nothing arrives, and is re-synced below when a packet goes.
-        let fired = self.trigger.push(velocity);
+        let due = self.refresh.due() || end;
+        let fired = self.trigger.push(velocity, due);
         let (x, _) = self.mirror.decode_unchecked(None);
         let drifted = self.drift_m.is_finite() && {
             let d2: f64 = x.iter().zip(position).map(|(a, b)| (a - b) * (a - b)).sum();
             d2.sqrt() > self.drift_m
         };
-        if !(fired || drifted || end) {
+        let send = fired || drifted;
+        self.refresh.tick(send);
+        if !send {
             return false;
         }
         self.mirror.decode_unchecked(Some((position, velocity)));

@@ -70,6 +70,8 @@ pub struct EndConfig {
     pub rate_hz: f64,
     /// How long to wait for the peer: the TOP for the first datagram, the OP for the TOP's end.
     pub linger: Duration,
+    /// This end's stream sends at least every that many ticks (None: only when its codec says).
+    pub refresh_ticks: Option<u32>,
 }
 
 fn wall_us() -> u64 {
@@ -265,7 +267,7 @@ pub fn serve_top(
     max_seconds: f64,
 ) -> Result<EndReport> {
     let ts = 1.0 / cfg.rate_hz;
-    let mut top = TeleoperatorSide::new(&cfg.position_codec, &cfg.force_codec, slave, material, ts)?;
+    let mut top = TeleoperatorSide::new(&cfg.position_codec, &cfg.force_codec, slave, material, cfg.refresh_ticks, ts)?;
     // Wait for the first packet the receiver accepts; its sender is the operator.
     let clock = Clock::new();
     let mut first = vec![0u8; 2048];
@@ -337,7 +339,7 @@ pub fn run_op(
         return Err(Error::Shape("position and velocity must have the same number (> 0) of rows".into()));
     }
     let ts = 1.0 / cfg.rate_hz;
-    let mut op = OperatorSide::new(&cfg.position_codec, &cfg.force_codec, hand, drift_m, ts)?;
+    let mut op = OperatorSide::new(&cfg.position_codec, &cfg.force_codec, hand, drift_m, cfg.refresh_ticks, ts)?;
     let mut wire = Wire::new(socket, Some(peer), cfg.channel, cfg.rate_hz)?;
     let mut packet = Vec::with_capacity(MAX_PACKET_BYTES);
     let row = |v: &[f64], i: usize| [v[3 * i], v[3 * i + 1], v[3 * i + 2]];
@@ -388,6 +390,7 @@ mod tests {
             channel: lossy(seed),
             rate_hz: 1000.0,
             linger: Duration::from_secs(5),
+            refresh_ticks: None,
         };
         let top_socket = bind("127.0.0.1:0").unwrap();
         let addr = top_socket.local_addr().unwrap();
