@@ -317,8 +317,8 @@ def _loop_reading(rows: Sequence[dict[str, Any]]) -> list[str]:
            f"its force packet rate rises ({pct(pd, 0, 0, 'force_rate')} → {pct(pd, 0, worst, 'force_rate')}) "
            "because a lossy command makes the probe, and so the contact force, move in jumps.",
            f"- *PD + FOLP does not survive loss without a refresh*: {db(folp, 0, 0)} dB loss-free, "
-           f"{db(folp, 0, 0.05)} dB at 5 % on {ds} ({db(folp, 0, 0.1, d=last)} dB at 10 % and {db(folp, 0, worst, d=last)} dB at "
-           f"{100 * worst:g} % on {last}). After a lost packet the OP extrapolates a line the TOP does not "
+           f"{db(folp, 0, 0.05)} dB at 5 % on {ds} ({db(folp, 0, 0.1, d=last)} dB at 10 % and "
+           f"{db(folp, 0, worst, d=last)} dB at {100 * worst:g} % on {last}). After a lost packet the OP extrapolates a line the TOP does not "
            "know of, and the TOP, predicting what it believes the OP shows, sees no reason to send: the "
            "error grows until the next packet, where ZOH's stays bounded by the change since the last one. "
            f"A periodic refresh, which the thesis does not have, repairs it: with both streams sending at least "
