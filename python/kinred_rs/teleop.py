@@ -318,13 +318,14 @@ def _loop_reading(rows: Sequence[dict[str, Any]]) -> list[str]:
            "because a lossy command makes the probe, and so the contact force, move in jumps.",
            f"- *PD + FOLP does not survive loss without a refresh*: {db(folp, 0, 0)} dB loss-free, "
            f"{db(folp, 0, 0.05)} dB at 5 % on {ds} ({db(folp, 0, 0.1, d=last)} dB at 10 % and "
-           f"{db(folp, 0, worst, d=last)} dB at {100 * worst:g} % on {last}). After a lost packet the OP extrapolates a line the TOP does not "
-           "know of, and the TOP, predicting what it believes the OP shows, sees no reason to send: the "
-           "error grows until the next packet, where ZOH's stays bounded by the change since the last one. "
-           f"A periodic refresh, which the thesis does not have, repairs it: with both streams sending at least "
-           f"every {REFRESH_MS:g} ms, PD + FOLP keeps {db(REFRESHED, 0, 0.05)} dB at 5 % and "
-           f"{db(REFRESHED, 0, worst)} dB at {100 * worst:g} % loss for {pct(REFRESHED, 0, 0, 'force_rate')} of "
-           f"force ticks loss-free (against {pct(folp, 0, 0, 'force_rate')} without).",
+           f"{db(folp, 0, worst, d=last)} dB at {100 * worst:g} % on {last}). After a lost packet the OP "
+           "extrapolates a line the TOP does not know of, and the TOP, predicting what it believes the OP "
+           "shows, sees no reason to send: the error grows until the next packet, where ZOH's stays bounded "
+           "by the change since the last one. A periodic refresh, which the thesis does not have, repairs "
+           f"it: with both streams sending at least every {REFRESH_MS:g} ms, PD + FOLP keeps "
+           f"{db(REFRESHED, 0, 0.05)} dB at 5 % and {db(REFRESHED, 0, worst)} dB at {100 * worst:g} % loss "
+           f"for {pct(REFRESHED, 0, 0, 'force_rate')} of force ticks loss-free (against "
+           f"{pct(folp, 0, 0, 'force_rate')} without).",
     ]
     if lstm in codecs:
         out.append(f"- *The streaming LSTM* sends {pct(lstm, 0, 0, 'force_rate')} of force ticks against PD's "
