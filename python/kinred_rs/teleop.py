@@ -342,7 +342,7 @@ def _loop_reading(rows: Sequence[dict[str, Any]]) -> list[str]:
     if gb:
         out.append(f"- *The GBDT predictive scheme* (eq. 2.64–2.66, floor 0 as the thesis) updates on "
                    f"{pct(gb, 0, 0, 'force_rate')} of ticks on {ds} and {pct(gb, 0, 0, 'force_rate', d=last)} on "
-                   f"{last}: the model, trained on recorded marble tapping, rarely predicts the closed loop's "
+                   f"{last}: the model, trained on simulated marble tapping, rarely predicts the closed loop's "
                    "force within 10 % (and never the exact 0 of free air), so it sends almost every sample, "
                    f"and its HPW-PSNR ({db(gb, 0, 0)} dB) is that of sending everything. Under loss the OP shows "
                    f"its own poor prediction instead ({db(gb, 0, worst)} dB at {100 * worst:g} % on {ds}, "
