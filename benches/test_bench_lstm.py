@@ -46,6 +46,7 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 import torch
+from lstm_common import torch_net
 from torch import nn
 
 import kinred_rs as kr
@@ -151,19 +152,6 @@ def kinred_window(velocity) -> np.ndarray:
     """kinred_rs's outputs at the WINDOW_CHECK first full windows (ticks 99 … 99 + WINDOW_CHECK − 1)."""
     out = kr.LstmEncoder(model("window")).encode(velocity[: TIMESTEP - 1 + WINDOW_CHECK])[1]
     return out[TIMESTEP - 1 :]
-
-
-def torch_net(doc: dict, dtype: torch.dtype) -> tuple[nn.LSTM, nn.Linear]:
-    """``nn.LSTM(batch_first=True)`` + ``nn.Linear(H, 1)`` holding the document's weights."""
-    lstm = nn.LSTM(doc["input_size"], doc["hidden_size"], doc["num_layers"], batch_first=True).double()
-    head = nn.Linear(doc["hidden_size"], 1).double()
-    with torch.no_grad():
-        for i, layer in enumerate(doc["layers"]):
-            for name, value in layer.items():
-                getattr(lstm, f"{name}_l{i}").copy_(torch.tensor(value, dtype=torch.float64))
-        head.weight.copy_(torch.tensor(doc["head"]["weight"], dtype=torch.float64))
-        head.bias.copy_(torch.tensor(doc["head"]["bias"], dtype=torch.float64))
-    return lstm.to(dtype).eval(), head.to(dtype).eval()
 
 
 def torch_cells(lstm: nn.LSTM) -> list[nn.LSTMCell]:

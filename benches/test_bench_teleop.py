@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from torch import nn
+from lstm_common import torch_net
 
 import kinred_rs as kr
 from kinred_rs import teleop as tp
@@ -128,15 +128,7 @@ def test_torch_sessions_lstm(benchmark, force, lstm_doc, dtype):
          f"torch {dtype}", LSTM_SESSIONS * LSTM_TICKS)
     dt = {"float32": torch.float32, "float64": torch.float64}[dtype]
     d = lstm_doc
-    lstm = nn.LSTM(d["input_size"], d["hidden_size"], d["num_layers"], batch_first=True).double()
-    head = nn.Linear(d["hidden_size"], 1).double()
-    with torch.no_grad():
-        for i, layer in enumerate(d["layers"]):
-            for name, value in layer.items():
-                getattr(lstm, f"{name}_l{i}").copy_(torch.tensor(value, dtype=torch.float64))
-        head.weight.copy_(torch.tensor(d["head"]["weight"], dtype=torch.float64))
-        head.bias.copy_(torch.tensor(d["head"]["bias"], dtype=torch.float64))
-    lstm, head = lstm.to(dt).eval(), head.to(dt).eval()
+    lstm, head = torch_net(d, dt)
     lo, hi = np.asarray(d["scaler"]["min"]), np.asarray(d["scaler"]["max"])
     x = torch.tensor((inputs(force, LSTM_SESSIONS, LSTM_TICKS, 3) - lo) / (hi - lo) - 0.5, dtype=dt)
 

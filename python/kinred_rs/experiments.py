@@ -4,6 +4,7 @@ and the rows the report is made of. Plotting lives in :mod:`kinred_rs.report`.""
 from __future__ import annotations
 
 import os
+import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Iterable, Optional, Sequence
@@ -11,6 +12,7 @@ from typing import Any, Iterable, Optional, Sequence
 import numpy as np
 
 from . import _kinred_rs as _rs
+from . import teleop as tp
 from ._progress import progress
 from .codecs import encode
 from .recording import LEVER_LOGS, MATERIALS, MOTIONS, Recording, read_lever_log, simulate
@@ -341,3 +343,100 @@ def drt_rows(datasets: Sequence[Dataset], quiet: bool = False, keep: Optional[di
             if keep is not None:
                 keep[(d.name, s, m)] = (r.embedding, hpw, flags)
     return rows
+
+
+# ---------------------------------------------------------------- the closed loop (issue 7)
+
+#: The grid of the report: delay (ms) with no loss, then loss with no delay.
+STUDY_DELAYS_MS = (0.0, 10.0, 25.0, 50.0, 100.0)
+STUDY_LOSSES = (0.0, 0.05, 0.1, 0.2)
+
+
+_WARNED: list[bool] = []  # the missing-extra message, said once per process
+#: The study's row with a refresh (both streams at least every 20 ms: not in the thesis).
+REFRESHED = "pd-folp k=0.1, refresh 20 ms"
+REFRESH_MS = 20.0
+
+
+def study_codecs(train: Optional[Recording] = None) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
+    """(label, OP→TOP codec, TOP→OP codec) for every codec that streams: uncoded, PD with ZOH and
+    FOLP, the streaming LSTM, the shipped force autoencoder, the GBDT predictive scheme (the
+    shipped model, α_f = 0.1, the thesis's floor of 0), and, when scikit-learn is there and
+    ``train`` is given, the streaming k-means codebook fitted on ``train``'s force (hold
+    receiver). The force-only codecs run with PD on the OP→TOP stream."""
+    rows = [("raw", tp.codec("raw"), tp.codec("raw")),
+            ("pd-zoh k=0.1", tp.codec("pd", 0.1), tp.codec("pd", 0.1)),
+            ("pd-folp k=0.1", tp.codec("pd", 0.1), tp.codec("pd-folp", 0.1)),
+            (REFRESHED, tp.codec("pd", 0.1), tp.codec("pd-folp", 0.1)),
+            ("lstm (streaming)", tp.codec("lstm", signal="velocity"), tp.codec("lstm", signal="force")),
+            ("sae 3-2-3 (force)", tp.codec("pd", 0.1), tp.codec("sae")),
+            ("gbdt α_f=0.1 (force)", tp.codec("pd", 0.1), tp.codec("gbdt", alpha=0.1))]
+    if train is not None:
+        try:
+            from .cluster import StreamingClusterCodec, require
+
+            require()
+            book = StreamingClusterCodec(n_clusters=7, n_sent=2, receiver="hold",
+                                         signal="force").fit(train.signal("force")).codebook_
+            rows.append(("k-means K=7 TC=2 (force)", tp.codec("pd", 0.1), tp.codec("cluster", codebook=book)))
+        except _rs.ConfigError as e:
+            if not _WARNED:
+                print(f"kinred reproduce: the loop study runs without the cluster codec: {e}", file=sys.stderr)
+                _WARNED.append(True)
+    return rows
+
+
+def loop_study(datasets: Sequence[tuple[str, str, Recording, Optional[Recording]]],
+               seed: int = 0) -> list[dict[str, Any]]:
+    """Every codec of :func:`study_codecs` over delay 0–100 ms (no loss) and loss 0–20 % (no
+    delay) on each (name, material, track, codebook training recording), both directions alike,
+    the hand a position source."""
+    out = []
+    grid = [(d, 0.0) for d in STUDY_DELAYS_MS] + [(0.0, p) for p in STUDY_LOSSES if p > 0]
+    for name, material, track, train in datasets:
+        for label, pc, fc in study_codecs(train):
+            for delay, loss in grid:
+                fwd = tp.Channel(delay_ms=delay, loss=loss, seed=seed)
+                bwd = tp.Channel(delay_ms=delay, loss=loss, seed=seed + 1)
+                r = tp.run_loop(track, material, position_codec=pc, force_codec=fc, forward=fwd, backward=bwd,
+                             refresh_ms=REFRESH_MS if label == REFRESHED else None)
+                m, s = r["metrics"], r["stats"]
+                out.append({"dataset": name, "codec": label, "delay_ms": delay, "loss": loss,
+                            "position_rate": m["position_rate"], "force_rate": m["force_rate"],
+                            "hpw_psnr": _json(m["hpw_psnr"]), "hpw_psnr_aligned": _json(m["hpw_psnr_aligned"]),
+                            "tracking_rms_mm": m["tracking_rms_mm"], "tracking_max_mm": m["tracking_max_mm"],
+                            "finite": m["finite"], "force_latency_ms": s["force_latency_ms"],
+                            "position_lost": s["forward"]["lost"], "force_lost": s["backward"]["lost"]})
+    return out
+
+
+def udp_demo(seconds: float = 2.0, delay_ms: float = 20.0, loss: float = 0.05) -> dict[str, Any]:
+    """Both ends over UDP on loopback for ``seconds`` of marble tapping, in two threads of this
+    process (each end releases the GIL), the emulator adding ``delay_ms`` and ``loss`` to each
+    end's outgoing datagrams; returns both ends' reports."""
+    import threading
+
+    rec = simulate("marble", "tap", seconds, 7)
+    x, v = tp._track(rec)
+    ch = [tp.Channel(delay_ms=delay_ms, jitter_ms=1.0, loss=loss, seed=s).to_dict() for s in (1, 2)]
+    pc, fc = tp.codec("pd", 0.1), tp.codec("pd", 0.1)
+    top_end = _rs.UdpEnd("127.0.0.1:0")
+    address = top_end.address
+    result: dict[str, Any] = {}
+
+    def serve() -> None:
+        try:
+            result["top"] = _rs.serve_top(top_end, material="marble", position_codec=pc, force_codec=fc,
+                                          channel=ch[0], linger_s=10.0, max_seconds=seconds + 30)
+        except Exception as e:  # reported below, in the caller's thread
+            result["error"] = e
+
+    t = threading.Thread(target=serve)
+    t.start()
+    result["op"] = _rs.run_op(_rs.UdpEnd("127.0.0.1:0"), address, x, v, position_codec=pc,
+                              force_codec=fc, channel=ch[1], linger_s=5.0)
+    t.join()
+    if "error" in result:
+        raise result["error"]
+    result.update(seconds=seconds, delay_ms=delay_ms, loss=loss)
+    return result

@@ -26,12 +26,17 @@ from .experiments import (
     LSTM_ALPHAS,
     LSTM_MODES,
     PREDICTORS,
+    REFRESH_MS,
+    REFRESHED,
+    STUDY_DELAYS_MS,
+    STUDY_LOSSES,
     Dataset,
     busiest_window,
     cluster_k_rows,
     cluster_rows,
     drt_rows,
     lever_datasets,
+    loop_study,
     lstm_rows,
     lstm_sweep_rows,
     pick,
@@ -39,9 +44,10 @@ from .experiments import (
     predictive_rows,
     simulated_datasets,
     sweep,
+    udp_demo,
 )
 from .recording import simulate, write_recording
-from .teleop import fig_loop, loop_markdown, loop_study, udp_demo, uncoded_check
+from .teleop import uncoded_check
 
 UNITS = {"force": "N", "velocity": "m/s", "position": "m"}
 CODEC_LABEL = {"pd": "PD + ZOH", "pd-folp": "PD + FOLP"}
@@ -498,6 +504,172 @@ def _drt_markdown(drows: Sequence[dict[str, Any]]) -> str:
              "28.28 dB (PCA); velocity −5.58 dB (PCA) and −5.53 dB (UMAP). Its Table 4.2 (force) is not in the "
              "text we have. Eq. 2.33 of the thesis rebuilds without adding the mean back; ours adds it. The "
              "position/velocity rows reconstruct the 6-D vector, whose HPW-PSNR is dominated by position.\n")
+    return "\n".join(L)
+
+
+
+def fig_loop(rows: Sequence[dict[str, Any]], dataset: str, path: Any) -> None:
+    """HPW-PSNR (felt against the TOP's force) and tracking error against delay; HPW-PSNR and
+    the force packet rate against loss; one line per codec."""
+    plt = _plt()
+    rs = [r for r in rows if r["dataset"] == dataset]
+    codecs = list(dict.fromkeys(r["codec"] for r in rs))
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7.5))
+    for i, c in enumerate(codecs):
+        col = f"C{i}"
+        d = [r for r in rs if r["codec"] == c and r["loss"] == 0]
+        ls = [r for r in rs if r["codec"] == c and r["delay_ms"] == 0]
+        xd = [r["delay_ms"] for r in d]
+        ax[0, 0].plot(xd, [_finite(r["hpw_psnr"]) for r in d], "o-", color=col, label=c)
+        ax[0, 0].plot(xd, [_finite(r["hpw_psnr_aligned"]) for r in d], "x:", color=col)
+        ax[0, 1].plot(xd, [r["tracking_rms_mm"] for r in d], "o-", color=col, label=c)
+        xl = [100 * r["loss"] for r in ls]
+        ax[1, 0].plot(xl, [_finite(r["hpw_psnr"]) for r in ls], "o-", color=col, label=c)
+        ax[1, 1].plot(xl, [100 * r["force_rate"] for r in ls], "o-", color=col, label=f"{c}: force")
+        ax[1, 1].plot(xl, [100 * r["position_rate"] for r in ls], "x:", color=col)
+    ax[0, 0].set(xlabel="one-way delay, ms (both ways)", ylabel="HPW-PSNR felt vs TOP force, dB",
+                 title="solid: same tick; dotted: shifted by the loop's lag")
+    ax[0, 1].set(xlabel="one-way delay, ms (both ways)", ylabel="tracking error RMS, mm",
+                 title="master vs TOP probe, same tick")
+    ax[1, 0].set(xlabel="loss, % (both ways)", ylabel="HPW-PSNR felt vs TOP force, dB")
+    ax[1, 1].set(xlabel="loss, % (both ways)", ylabel="packets per tick, %",
+                 title="solid: TOP→OP force; dotted: OP→TOP position")
+    for a in ax.flat:
+        a.grid(alpha=0.3)
+    ax[0, 0].legend(fontsize=7)
+    ax[1, 1].legend(fontsize=7)
+    fig.suptitle(f"Closed loop, {dataset}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _at(rows: Sequence[dict[str, Any]], ds: str, codec: str, delay: float, loss: float, key: str) -> Any:
+    for r in rows:
+        if (r["dataset"], r["codec"], r["delay_ms"], r["loss"]) == (ds, codec, delay, loss):
+            return r[key]
+    return None
+
+
+def _loop_reading(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """What the tables say, with the numbers read from them (first dataset unless named)."""
+    names = list(dict.fromkeys(r["dataset"] for r in rows))
+    if not names:
+        return []
+    ds, last = names[0], names[-1]
+    codecs = list(dict.fromkeys(r["codec"] for r in rows))
+    hi = max(STUDY_DELAYS_MS)
+    worst = max(STUDY_LOSSES)
+    pd, folp, lstm, raw = "pd-zoh k=0.1", "pd-folp k=0.1", "lstm (streaming)", "raw"
+
+    def db(codec: str, delay: float, loss: float, key: str = "hpw_psnr", d: str = ds) -> str:
+        return _db(_at(rows, d, codec, delay, loss, key))
+
+    def pct(codec: str, delay: float, loss: float, key: str, d: str = ds) -> str:
+        v = _at(rows, d, codec, delay, loss, key)
+        return "—" if v is None else f"{100 * v:.1f} %"
+
+    def mm(codec: str, delay: float, d: str = ds) -> str:
+        v = _at(rows, d, codec, delay, 0.0, "tracking_rms_mm")
+        return "—" if v is None else f"{v:.2f} mm"
+
+    out = ["**How to read it** (numbers from the tables above).\n",
+           f"- *Delay dominates what is felt.* On {ds}, same-tick HPW-PSNR falls from {db(raw, 0, 0)} dB "
+           f"(raw) and {db(pd, 0, 0)} dB (PD + ZOH) at 0 ms to {db(raw, hi, 0)} and {db(pd, hi, 0)} dB at "
+           f"{hi:g} ms: the codecs' differences vanish under latency. The aligned column does not move with a "
+           "constant delay: the codec makes the same errors, they only arrive later.",
+           f"- *Tracking error grows with delay and not with the codec*: {mm(pd, 0)} at 0 ms, {mm(pd, hi)} at "
+           f"{hi:g} ms on {ds} ({mm(pd, hi, last)} on {last}, which moves more), the same for every row, raw "
+           "included: PD on velocity with eq. 2.7 recovery (53–74 % of ticks sent) tracks as well as sending "
+           "every tick.",
+           f"- *PD + ZOH degrades gracefully under loss*: {db(pd, 0, 0)} → {db(pd, 0, worst)} dB at "
+           f"{100 * worst:g} % loss on {ds}, {db(pd, 0, 0, d=last)} → {db(pd, 0, worst, d=last)} dB on {last}; "
+           f"its force packet rate rises ({pct(pd, 0, 0, 'force_rate')} → {pct(pd, 0, worst, 'force_rate')}) "
+           "because a lossy command makes the probe, and so the contact force, move in jumps.",
+           f"- *PD + FOLP does not survive loss without a refresh*: {db(folp, 0, 0)} dB loss-free, "
+           f"{db(folp, 0, 0.05)} dB at 5 % on {ds} ({db(folp, 0, 0.1, d=last)} dB at 10 % and "
+           f"{db(folp, 0, worst, d=last)} dB at {100 * worst:g} % on {last}). After a lost packet the OP "
+           "extrapolates a line the TOP does not know of, and the TOP, predicting what it believes the OP "
+           "shows, sees no reason to send: the error grows until the next packet, where ZOH's stays bounded "
+           "by the change since the last one. A periodic refresh, which the thesis does not have, repairs "
+           f"it: with both streams sending at least every {REFRESH_MS:g} ms, PD + FOLP keeps "
+           f"{db(REFRESHED, 0, 0.05)} dB at 5 % and {db(REFRESHED, 0, worst)} dB at {100 * worst:g} % loss "
+           f"for {pct(REFRESHED, 0, 0, 'force_rate')} of force ticks loss-free (against "
+           f"{pct(folp, 0, 0, 'force_rate')} without).",
+    ]
+    if lstm in codecs:
+        out.append(f"- *The streaming LSTM* sends {pct(lstm, 0, 0, 'force_rate')} of force ticks against PD's "
+                   f"{pct(pd, 0, 0, 'force_rate')} for {db(lstm, 0, 0)} dB against {db(pd, 0, 0)} dB on {ds}; its "
+                   f"OP→TOP decisions on velocity are PD's ({pct(lstm, 0, 0, 'position_rate')} of ticks).")
+    sae = next((c for c in codecs if c.startswith("sae")), None)
+    if sae:
+        out.append(f"- *The autoencoder* sends a 2-value code every tick (100 % of ticks, 16 payload bytes instead "
+                   f"of 24): {db(sae, 0, 0)} dB on {ds}, {db(sae, 0, 0, d=last)} dB on {last}. The shipped network "
+                   "was trained on simulated foam tapping, where the force is mostly normal; in dragging the "
+                   "three components vary independently and two values cannot hold them. Under loss the OP "
+                   f"holds the last decoded sample ({db(sae, 0, worst)} dB at {100 * worst:g} % on {ds}).")
+    gb = next((c for c in codecs if c.startswith("gbdt")), None)
+    if gb:
+        out.append(f"- *The GBDT predictive scheme* (eq. 2.64–2.66, floor 0 as the thesis) updates on "
+                   f"{pct(gb, 0, 0, 'force_rate')} of ticks on {ds} and {pct(gb, 0, 0, 'force_rate', d=last)} on "
+                   f"{last}: the model, trained on simulated marble tapping, rarely predicts the closed loop's "
+                   "force within 10 % (and never the exact 0 of free air), so it sends almost every sample, "
+                   f"and its HPW-PSNR ({db(gb, 0, 0)} dB) is that of sending everything. Under loss the OP shows "
+                   f"its own poor prediction instead ({db(gb, 0, worst)} dB at {100 * worst:g} % on {ds}, "
+                   f"{db(gb, 0, worst, d=last)} dB on {last}). Issue 4 found the same open-loop (docs/gbdt.md).")
+    km = next((c for c in codecs if c.startswith("k-means")), None)
+    if km:
+        out.append(f"- *The k-means codec* (the two largest clusters sent, the rest held) sends "
+                   f"{pct(km, 0, 0, 'force_rate')} of force ticks for {db(km, 0, 0)} dB on {ds} and "
+                   f"{pct(km, 0, 0, 'force_rate', d=last)} for {db(km, 0, 0, d=last)} dB on {last}: the largest "
+                   "clusters are where the force changes least (rest, free air), so it sends what the "
+                   "receiver could have held and holds what it should have sent.")
+    out.append("")
+    return out
+
+
+def loop_markdown(rows: Sequence[dict[str, Any]], exact: bool, udp: Optional[dict[str, Any]],
+                  udp_missing: str = "") -> str:
+    """The report's section on the closed loop."""
+    L = ["## The closed loop: codecs under delay and loss (issue 7)\n",
+         "The thesis draws its codecs inside a bilateral system (Fig. 2.6, 2.9) but evaluates them open-loop "
+         "on recordings; it gives no closed-loop figure to set beside these. Here the OP codes the master's "
+         "position and velocity (the trigger looks at velocity, the TOP recovers position by eq. 2.7), the TOP's "
+         "probe follows under a PD position controller (0.1 kg, 3000 N/m, 30 N·s/m) on the simulator's material, "
+         "and the TOP codes the force it measures back to the OP (docs/teleop.md). The hand is a position source "
+         "(the simulated operator's measured track), both directions get the same seeded channel, 60 s per run. "
+         "*HPW-PSNR* compares the force the operator feels with the force the TOP measured at the same tick, so "
+         "it counts latency as error; *aligned* shifts the felt force back by the loop's nominal lag (one tick "
+         "plus the one-way delay), which leaves the codec's and the channel's distortion. *Tracking* is the RMS "
+         "distance between the master and the TOP probe at the same tick.\n",
+         f"**Check:** over a transparent channel PD at k = 0 (with a zero drift bound) gives the uncoded loop "
+         f"bit for bit: **{'yes' if exact else 'NO'}** (tested in CI, with and without the arm impedance).\n"]
+    for ds in dict.fromkeys(r["dataset"] for r in rows):
+        L.append(f"### {ds}\n")
+        L.append("| codec | delay ms | loss | OP→TOP packets/tick | TOP→OP packets/tick | HPW-PSNR dB | aligned dB | "
+                 "tracking RMS mm | max mm |")
+        L.append("|---|---|---|---|---|---|---|---|---|")
+        for r in (r for r in rows if r["dataset"] == ds):
+            L.append(f"| {r['codec']} | {r['delay_ms']:g} | {100 * r['loss']:g} % | {100 * r['position_rate']:.1f} % | "
+                     f"{100 * r['force_rate']:.1f} % | {_db(r['hpw_psnr'])} | {_db(r['hpw_psnr_aligned'])} | "
+                     f"{r['tracking_rms_mm']:.2f} | {r['tracking_max_mm']:.2f} |")
+        L.append("")
+    L.extend(_loop_reading(rows))
+    if udp is not None:
+        o, t = udp["op"], udp["top"]
+        L.append(f"**The two ends over UDP** (in two threads of this process, on loopback; "
+                 f"{udp['seconds']:g} s of marble tapping, PD k = 0.1 both ways, each end's emulator adding "
+                 f"{udp['delay_ms']:g} ms ± 1 ms and {100 * udp['loss']:g} % loss): "
+                 f"OP sent {o['sent']} position packets, TOP received {t['received']['accepted']} + "
+                 f"{t['received']['stale']} late, emulator lost {o['channel']['lost']}; TOP sent {t['sent']} force "
+                 f"packets, OP received {o['received']['accepted']} + {o['received']['stale']} late, lost "
+                 f"{t['channel']['lost']}. One-way latency OP→TOP median {t['latency_ms']['median']:.2f} ms "
+                 f"(p99 {t['latency_ms']['p99']:.2f}), TOP→OP median {o['latency_ms']['median']:.2f} ms "
+                 f"(p99 {o['latency_ms']['p99']:.2f}); ticks more than 1 ms late: OP {o['overruns']}, TOP "
+                 f"{t['overruns']}. As separate processes: `kinred serve-top` and `kinred run-op` "
+                 "(docs/teleop.md).\n")
+    elif udp_missing:
+        L.append(f"**UDP run not made:** {udp_missing}\n")
     return "\n".join(L)
 
 

@@ -241,21 +241,8 @@ impl PacketReceiver {
     }
 
     fn accept_checked(&mut self, bytes: &[u8], with_velocity: Option<bool>) -> Option<(Header, &[f64])> {
-        let header = match read_packet(bytes, &mut self.values) {
-            Ok(h)
-                if h.codec == self.codec && h.dof == self.dof && with_velocity.is_none_or(|w| w == h.with_velocity) =>
-            {
-                h
-            }
-            _ => {
-                self.stats.malformed += 1;
-                return None;
-            }
-        };
-        if !self.window.admit(header.sequence, &mut self.stats) {
-            return None;
-        }
-        self.stats.accepted += 1;
+        let stream = Stream { codec: self.codec, dof: self.dof, with_velocity };
+        let header = stream.accept(bytes, &mut self.window, &mut self.stats, &mut self.values)?;
         Some((header, &self.values[..header.values()]))
     }
 }
@@ -311,6 +298,73 @@ impl SequenceWindow {
             stats.stale += 1;
         }
         false
+    }
+}
+
+/// What a stream's packets must say: its codec and DoF, and (when given) whether they carry
+/// velocity. [`Stream::accept`] is the receiver's whole rule; [`PacketReceiver`] holds the state
+/// it needs for one stream, and a server holding many streams in its own layout passes its own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Stream {
+    pub codec: CodecId,
+    pub dof: u8,
+    pub with_velocity: Option<bool>,
+}
+
+impl Stream {
+    /// One datagram: its header when it is well formed, of this stream and newer than `window`'s
+    /// newest (the payload is then in `values[..header.values()]`); None when it is dropped,
+    /// counted in `stats`. Never panics, whatever the bytes.
+    #[inline]
+    pub fn accept(
+        &self,
+        bytes: &[u8],
+        window: &mut SequenceWindow,
+        stats: &mut ReceiverStats,
+        values: &mut [f64; MAX_VALUES],
+    ) -> Option<Header> {
+        let header = match read_packet(bytes, values) {
+            Ok(h)
+                if h.codec == self.codec
+                    && h.dof == self.dof
+                    && self.with_velocity.is_none_or(|w| w == h.with_velocity) =>
+            {
+                h
+            }
+            _ => {
+                stats.malformed += 1;
+                return None;
+            }
+        };
+        if !window.admit(header.sequence, stats) {
+            return None;
+        }
+        stats.accepted += 1;
+        Some(header)
+    }
+
+    /// Appends the stream's next packet to `out`: `values` with sequence number `*sequence`,
+    /// which then advances (wrapping).
+    #[inline]
+    pub fn write_next(
+        &self,
+        sequence: &mut u32,
+        timestamp_us: u64,
+        end: bool,
+        values: &[f64],
+        out: &mut Vec<u8>,
+    ) -> Result<()> {
+        let header = Header {
+            codec: self.codec,
+            dof: self.dof,
+            with_velocity: self.with_velocity.unwrap_or(false),
+            end,
+            sequence: *sequence,
+            timestamp_us,
+        };
+        write_packet(&header, values, out)?;
+        *sequence = sequence.wrapping_add(1);
+        Ok(())
     }
 }
 

@@ -9,10 +9,10 @@
 //! decoder's output) and a 4-byte read cursor; the sequence numbers and the receiver's window
 //! sit apart and are touched only when a packet goes. 100 000 sessions are then 6.8 MB per
 //! tick; the general encoder's 288 bytes plus the decoder's and receiver's 300 would be 60 MB,
-//! and a tick would wait on memory. The packet is
-//! still written by [`write_packet`], parsed by [`read_packet`] and admitted by the receiver's
-//! sequence rule ([`SequenceWindow`]). Other configurations (FOLP, current magnitude) and the LSTM run
-//! the general objects.
+//! and a tick would wait on memory. The packet is still written and accepted by the stream's
+//! own rule ([`Stream::write_next`], [`Stream::accept`]), each session keeping its
+//! [`SequenceWindow`]. Other configurations (FOLP, current magnitude) and the LSTM run the
+//! general objects.
 //!
 //! Run as fast as possible over T ticks, the wall time W gives the throughput S·T/W session
 //! ticks per second; divided by the threads and by 1000, the number of 1 kHz sessions one core
@@ -27,10 +27,7 @@ use crate::deadband::{
 };
 use crate::lstm_codec::LstmEncoder;
 use crate::nn::{LstmMode, LstmModel};
-use crate::packet::{
-    read_packet, write_packet, CodecId, Header, PacketReceiver, ReceiverStats, SequenceWindow, MAX_PACKET_BYTES,
-    MAX_VALUES,
-};
+use crate::packet::{CodecId, PacketReceiver, ReceiverStats, SequenceWindow, Stream, MAX_PACKET_BYTES, MAX_VALUES};
 use crate::predict::PredictorKind;
 use crate::{Error, Result};
 
@@ -107,6 +104,7 @@ fn run_compact_block(
     let mut values = [0.0; MAX_VALUES];
     let mut stats = ReceiverStats::default();
     let mut totals = BlockTotals::default();
+    let stream = Stream { codec: CodecId::Pd, dof: DOF as u8, with_velocity: Some(false) };
     for _ in 0..ticks {
         let mut sum = 0.0;
         for ((h, c), cursor) in hot.iter_mut().zip(cold.iter_mut()).zip(cursors.iter_mut()) {
@@ -115,26 +113,11 @@ fn run_compact_block(
             let x = [signal[i], signal[i + 1], signal[i + 2]];
             if kernel.step(&mut h.encoder, &x) {
                 buf.clear();
-                let header = Header {
-                    codec: CodecId::Pd,
-                    dof: DOF as u8,
-                    with_velocity: false,
-                    end: false,
-                    sequence: c.sequence,
-                    timestamp_us: 0,
-                };
-                write_packet(&header, &x, &mut buf).expect("finite 3-DoF samples make packets");
-                c.sequence = c.sequence.wrapping_add(1);
+                stream.write_next(&mut c.sequence, 0, false, &x, &mut buf).expect("finite 3-DoF samples make packets");
                 totals.packets += 1;
-                if let Ok(p) = read_packet(&buf, &mut values) {
-                    if p.codec == CodecId::Pd
-                        && p.dof as usize == DOF
-                        && !p.with_velocity
-                        && c.window.admit(p.sequence, &mut stats)
-                    {
-                        h.out = [values[0], values[1], values[2]];
-                        totals.accepted += 1;
-                    }
+                if stream.accept(&buf, &mut c.window, &mut stats, &mut values).is_some() {
+                    h.out = [values[0], values[1], values[2]];
+                    totals.accepted += 1;
                 }
             }
             sum += h.out[0] + h.out[1] + h.out[2];
@@ -151,7 +134,7 @@ enum Encoder {
 
 struct Session {
     encoder: Encoder,
-    codec: CodecId,
+    stream: Stream,
     sequence: u32,
     receiver: PacketReceiver,
     decoder: DeadbandDecoder,
@@ -171,16 +154,9 @@ impl Session {
         let mut received = None;
         if send {
             buf.clear();
-            let header = Header {
-                codec: self.codec,
-                dof: DOF as u8,
-                with_velocity: false,
-                end: false,
-                sequence: self.sequence,
-                timestamp_us: 0,
-            };
-            write_packet(&header, sample, buf).expect("finite 3-DoF samples make packets");
-            self.sequence = self.sequence.wrapping_add(1);
+            self.stream
+                .write_next(&mut self.sequence, 0, false, sample, buf)
+                .expect("finite 3-DoF samples make packets");
             received = self.receiver.accept(buf).map(|(_, v)| [v[0], v[1], v[2]]);
             self.accepted += received.is_some() as u64;
         }
@@ -264,7 +240,7 @@ pub fn run_sessions(
                 SessionCodec::Pd(cfg) => Encoder::Pd(Box::new(DeadbandEncoder::new(*cfg)?)),
                 SessionCodec::Lstm(model) => Encoder::Lstm(Box::new(LstmEncoder::new(model.clone()))),
             },
-            codec: id,
+            stream: Stream { codec: id, dof: DOF as u8, with_velocity: Some(false) },
             sequence: 0,
             receiver: PacketReceiver::new(id, DOF)?,
             decoder: DeadbandDecoder::new(predictor, DOF)?,

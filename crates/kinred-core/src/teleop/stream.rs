@@ -15,7 +15,7 @@ use crate::gbdt::TreeEnsemble;
 use crate::lstm_codec::LstmEncoder;
 use crate::nn::mlp::{Autoencoder, MlpScratch};
 use crate::nn::LstmModel;
-use crate::packet::{write_packet, CodecId, Header, PacketReceiver, ReceiverStats};
+use crate::packet::{CodecId, PacketReceiver, ReceiverStats, Stream};
 use crate::predict::PredictorKind;
 use crate::recovery::PositionRecovery;
 use crate::{Error, Result};
@@ -304,16 +304,10 @@ impl ForceSender {
             }
             _ => force,
         };
-        let header = Header {
-            codec: self.codec,
-            dof: payload.len() as u8,
-            with_velocity: false,
-            end,
-            sequence: self.sequence,
-            timestamp_us,
-        };
-        write_packet(&header, payload, out).expect("a finite sample or code always makes a packet");
-        self.sequence = self.sequence.wrapping_add(1);
+        let stream = Stream { codec: self.codec, dof: payload.len() as u8, with_velocity: Some(false) };
+        stream
+            .write_next(&mut self.sequence, timestamp_us, end, payload, out)
+            .expect("a finite sample or code makes a packet");
         true
     }
 }
@@ -476,16 +470,10 @@ impl PositionSender {
         self.mirror.decode_unchecked(Some((position, velocity)));
         self.payload[..DOF].copy_from_slice(position);
         self.payload[DOF..].copy_from_slice(velocity);
-        let header = Header {
-            codec: self.codec,
-            dof: DOF as u8,
-            with_velocity: true,
-            end,
-            sequence: self.sequence,
-            timestamp_us,
-        };
-        write_packet(&header, &self.payload, out).expect("a finite 3-DoF sample always makes a packet");
-        self.sequence = self.sequence.wrapping_add(1);
+        let stream = Stream { codec: self.codec, dof: DOF as u8, with_velocity: Some(true) };
+        stream
+            .write_next(&mut self.sequence, timestamp_us, end, &self.payload, out)
+            .expect("a finite sample makes a packet");
         true
     }
 }
