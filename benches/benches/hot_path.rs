@@ -15,8 +15,8 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use kinred_core::codec::run_deadband;
 use kinred_core::deadband::{DeadbandConfig, DeadbandEncoder};
+use kinred_core::evaluate::run_deadband;
 use kinred_core::metrics::{hpw_psnr, HpwParams};
 use kinred_core::predict::PredictorKind;
 use kinred_core::sim::{simulate, Material, Motion, SimConfig};

@@ -16,10 +16,11 @@
 
 pub mod channel;
 pub mod cluster;
-pub mod codec;
+pub mod codec_spec;
 pub mod deadband;
 pub mod drt;
 pub mod error;
+pub mod evaluate;
 pub mod gbdt;
 pub mod lstm_codec;
 pub mod metrics;

@@ -52,9 +52,41 @@ pub enum CodecId {
 }
 
 impl CodecId {
+    pub const ALL: [CodecId; 7] = [
+        CodecId::Pd,
+        CodecId::PdFolp,
+        CodecId::Lstm,
+        CodecId::Cluster,
+        CodecId::Drt,
+        CodecId::Predictive,
+        CodecId::Raw,
+    ];
+
     pub fn from_u8(v: u8) -> Option<CodecId> {
-        use CodecId::*;
-        [Pd, PdFolp, Lstm, Cluster, Drt, Predictive, Raw].into_iter().find(|c| *c as u8 == v)
+        CodecId::ALL.into_iter().find(|c| *c as u8 == v)
+    }
+
+    /// The name a packet header shows for the id.
+    pub fn name(self) -> &'static str {
+        match self {
+            CodecId::Pd => "pd",
+            CodecId::PdFolp => "pd-folp",
+            CodecId::Lstm => "lstm",
+            CodecId::Cluster => "cluster",
+            CodecId::Drt => "drt",
+            CodecId::Predictive => "predictive",
+            CodecId::Raw => "raw",
+        }
+    }
+}
+
+impl std::str::FromStr for CodecId {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<CodecId> {
+        CodecId::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| {
+            let names: Vec<&str> = CodecId::ALL.iter().map(|c| c.name()).collect();
+            Error::config("codec", format!("unknown codec id name {s:?} (expected {})", names.join(", ")))
+        })
     }
 }
 

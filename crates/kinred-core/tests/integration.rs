@@ -3,8 +3,8 @@
 
 use std::path::PathBuf;
 
-use kinred_core::codec::run_deadband;
 use kinred_core::deadband::{DeadbandConfig, DeadbandDecoder, DeadbandEncoder};
+use kinred_core::evaluate::run_deadband;
 use kinred_core::metrics::{hpw_psnr, hpw_psnr_mean, transmission_rate, HpwParams};
 use kinred_core::predict::PredictorKind;
 use kinred_core::recording::{parse_recording, read_recording, write_thesis, ColumnMap, ReadOptions, Recording, Track};

@@ -1,8 +1,8 @@
 //! Binding of the PD codec (core `deadband`, `codec`, `recovery`): streaming objects and
 //! whole-array calls.
 
-use kinred_core::codec::{run_deadband, run_position_velocity};
 use kinred_core::deadband::{self as core, Comparison, DeadbandConfig, Magnitude};
+use kinred_core::evaluate::{run_deadband, run_position_velocity};
 use kinred_core::predict::PredictorKind;
 use kinred_core::recovery;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray2};
@@ -283,6 +283,6 @@ pub fn reconstruct<'py>(
     let f =
         flags.as_slice().map_err(|_| crate::errors::InputError::new_err("flags must be a contiguous bool array"))?;
     let p = predictor.parse::<PredictorKind>().py_err()?;
-    let out = py.detach(|| kinred_core::codec::reconstruct(s, d, f, p)).py_err()?;
+    let out = py.detach(|| kinred_core::evaluate::reconstruct(s, d, f, p)).py_err()?;
     to_matrix(py, out, n, d)
 }

@@ -32,7 +32,7 @@ fn run_matrix<'py>(
 /// A validated dense network (`kinred.mlp`, docs/weights.md), immutable.
 #[pyclass(module = "kinred_rs._kinred_rs", frozen)]
 pub struct Mlp {
-    inner: CoreMlp,
+    pub(crate) inner: CoreMlp,
 }
 
 #[pymethods]
@@ -144,19 +144,28 @@ pub fn pca_codec<'py>(
     quantize: bool,
 ) -> PyResult<DrtOut<'py>> {
     let (x, n, dim) = matrix(&samples, "samples")?;
-    let (m, nb, md) = matrix(&means, "means")?;
+    let per = bases_of(&means, &bases)?;
+    if per.first().is_some_and(|(m, _)| m.len() != dim) {
+        return Err(InputError::new_err(format!("means of {} values do not fit samples of {dim}", per[0].0.len())));
+    }
+    let d = bases.shape()[2];
+    let run = py.detach(|| drt::run_pca(x, dim, d, block, &per, quantize)).py_err()?;
+    drt_out(py, run, n, d, dim)
+}
+
+/// Each block's (mean μ, basis P as D × d row-major) from `means` (B, D) and `bases` (B, D, d).
+pub fn bases_of(
+    means: &PyReadonlyArray2<'_, f64>,
+    bases: &PyReadonlyArray3<'_, f64>,
+) -> PyResult<Vec<(Vec<f64>, Vec<f64>)>> {
+    let (m, nb, dim) = matrix(means, "means")?;
     let shape = bases.shape().to_vec();
-    if md != dim || shape[0] != nb || shape[1] != dim {
-        return Err(InputError::new_err(format!(
-            "means {nb} × {md} and bases {shape:?} do not fit samples of {dim} values"
-        )));
+    if shape[0] != nb || shape[1] != dim {
+        return Err(InputError::new_err(format!("means {nb} × {dim} and bases {shape:?} do not fit")));
     }
     let d = shape[2];
     let b = bases.as_slice().map_err(|_| InputError::new_err("bases must be a C-contiguous float64 array"))?;
-    let per: Vec<(Vec<f64>, Vec<f64>)> =
-        (0..nb).map(|i| (m[i * dim..(i + 1) * dim].to_vec(), b[i * dim * d..(i + 1) * dim * d].to_vec())).collect();
-    let run = py.detach(|| drt::run_pca(x, dim, d, block, &per, quantize)).py_err()?;
-    drt_out(py, run, n, d, dim)
+    Ok((0..nb).map(|i| (m[i * dim..(i + 1) * dim].to_vec(), b[i * dim * d..(i + 1) * dim * d].to_vec())).collect())
 }
 
 /// PCA's inverse per block: X_R = Y Pᵀ + μ for each block of `block` rows of `y` (N, d).

@@ -6,6 +6,7 @@ mod cluster;
 mod deadband;
 mod drt;
 mod errors;
+mod evaluate;
 mod gbdt;
 mod lstm;
 mod metrics;
@@ -17,6 +18,9 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
+    m.add_class::<evaluate::CodecSpec>()?;
+    m.add_function(wrap_pyfunction!(evaluate::codec_catalogue, m)?)?;
+    m.add_function(wrap_pyfunction!(evaluate::evaluate, m)?)?;
     m.add_class::<deadband::DeadbandEncoder>()?;
     m.add_class::<deadband::DeadbandDecoder>()?;
     m.add_class::<deadband::PositionRecovery>()?;

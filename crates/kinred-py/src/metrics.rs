@@ -47,16 +47,7 @@ pub fn hpw_psnr_windows<'py>(
     window: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let s = vector(&series, "series")?;
-    let w = metrics::window_summary(s, window).py_err()?;
-    let d = PyDict::new(py);
-    d.set_item("window", w.window)?;
-    d.set_item("windows", w.means.len())?;
-    d.set_item("median", w.median)?;
-    d.set_item("mean_finite", w.mean_finite)?;
-    d.set_item("perfect", w.perfect)?;
-    d.set_item("flat", w.flat)?;
-    d.set_item("means", PyArray1::from_vec(py, w.means))?;
-    Ok(d)
+    crate::evaluate::window_dict(py, metrics::window_summary(s, window).py_err()?)
 }
 
 /// Fraction of samples transmitted (eq. 3.5).

@@ -2,13 +2,10 @@
 //! whole runs in one call each, with the GIL released while they run.
 
 use std::net::{SocketAddr, UdpSocket};
-use std::sync::Arc;
 use std::time::Duration;
 
 use kinred_core::channel::{ChannelConfig, ChannelStats, Loss};
-use kinred_core::deadband::{Comparison, DeadbandConfig, Magnitude};
-use kinred_core::packet::{self, CodecId, Header, ReceiverStats};
-use kinred_core::predict::PredictorKind;
+use kinred_core::packet::{self, Header, ReceiverStats};
 use kinred_core::sim::Material;
 use kinred_core::teleop::sessions::{run_sessions as core_sessions, SessionCodec};
 use kinred_core::teleop::udp::{self, EndConfig, EndReport};
@@ -22,78 +19,35 @@ use crate::arrays::{matrix, to_matrix};
 use crate::cluster::Codebook;
 use crate::drt::Autoencoder;
 use crate::errors::{ConfigError, IntoPy};
-use crate::gbdt::TreeEnsemble;
+use crate::evaluate::{parts_of, CodecSpec, ForceModels};
 use crate::lstm::LstmModel;
 
 fn config_err(field: &str, reason: impl std::fmt::Display) -> PyErr {
     ConfigError::new_err(format!("invalid {field}: {reason}"))
 }
 
-/// A codec as the Python layer describes it: {"kind": raw|pd|lstm|cluster, "k", "predictor",
-/// "floor", "model", "codebook"}.
+/// A codec as the Python layer describes it: {"spec": a CodecSpec, its text or JSON form, and the
+/// models it needs: "model" (LSTM), "codebook", "autoencoder", "models" (the three force models)}.
 #[derive(FromPyObject)]
 #[pyo3(from_item_all)]
 pub struct CodecArgs<'py> {
-    kind: String,
-    #[pyo3(default = 0.1)]
-    k: f64,
-    #[pyo3(default = String::from("zoh"))]
-    predictor: String,
-    #[pyo3(default = 0.0)]
-    floor: f64,
+    spec: Bound<'py, PyAny>,
     #[pyo3(default)]
     model: Option<PyRef<'py, LstmModel>>,
     #[pyo3(default)]
     codebook: Option<PyRef<'py, Codebook>>,
-    /// The stacked autoencoder of the "sae" codec.
     #[pyo3(default)]
     autoencoder: Option<PyRef<'py, Autoencoder>>,
-    /// The three per-axis force models of the "gbdt" codec, and its α_f.
     #[pyo3(default)]
-    models: Option<(PyRef<'py, TreeEnsemble>, PyRef<'py, TreeEnsemble>, PyRef<'py, TreeEnsemble>)>,
-    #[pyo3(default = 0.1)]
-    alpha: f64,
+    models: Option<ForceModels<'py>>,
 }
 
 impl CodecArgs<'_> {
-    fn build(&self, which: &str) -> PyResult<StreamCodec> {
-        let predictor: PredictorKind = self.predictor.parse().py_err()?;
-        Ok(match self.kind.as_str() {
-            "raw" => StreamCodec::Raw,
-            "pd" => StreamCodec::Pd(DeadbandConfig {
-                predictor,
-                floor: self.floor,
-                magnitude: Magnitude::Reference,
-                comparison: Comparison::Strict,
-                ..DeadbandConfig::new(self.k, 3)
-            }),
-            "lstm" => {
-                let model = self.model.as_ref().ok_or_else(|| config_err(which, "the lstm codec needs a model"))?;
-                StreamCodec::Lstm { model: model.inner.clone(), receiver: predictor }
-            }
-            "cluster" => {
-                let book =
-                    self.codebook.as_ref().ok_or_else(|| config_err(which, "the cluster codec needs a codebook"))?;
-                StreamCodec::Cluster { codebook: Arc::new(book.inner.clone()), receiver: predictor }
-            }
-            "sae" => {
-                let ae =
-                    self.autoencoder.as_ref().ok_or_else(|| config_err(which, "the sae codec needs an autoencoder"))?;
-                StreamCodec::Autoencoder(Arc::new(ae.inner.clone()))
-            }
-            "gbdt" => {
-                let (x, y, z) =
-                    self.models.as_ref().ok_or_else(|| config_err(which, "the gbdt codec needs three force models"))?;
-                let models = [(*x.inner).clone(), (*y.inner).clone(), (*z.inner).clone()];
-                StreamCodec::Predictive { models: Arc::new(models), alpha: self.alpha, floor: self.floor }
-            }
-            other => {
-                return Err(config_err(
-                    which,
-                    format!("unknown codec {other:?} (expected raw, pd, lstm, cluster, sae or gbdt)"),
-                ))
-            }
-        })
+    fn build(&self, which: &'static str) -> PyResult<StreamCodec> {
+        let spec = CodecSpec::from_py(&self.spec)?;
+        let parts =
+            parts_of(self.model.as_ref(), self.codebook.as_ref(), self.autoencoder.as_ref(), self.models.as_ref());
+        StreamCodec::from_spec(&spec, &parts, which).py_err()
     }
 }
 
@@ -304,31 +258,6 @@ pub fn run_sessions<'py>(
     Ok(out)
 }
 
-fn codec_id(name: &str) -> PyResult<CodecId> {
-    Ok(match name {
-        "pd" => CodecId::Pd,
-        "pd-folp" => CodecId::PdFolp,
-        "lstm" => CodecId::Lstm,
-        "cluster" => CodecId::Cluster,
-        "drt" => CodecId::Drt,
-        "predictive" => CodecId::Predictive,
-        "raw" => CodecId::Raw,
-        other => return Err(config_err("codec", format!("unknown codec id name {other:?}"))),
-    })
-}
-
-fn codec_name(id: CodecId) -> &'static str {
-    match id {
-        CodecId::Pd => "pd",
-        CodecId::PdFolp => "pd-folp",
-        CodecId::Lstm => "lstm",
-        CodecId::Cluster => "cluster",
-        CodecId::Drt => "drt",
-        CodecId::Predictive => "predictive",
-        CodecId::Raw => "raw",
-    }
-}
-
 /// One packet's bytes (docs/packet.md).
 #[pyfunction]
 #[pyo3(signature = (codec, sequence, timestamp_us, values, *, dof=3, with_velocity=false, end=false))]
@@ -343,7 +272,7 @@ pub fn write_packet<'py>(
     with_velocity: bool,
     end: bool,
 ) -> PyResult<Bound<'py, PyBytes>> {
-    let h = Header { codec: codec_id(codec)?, dof, with_velocity, end, sequence, timestamp_us };
+    let h = Header { codec: codec.parse().py_err()?, dof, with_velocity, end, sequence, timestamp_us };
     let mut out = Vec::new();
     packet::write_packet(&h, &values, &mut out).py_err()?;
     Ok(PyBytes::new(py, &out))
@@ -378,7 +307,7 @@ impl PacketHeader {
 
 fn header_of(h: &Header) -> PacketHeader {
     PacketHeader {
-        codec: codec_name(h.codec),
+        codec: h.codec.name(),
         dof: h.dof,
         with_velocity: h.with_velocity,
         end: h.end,
@@ -411,7 +340,7 @@ impl PacketReceiver {
     #[new]
     #[pyo3(signature = (codec, dof=3))]
     fn new(codec: &str, dof: usize) -> PyResult<Self> {
-        Ok(PacketReceiver { inner: packet::PacketReceiver::new(codec_id(codec)?, dof).py_err()? })
+        Ok(PacketReceiver { inner: packet::PacketReceiver::new(codec.parse().py_err()?, dof).py_err()? })
     }
 
     /// (header, values) when the datagram is accepted, None when it is dropped (counted).

@@ -12,6 +12,7 @@
 use crate::channel::{Channel, ChannelConfig, ChannelStats};
 use crate::deadband::check_samples;
 use crate::metrics::hpw_psnr::{hpw_psnr, hpw_psnr_mean, HpwParams};
+use crate::metrics::tracking_error;
 use crate::packet::ReceiverStats;
 use crate::sim::MaterialParams;
 use crate::{Error, Result};
@@ -289,20 +290,15 @@ impl LoopRun {
         } else {
             (f64::NAN, f64::NAN)
         };
-        let (mut sum, mut max) = (0.0f64, 0.0f64);
         let first = self.stats.first_command.unwrap_or(n);
-        for (a, b) in self.master.chunks_exact(DOF).zip(self.probe.chunks_exact(DOF)).skip(first) {
-            let d2: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
-            sum += d2;
-            max = max.max(d2.sqrt());
-        }
+        let tracking = tracking_error(&self.master, &self.probe, DOF, first)?;
         Ok(LoopMetrics {
             position_rate: self.stats.position_sent as f64 / n as f64,
             force_rate: self.stats.force_sent as f64 / n as f64,
             hpw_psnr: hpw,
             hpw_psnr_aligned: aligned,
-            tracking_rms_mm: if first < n { 1e3 * (sum / (n - first) as f64).sqrt() } else { f64::NAN },
-            tracking_max_mm: if first < n { 1e3 * max } else { f64::NAN },
+            tracking_rms_mm: 1e3 * tracking.rms,
+            tracking_max_mm: 1e3 * tracking.max,
             finite,
         })
     }

@@ -306,7 +306,7 @@ fn report(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::codec::run_deadband;
+    use crate::evaluate::run_deadband;
     use crate::sim::{simulate, Material, Motion, SimConfig};
 
     #[test]

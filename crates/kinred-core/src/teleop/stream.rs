@@ -10,7 +10,9 @@
 use std::sync::Arc;
 
 use crate::cluster::{ClusterEncoder, Codebook, Receiver};
+use crate::codec_spec::{CodecSpec, ForcePredictorKind};
 use crate::deadband::{DeadbandConfig, DeadbandDecoder, DeadbandEncoder, MAX_DOF};
+use crate::evaluate::Parts;
 use crate::gbdt::TreeEnsemble;
 use crate::lstm_codec::LstmEncoder;
 use crate::nn::mlp::{Autoencoder, MlpScratch};
@@ -48,6 +50,47 @@ pub enum StreamCodec {
 }
 
 impl StreamCodec {
+    /// The loop's form of `spec`, with its models from `parts`; `what` names the stream in
+    /// errors ("position codec", "force codec"). The LSTM's mode is its model's; the cluster
+    /// receiver defaults to hold (the centroid receiver needs an index every tick); the
+    /// predictive scheme runs the gbdt predictor, its command being the loop's own OP→TOP stream.
+    pub fn from_spec(spec: &CodecSpec, parts: &Parts, what: &'static str) -> Result<StreamCodec> {
+        let need = |reason: &str| Error::config(what, format!("{spec}: {reason}"));
+        Ok(match spec {
+            CodecSpec::Raw => StreamCodec::Raw,
+            CodecSpec::Pd(s) => StreamCodec::Pd(s.deadband(DOF)),
+            CodecSpec::Lstm(s) => StreamCodec::Lstm {
+                model: parts.lstm.clone().ok_or_else(|| need("the lstm codec needs a model"))?,
+                receiver: s.receiver,
+            },
+            CodecSpec::Cluster(s) => {
+                let receiver = match s.receiver {
+                    None | Some(Receiver::Hold) => PredictorKind::Zoh,
+                    Some(Receiver::Folp) => PredictorKind::Folp,
+                    Some(Receiver::Centroid) => {
+                        return Err(need("the loop runs the cluster codec with the hold or folp receiver"))
+                    }
+                };
+                StreamCodec::Cluster {
+                    codebook: parts.codebook.clone().ok_or_else(|| need("the cluster codec needs a codebook"))?,
+                    receiver,
+                }
+            }
+            CodecSpec::Sae(_) => StreamCodec::Autoencoder(
+                parts.autoencoder.clone().ok_or_else(|| need("the sae codec needs an autoencoder"))?,
+            ),
+            CodecSpec::Predictive(s) if s.predictor == ForcePredictorKind::Gbdt => StreamCodec::Predictive {
+                models: parts.force_models.clone().ok_or_else(|| need("the gbdt codec needs three force models"))?,
+                alpha: s.alpha,
+                floor: s.floor,
+            },
+            CodecSpec::Predictive(_) => return Err(need("the loop runs the predictive scheme with predictor=gbdt")),
+            CodecSpec::Pca(_) | CodecSpec::Umap { .. } => {
+                return Err(need("pca and umap code a whole recording, not a stream"))
+            }
+        })
+    }
+
     /// The id written in every packet of this stream.
     pub fn id(&self) -> CodecId {
         match self {

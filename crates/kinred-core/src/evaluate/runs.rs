@@ -1,4 +1,4 @@
-//! Whole-signal runs of a codec: sender and loss-free receiver in lock step, giving the
+//! Whole-signal runs of the flag codecs: sender and loss-free receiver in lock step, giving the
 //! transmit flags and what the receiver displays (the reconstruction).
 
 use crate::deadband::{check_samples, DeadbandConfig, DeadbandDecoder, DeadbandEncoder};
