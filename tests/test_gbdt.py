@@ -246,7 +246,7 @@ def test_predictive_inputs_are_checked(force_models):
         predictive.run(rec, "gbdt", 0.1, 0.1, models[:2])
     with pytest.raises(kr.ConfigError, match="unknown predictor"):
         predictive.run(rec, "lstm")
-    with pytest.raises(kr.ConfigError, match="alpha_f"):
+    with pytest.raises(kr.ConfigError, match="invalid alpha"):
         predictive.run(rec, "zoh", -1.0)
     z = np.zeros((4, 3))
     with pytest.raises(kr.InputError):

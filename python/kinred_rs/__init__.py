@@ -52,13 +52,15 @@ from ._kinred_rs import (
     pca_inverse,
     position_velocity_codec,
     predictive_rate,
+    codec_catalogue,
     predictive_scheme,
     read_packet,
     reconstruct,
     transmission_rate,
     write_packet,
 )
-from .codecs import CODECS, CodecResult, encode, evaluate
+from ._kinred_rs import CodecSpec
+from .codecs import CODECS, CodecResult, encode, evaluate, spec_of
 from .recording import (
     LEVER_LOGS,
     MATERIALS,
@@ -82,6 +84,7 @@ __all__ = [
     "MOTIONS",
     "Codebook",
     "CodecResult",
+    "CodecSpec",
     "ConfigError",
     "DeadbandDecoder",
     "DeadbandEncoder",
@@ -102,6 +105,7 @@ __all__ = [
     "bits",
     "block_cluster_codec",
     "codebook_codec",
+    "codec_catalogue",
     "deadband_codec",
     "encode",
     "evaluate",
@@ -121,6 +125,7 @@ __all__ = [
     "read_recording",
     "reconstruct",
     "simulate",
+    "spec_of",
     "transmission_rate",
     "write_packet",
     "write_recording",

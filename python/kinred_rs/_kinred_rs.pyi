@@ -6,8 +6,11 @@ from typing import Any, Optional, Sequence, Union, final
 import numpy as np
 import numpy.typing as npt
 
+from .types import CodecInfo, Evaluation, StreamCodec, Windows
+
 __all__ = [
     "Autoencoder",
+    "CodecSpec",
     "ClusterDecoder",
     "ClusterEncoder",
     "Codebook",
@@ -31,7 +34,9 @@ __all__ = [
     "bits",
     "block_cluster_codec",
     "codebook_codec",
+    "codec_catalogue",
     "deadband_codec",
+    "evaluate",
     "hpw_psnr",
     "hpw_psnr_mean",
     "hpw_psnr_windows",
@@ -263,7 +268,7 @@ def hpw_psnr(
 def hpw_psnr_mean(series: npt.NDArray[np.float64]) -> float:
     """Mean of a per-sample series: -inf if any -inf, +inf if any +inf, else the mean."""
 
-def hpw_psnr_windows(series: npt.NDArray[np.float64], window: int) -> dict[str, Any]:
+def hpw_psnr_windows(series: npt.NDArray[np.float64], window: int) -> Windows:
     """Per-window means of a series computed with ``hpw_psnr(..., window=window)`` and their
     summary: ``window``, ``windows`` (count; the last holds the remainder), ``median`` (of the
     window means, ±inf sorted to the ends), ``mean_finite`` (mean over finite windows; -inf when
@@ -434,14 +439,14 @@ def motions() -> list[str]: ...
 
 # ---------------------------------------------------------------- the closed loop (core teleop)
 
-def teleop_loop(position: _Matrix, velocity: _Matrix, *, material: str, position_codec: dict[str, Any],
-                force_codec: dict[str, Any], forward: dict[str, Any], backward: dict[str, Any],
+def teleop_loop(position: _Matrix, velocity: _Matrix, *, material: str, position_codec: StreamCodec,
+                force_codec: StreamCodec, forward: dict[str, Any], backward: dict[str, Any],
                 hand: str = "track", hand_stiffness: Optional[float] = None, drift_m: float = ...,
                 refresh_ms: Optional[float] = None, rate_hz: float = 1000.0,
                 uncoded: bool = False) -> dict[str, Any]:
     """The closed bilateral loop in simulated time (see kinred_rs.teleop.run_loop)."""
 
-def run_sessions(codec: dict[str, Any], signal: _Matrix, sessions: int, ticks: int,
+def run_sessions(codec: StreamCodec, signal: _Matrix, sessions: int, ticks: int,
                  threads: int = 1, stride: int = 3) -> dict[str, Any]:
     """Many coded 3-DoF force sessions across threads; the sessions one core sustains at 1 kHz."""
 
@@ -488,13 +493,48 @@ class UdpEnd:
     @property
     def address(self) -> str: ...
 
-def serve_top(end: UdpEnd, *, material: str, position_codec: dict[str, Any], force_codec: dict[str, Any],
+def serve_top(end: UdpEnd, *, material: str, position_codec: StreamCodec, force_codec: StreamCodec,
               channel: dict[str, Any], rate_hz: float = 1000.0, linger_s: float = 10.0,
               max_seconds: float = 3600.0, refresh_ms: Optional[float] = None) -> dict[str, Any]:
     """The teleoperator end over UDP (blocks; the GIL is released)."""
 
-def run_op(end: UdpEnd, peer: str, position: _Matrix, velocity: _Matrix, *, position_codec: dict[str, Any],
-           force_codec: dict[str, Any], channel: dict[str, Any], hand: str = "track",
+def run_op(end: UdpEnd, peer: str, position: _Matrix, velocity: _Matrix, *, position_codec: StreamCodec,
+           force_codec: StreamCodec, channel: dict[str, Any], hand: str = "track",
            hand_stiffness: Optional[float] = None, drift_m: float = ..., rate_hz: float = 1000.0,
            linger_s: float = 2.0, refresh_ms: Optional[float] = None) -> dict[str, Any]:
     """The operator end over UDP (blocks; the GIL is released)."""
+
+_SpecLike = Union["CodecSpec", str, dict[str, Any]]
+
+@final
+class CodecSpec:
+    """A codec and its options (``kinred codecs``): the text form ``"pd:k=0.05,predictor=folp"``,
+    an older name (``"pd-folp"``) or the JSON form (a dict with ``codec``). ``str()`` is the
+    canonical text form; equal specs compare equal and hash alike; it pickles."""
+
+    def __new__(cls, spec: _SpecLike) -> CodecSpec: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def packet_id(self) -> str: ...
+    @property
+    def params(self) -> dict[str, str]:
+        """Every option in the text form, defaults included."""
+    def replace(self, **options: Any) -> CodecSpec:
+        """The same codec with options changed (None keeps an option)."""
+    def to_json(self) -> dict[str, Any]: ...
+    def __reduce__(self) -> tuple[Any, tuple[str]]: ...
+
+def codec_catalogue() -> list[CodecInfo]:
+    """Every codec: summary, where it runs, packet id, options (values, default, doc), older names."""
+
+def evaluate(spec: _SpecLike, samples: _Matrix, *, velocity: Optional[_Matrix] = None,
+             position: Optional[_Matrix] = None, ts: float = 1e-3, t: float = 0.1, c: float = 1.0,
+             window: Optional[int] = None, summary_window: Optional[int] = None, bits_per_value: int = 8,
+             model: Optional[LstmModel] = None, codebook: Optional[Codebook] = None,
+             autoencoder: Optional[Autoencoder] = None,
+             force_models: Optional[tuple[TreeEnsemble, TreeEnsemble, TreeEnsemble]] = None,
+             labels: Optional[npt.NDArray[np.int64]] = None, pca_means: Optional[_Matrix] = None,
+             pca_bases: Optional[npt.NDArray[np.float64]] = None, embedding: Optional[_Matrix] = None,
+             decoder: Optional[Mlp] = None) -> Evaluation:
+    """One codec over one signal and every measure, in one call (the GIL released)."""

@@ -15,7 +15,8 @@ import numpy as np
 
 from . import _kinred_rs as _rs
 from . import jsonio
-from .codecs import CODECS, RECOVERIES, encode
+from ._kinred_rs import CodecSpec
+from .codecs import RECOVERIES, encode
 from .recording import MATERIALS, MOTIONS, Recording, read_recording, simulate, write_recording
 
 
@@ -45,20 +46,25 @@ def _add_input(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", type=Path, help="recording: thesis whitespace format or headered CSV")
     p.add_argument("--signal", choices=["force", "velocity", "position", "position_velocity"], default="force",
                    help="position_velocity: the 6-D position + velocity vector (pca, sae)")
-    p.add_argument("--codec", choices=sorted(CODECS), default="pd")
-    p.add_argument("--k", type=float, default=0.1, help="deadband parameter (Weber fraction), default 0.1")
-    p.add_argument("--magnitude", choices=["reference", "current"], default="reference",
+    p.add_argument("--codec", default="pd", metavar="SPEC",
+                   help="the codec and its options: a name (pd, pd-folp, lstm, kmeans, pca, gbdt, ...) or "
+                        "name:key=value,... (pd:k=0.05,predictor=folp); `kinred codecs` lists them all. The "
+                        "options below set the same options of the spec")
+    p.add_argument("--k", type=float, default=None,
+                   help="deadband parameter (Weber fraction), default 0.1; the LSTM codecs: the alpha of the "
+                        "shipped model")
+    p.add_argument("--magnitude", choices=["reference", "current"], default=None,
                    help="deadband radius scales with the reference (default) or the current sample")
-    p.add_argument("--comparison", choices=["strict", "tum"], default="strict",
+    p.add_argument("--comparison", choices=["strict", "tum"], default=None,
                    help="strict '>' with the first sample sent (default), or TUM-library compatible")
-    p.add_argument("--floor", type=float, default=0.0,
+    p.add_argument("--floor", type=float, default=None,
                    help="absolute lower bound on the deadband radius (--predictor: on the update tolerance)")
     p.add_argument("--model", type=Path, default=None,
                    help="LSTM codecs: weights file (default: the shipped model for the signal, --lstm-mode and "
                         "alpha = --k); --predictor gbdt: a force-model manifest (default: the shipped one)")
-    p.add_argument("--lstm-mode", choices=["window", "streaming"], default="window",
+    p.add_argument("--lstm-mode", choices=["window", "streaming"], default=None,
                    help="LSTM codecs without --model: which shipped model (default window, the thesis's)")
-    p.add_argument("--recovery", choices=list(RECOVERIES), default="hold",
+    p.add_argument("--recovery", choices=list(RECOVERIES), default=None,
                    help="position only: 'velocity' recovers position by eq. 2.7")
     p.add_argument("--columns", help='CSV column mapping, e.g. "time=time_s,force=F_e_Nm,position=pos_slave_rad"')
     p.add_argument("--format", choices=["auto", "thesis", "csv"], default="auto")
@@ -75,13 +81,13 @@ def _add_input(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sent", type=int, default=None,
                    help="clustering codecs: how many of the largest clusters are sent "
                         "(default kmeans 2, hierarchical 4)")
-    p.add_argument("--block", type=int, default=1000, help="clustering codecs: samples per block (default 1000)")
-    p.add_argument("--receiver", choices=["centroid", "hold", "folp"], default="centroid",
+    p.add_argument("--block", type=int, default=None, help="clustering codecs: samples per block (default 1000)")
+    p.add_argument("--receiver", choices=["centroid", "hold", "folp"], default=None,
                    help="clustering codecs: what a skipped sample is shown as (default centroid: its cluster's)")
     p.add_argument("--dims", type=int, default=None,
                    help="pca, sae, umap: the embedding's dimensions (default force 2, position_velocity 3); "
                         "umap fits on the first 3000 samples and evaluates the rest")
-    p.add_argument("--quantize", action="store_true",
+    p.add_argument("--quantize", action="store_const", const=True, default=None,
                    help="pca, sae: a real 8-bit quantiser per block (bits and reconstruction), not eq. 4.11")
     p.add_argument("--codebook", type=Path, default=None,
                    help="clustering codecs: a codebook file (kinred train codebook): the streaming codec")
@@ -105,40 +111,67 @@ def cmd_encode(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_predictive(args: argparse.Namespace) -> dict:
-    from .gbdt import default_force_model, load_force_model
+def _predictive_spec(args: argparse.Namespace) -> Optional[CodecSpec]:
+    """The predictive scheme's spec when ``--predictor`` or a ``--codec`` of it asks for it."""
+    spec = CodecSpec(args.codec)
+    if args.predictor is None and spec.name != "predictive":
+        return None
+    if spec.name != "predictive":
+        spec = CodecSpec("predictive")
+    return spec.replace(predictor=args.predictor, alpha=args.alpha, k_command=args.k, floor=args.floor,
+                        model=None if args.model is None else str(args.model))
+
+
+def _run_predictive(args: argparse.Namespace, spec: CodecSpec) -> dict:
+    from .codecs import parts
     from .predictive import run
 
     if args.window is not None and args.window < 1:
         raise _rs.ConfigError(f"--window must be >= 1, got {args.window}")
     rec = _read(args)
-    models = None
-    fm = None
-    if args.predictor == "gbdt":
-        fm = default_force_model() if args.model is None else load_force_model(args.model)
-        models = fm.models
+    p = spec.params
+    alpha, k_command, floor = float(p["alpha"]), float(p["k_command"]), float(p["floor"])
+    models = parts(spec).get("force_models")
     if args.retrain is None:
-        return run(rec, args.predictor, args.alpha, args.k, models, args.floor, args.window).to_dict()
-    if fm is None:
+        return run(rec, p["predictor"], alpha, k_command, models, floor, args.window).to_dict()
+    if p["predictor"] != "gbdt":
         raise _rs.ConfigError("--retrain needs --predictor gbdt (ZOH and FOLP have no model to train)")
+    from .gbdt import default_force_model, load_force_model
     from .predictive import retrain_run
 
+    fm = default_force_model() if p["model"] == "shipped" else load_force_model(p["model"])
     train_rec = None
     if args.train_data is not None:
         train_rec = read_recording(args.train_data)
-    elif args.model is not None:
+    elif p["model"] != "shipped":
         raise _rs.ConfigError("--retrain with --model needs --train-data: the recording the model was trained on")
-    return retrain_run(rec, fm, train_rec, mode=args.retrain, alpha_f=args.alpha, k_command=args.k,
-                       refresh_every=args.refresh_every, floor=args.floor, window=args.window).to_dict()
+    return retrain_run(rec, fm, train_rec, mode=args.retrain, alpha_f=alpha, k_command=k_command,
+                       refresh_every=args.refresh_every, floor=floor, window=args.window).to_dict()
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    d = _run_predictive(args) if args.predictor else _run_codec(args).to_dict()
+    spec = _predictive_spec(args)
+    d = _run_predictive(args, spec) if spec is not None else _run_codec(args).to_dict()
     if args.json:
         print(jsonio.dumps(d))
     else:
         for key, val in d.items():
             print(f"{key:>14}: {val}")
+    return 0
+
+
+def cmd_codecs(args: argparse.Namespace) -> int:
+    cat = _rs.codec_catalogue()
+    if args.json:
+        print(jsonio.dumps(cat, indent=1))
+        return 0
+    for c in cat:
+        also = ", ".join(f"{a['name']} = {a['means']}" for a in c["aliases"])
+        print(f"{c['name']}: {c['summary']} [{c['runs_on']}; packet id {c['packet_id']}]")
+        for p in c["params"]:
+            print(f"  {p['name']:<11} {p['values']:<34} default {p['default']:<9} {p['doc']}")
+        if also:
+            print(f"  older names: {also}")
     return 0
 
 
@@ -209,7 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="instead of a codec: the force predictive scheme (eq. 2.64-2.66) with this predictor; "
                         "the command crosses by PD with eq. 2.7 recovery at --k; gbdt uses --model "
                         "(a force-model manifest; default: the shipped one)")
-    v.add_argument("--alpha", type=float, default=0.1, help="predictive scheme: the force JND alpha_f (default 0.1)")
+    v.add_argument("--alpha", type=float, default=None, help="predictive scheme: the force JND alpha_f (default 0.1)")
     v.add_argument("--retrain", choices=["full", "continue"], default=None,
                    help="--predictor gbdt with real model updates (needs the train extra: lightgbm): 'full' "
                         "retrains on the training set plus the update samples and ships the whole model "
@@ -222,6 +255,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--retrain with --model: the recording the model was trained on (its first "
                         "train_ticks ticks, as the manifest says); default: the shipped model's own data")
     v.set_defaults(func=cmd_evaluate)
+
+    c = sub.add_parser("codecs", help="list every codec with its options and their defaults")
+    c.add_argument("--json", action="store_true", help="print the catalogue as JSON")
+    c.set_defaults(func=cmd_codecs)
 
     s = sub.add_parser("simulate", help="simulate a probe on a material; write a recording")
     s.add_argument("--material", choices=list(MATERIALS), required=True)

@@ -20,8 +20,7 @@ import numpy as np
 
 from . import _kinred_rs as _rs
 from . import jsonio
-from ._kinred_rs import TreeEnsemble
-from .codecs import window_summary
+from ._kinred_rs import CodecSpec, TreeEnsemble
 from .recording import Recording
 
 if TYPE_CHECKING:
@@ -92,24 +91,26 @@ def run(rec: Recording, predictor: str = "gbdt", alpha_f: float = 0.1, k_command
         models: Optional[Sequence[TreeEnsemble]] = None, floor: float = 0.0,
         window: Optional[int] = None) -> PredictiveResult:
     """The scheme over the whole recording with one predictor (gbdt needs ``models``: one
-    :class:`TreeEnsemble` per force axis on the 6 features). ``floor`` (N, default 0 as the
-    thesis) is an absolute tolerance in the update rule and the rates: max(α_f‖F‖, floor).
-    ``window`` adds HPW-PSNR over windows of that many samples (the thesis's N)."""
+    :class:`TreeEnsemble` per force axis on the 6 features): one :func:`kinred_rs.evaluate` of
+    the spec ``predictive``. ``floor`` (N, default 0 as the thesis) is an absolute tolerance in
+    the update rule and the rates: max(α_f‖F‖, floor). ``window`` adds HPW-PSNR over windows of
+    that many samples (the thesis's N)."""
     if predictor not in PREDICTORS:
         raise _rs.ConfigError(f"unknown predictor {predictor!r} (expected {', '.join(PREDICTORS)})")
-    if rec.force is None:
-        raise _rs.ConfigError("the predictive scheme needs a recording with force")
+    if rec.force is None or rec.position is None or rec.velocity is None:
+        raise _rs.ConfigError("the predictive scheme needs a recording with position, velocity and force")
+    if models is not None and len(models) != 3:
+        raise _rs.ConfigError(f"predictor 'gbdt' needs models: one per force axis (3), got {len(models)}")
+    spec = CodecSpec("predictive").replace(predictor=predictor, alpha=alpha_f, k_command=k_command, floor=floor)
     force = np.ascontiguousarray(rec.force, dtype=np.float64)
-    top, cmd_flags = command_features(rec, k_command)
-    op = features(rec.position, rec.velocity)
-    updates, felt, top_pred, op_pred = _rs.predictive_scheme(
-        force, op, top, predictor, alpha_f, list(models) if models is not None else None, floor)
-    hpw = _rs.hpw_psnr(force, felt)
-    windows = None if window is None else window_summary(force, felt, window)
-    return PredictiveResult(predictor, alpha_f, k_command, updates, felt, top_pred, op_pred, cmd_flags,
-                            _rs.predictive_rate(felt, force, alpha_f, floor),
-                            _rs.predictive_rate(op_pred, force, alpha_f, floor), _rs.hpw_psnr_mean(hpw), floor,
-                            windows)
+    e = _rs.evaluate(spec, force, position=np.ascontiguousarray(rec.position, dtype=np.float64),
+                     velocity=np.ascontiguousarray(rec.velocity, dtype=np.float64), ts=rec.sample_interval,
+                     summary_window=window, force_models=tuple(models) if models is not None else None)
+    p = e["predictive"]
+    windows = None if e["windows"] is None else {k: v for k, v in e["windows"].items() if k != "means"}
+    return PredictiveResult(predictor, alpha_f, k_command, e["flags"], e["reconstruction"], p["top_prediction"],
+                            p["op_prediction"], p["command_flags"], p["predictive_rate"], p["prediction_rate"],
+                            e["hpw_mean"], floor, windows)
 
 
 #: Default updates per refresh of :func:`retrain_run`, per mode (a full retrain costs a

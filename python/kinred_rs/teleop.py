@@ -21,14 +21,9 @@ import numpy as np
 
 from . import _kinred_rs as _rs
 from . import jsonio
-from .lstm import default_model
+from ._kinred_rs import CodecSpec
+from .codecs import SpecLike, parts, spec_of
 from .recording import Recording, read_recording, simulate
-
-#: Codec names; "pd-folp" / "lstm-folp" / "cluster-folp" are for force only (the OP→TOP receiver
-#: is eq. 2.7, which holds velocity), and so are "sae" (the stacked autoencoder's latent code
-#: crosses every tick) and "gbdt" (the predictive scheme, eq. 2.64–2.66).
-CODEC_NAMES = ("raw", "pd", "pd-folp", "lstm", "lstm-folp", "cluster", "cluster-folp", "sae", "gbdt")
-
 
 @dataclass
 class Channel:
@@ -51,36 +46,25 @@ class Channel:
         return asdict(self)
 
 
-def codec(name: str, k: float = 0.1, *, signal: str = "force", model: Optional[_rs.LstmModel] = None,
-          codebook: Optional[_rs.Codebook] = None, floor: float = 0.0,
-          autoencoder: Optional[_rs.Autoencoder] = None, force_model: Any = None,
-          alpha: float = 0.1) -> dict[str, Any]:
-    """The description of a codec the core takes. ``name`` is one of :data:`CODEC_NAMES`;
-    ``lstm`` defaults to the shipped streaming model of ``signal`` (velocity for the OP→TOP
-    stream, force for the TOP→OP one); ``cluster`` needs a codebook (hold or FOLP receiver);
-    ``sae`` defaults to the shipped force autoencoder; ``gbdt`` to the shipped force model
-    (:func:`kinred_rs.gbdt.default_force_model`), with the JND ``alpha`` and ``floor`` of eq. 2.66."""
-    if name not in CODEC_NAMES:
-        raise _rs.ConfigError(f"invalid codec: unknown codec {name!r} (expected one of {', '.join(CODEC_NAMES)})")
-    kind, _, pred = name.partition("-")
-    spec: dict[str, Any] = {"kind": kind, "k": float(k), "predictor": pred or "zoh", "floor": float(floor)}
-    if kind == "lstm":
-        spec["model"] = model if model is not None else default_model(signal, "streaming")
-    if kind == "cluster":
-        if codebook is None:
-            raise _rs.ConfigError("invalid codec: the cluster codec needs a codebook (kinred train codebook)")
-        spec["codebook"] = codebook
-    if kind == "sae":
-        from .drt import default_sae_path
-
-        spec["autoencoder"] = autoencoder if autoencoder is not None else _rs.Autoencoder.load(
-            str(default_sae_path("force")))
-    if kind == "gbdt":
-        from .gbdt import default_force_model
-
-        spec["models"] = (force_model or default_force_model()).models
-        spec["alpha"] = float(alpha)
-    return spec
+def codec(name: SpecLike, k: Optional[float] = None, *, signal: str = "force",
+          model: Optional[_rs.LstmModel] = None, codebook: Optional[_rs.Codebook] = None,
+          floor: Optional[float] = None, autoencoder: Optional[_rs.Autoencoder] = None, force_model: Any = None,
+          alpha: Optional[float] = None) -> dict[str, Any]:
+    """A codec for one stream of the loop: its spec (``name``: a :class:`CodecSpec`, its text
+    form or an older name; ``kinred codecs``) and the models it needs. ``k`` and ``floor`` set
+    PD's deadband (and ``floor`` the predictive scheme's tolerance), ``alpha`` the predictive
+    scheme's α_f (eq. 2.66). ``lstm`` defaults to the shipped streaming model of ``signal``
+    (velocity for the OP→TOP stream, force for the TOP→OP one); ``cluster`` needs a codebook
+    (hold or FOLP receiver); ``sae`` defaults to the shipped force autoencoder; ``gbdt`` (the
+    predictive scheme) to the shipped force model. The OP→TOP receiver is eq. 2.7, which holds
+    velocity: the FOLP receivers, ``sae`` and ``gbdt`` are for force."""
+    spec = CodecSpec(name) if not isinstance(name, CodecSpec) else name
+    spec = spec_of(spec, k=k if spec.name == "pd" else None, floor=floor,
+                   alpha=alpha if spec.name == "predictive" else None)
+    if spec.name == "cluster" and codebook is None and spec.params["codebook"] == "none":
+        raise _rs.ConfigError("invalid codec: the cluster codec needs a codebook (kinred train codebook)")
+    return {"spec": spec, **parts(spec, signal, context="loop", model=model, codebook=codebook,
+                                  autoencoder=autoencoder, force_model=force_model)}
 
 
 def _track(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
@@ -109,8 +93,8 @@ def run_loop(track: Recording, material: str, *, position_codec: Optional[dict[s
                            uncoded=uncoded)
 
 
-def run_sessions(name: str, signal: np.ndarray, sessions: int, ticks: int, threads: int = 1,
-                 k: float = 0.1, model: Optional[_rs.LstmModel] = None, stride: int = 3) -> dict[str, Any]:
+def run_sessions(name: SpecLike, signal: np.ndarray, sessions: int, ticks: int, threads: int = 1,
+                 k: Optional[float] = None, model: Optional[_rs.LstmModel] = None, stride: int = 3) -> dict[str, Any]:
     """``sessions`` independent coded force streams (``pd`` or ``lstm``, streaming) advanced
     tick by tick on ``threads`` threads (the GIL released); session i reads ``signal`` from
     sample ``i * stride`` on. Returns the throughput and the 1 kHz sessions one core sustains
@@ -145,13 +129,14 @@ def _channel_args(p: argparse.ArgumentParser) -> None:
 
 def _codec_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("codecs (both ends must agree)")
-    g.add_argument("--position-codec", choices=[c for c in CODEC_NAMES if c in ("raw", "pd", "lstm", "cluster")],
-                   default="pd")
-    g.add_argument("--force-codec", choices=list(CODEC_NAMES), default="pd")
-    g.add_argument("--k-position", type=float, default=0.1, help="PD deadband on velocity (default 0.1)")
-    g.add_argument("--k-force", type=float, default=0.1, help="PD deadband on force (default 0.1)")
+    g.add_argument("--position-codec", default="pd", metavar="SPEC",
+                   help="the OP->TOP stream's codec (raw, pd, lstm; `kinred codecs` lists the options)")
+    g.add_argument("--force-codec", default="pd", metavar="SPEC",
+                   help="the TOP->OP stream's codec (raw, pd, pd-folp, lstm, cluster, sae, gbdt, ...)")
+    g.add_argument("--k-position", type=float, default=None, help="PD deadband on velocity (default 0.1)")
+    g.add_argument("--k-force", type=float, default=None, help="PD deadband on force (default 0.1)")
     g.add_argument("--codebook", help="codebook file for --force-codec cluster (kinred train codebook)")
-    g.add_argument("--alpha", type=float, default=0.1, help="--force-codec gbdt: the force JND alpha_f (default 0.1)")
+    g.add_argument("--alpha", type=float, default=None, help="--force-codec gbdt: the force JND alpha_f (default 0.1)")
     g.add_argument("--refresh-ms", type=float,
                    help="send at least this often whatever the codec says (for lossy links; default: never)")
 
@@ -165,7 +150,7 @@ def _channel_of(a: argparse.Namespace) -> Channel:
 
 def _codecs_of(a: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]]:
     book = _rs.Codebook.load(a.codebook) if a.codebook else None
-    if a.position_codec.startswith("cluster"):
+    if CodecSpec(a.position_codec).name == "cluster":
         raise _rs.ConfigError("invalid position codec: the cluster codec is for force (--force-codec)")
     return (codec(a.position_codec, a.k_position, signal="velocity"),
             codec(a.force_codec, a.k_force, signal="force", codebook=book, alpha=a.alpha))

@@ -225,7 +225,7 @@ fn bad(field: &'static str, reason: impl Into<String>) -> Error {
 impl Value {
     fn parse(info: &ParamInfo, text: &str) -> Result<Value> {
         let t = text.trim();
-        let wrong = |what: &str| bad("codec", format!("{}={t:?}: expected {what}", info.name));
+        let wrong = |what: &str| bad(info.name, format!("expected {what}, got {t:?}"));
         Ok(match info.kind {
             ParamKind::Number { min } => {
                 let v: f64 = t.parse().map_err(|_| wrong(&info.kind.describe()))?;
@@ -261,7 +261,7 @@ impl Value {
             Json::Bool(b) if info.kind == ParamKind::Flag => Ok(Value::Flag(*b)),
             Json::Number(n) => Value::parse(info, &n.to_string()),
             Json::String(s) if !matches!(info.kind, ParamKind::Flag) => Value::parse(info, s),
-            other => Err(bad("codec", format!("{}: expected {}, got {other}", info.name, info.kind.describe()))),
+            other => Err(bad(info.name, format!("expected {}, got {other}", info.kind.describe()))),
         }
     }
 
@@ -882,7 +882,7 @@ mod tests {
         for (s, says) in [
             ("nosuch", "unknown codec \"nosuch\""),
             ("pd:q=1", "pd has no parameter \"q\" (it has k, predictor"),
-            ("pd:k=-1", "k=\"-1\": expected number >= 0"),
+            ("pd:k=-1", "invalid k: expected number >= 0, got \"-1\""),
             ("pd:k=nan", "expected number >= 0"),
             ("pd:k", "expected key=value"),
             ("pd:predictor=cubic", "expected zoh | folp"),
@@ -891,7 +891,7 @@ mod tests {
             ("cluster:clusters=2,sent=3", "sent=3 is more than clusters=2"),
             ("pca:quantize=maybe", "expected true or false"),
             ("{\"k\": 1}", "names its \"codec\""),
-            ("{\"codec\": \"pd\", \"k\": true}", "k: expected number"),
+            ("{\"codec\": \"pd\", \"k\": true}", "invalid k: expected number"),
             ("{\"codec\": \"pd\"", "a JSON codec spec"),
         ] {
             let e = s.parse::<CodecSpec>().unwrap_err();

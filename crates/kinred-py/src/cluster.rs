@@ -225,6 +225,15 @@ pub fn codebook_codec<'py>(
     run_out(py, run, n, d, bits_per_value)
 }
 
+/// Cluster labels (int64, as scikit-learn gives them) as the core's indices.
+pub fn labels_of(labels: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<u32>> {
+    labels
+        .as_array()
+        .iter()
+        .map(|&l| u32::try_from(l).map_err(|_| InputError::new_err(format!("label {l} is not a cluster index"))))
+        .collect()
+}
+
 /// Whole signal through the block codec: `labels[i]` is sample i's cluster within its block.
 #[pyfunction]
 #[pyo3(signature = (samples, labels, block, sent, receiver="centroid", bits_per_value=8))]
@@ -238,11 +247,7 @@ pub fn block_cluster_codec<'py>(
     bits_per_value: u32,
 ) -> PyResult<RunOut<'py>> {
     let (s, n, d) = matrix(&samples, "samples")?;
-    let labels = labels.as_array();
-    let mut ls = Vec::with_capacity(labels.len());
-    for &l in labels.iter() {
-        ls.push(u32::try_from(l).map_err(|_| InputError::new_err(format!("label {l} is not a cluster index")))?);
-    }
+    let ls = labels_of(&labels)?;
     let r: Receiver = receiver.parse().py_err()?;
     let run = py.detach(|| cluster::run_blocks(s, d, &ls, block, sent, r)).py_err()?;
     run_out(py, run, n, d, bits_per_value)

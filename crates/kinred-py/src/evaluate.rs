@@ -14,7 +14,7 @@ use pyo3::types::{PyDict, PyString};
 use crate::arrays::{matrix, to_matrix};
 use crate::cluster::Codebook;
 use crate::drt::{Autoencoder, Mlp};
-use crate::errors::{ConfigError, InputError, IntoPy};
+use crate::errors::{ConfigError, IntoPy};
 use crate::gbdt::TreeEnsemble;
 use crate::lstm::LstmModel;
 
@@ -78,20 +78,21 @@ impl CodecSpec {
         Ok(d)
     }
 
-    /// The same codec with options changed: `spec.replace(k=0.05, predictor="folp")`.
+    /// The same codec with options changed: `spec.replace(k=0.05, predictor="folp")`; an option
+    /// given as None keeps its value ("auto", "shipped" or "none" set one back to its default).
     #[pyo3(signature = (**options))]
     fn replace(&self, options: Option<&Bound<'_, PyDict>>) -> PyResult<CodecSpec> {
         let mut spec = self.inner.clone();
         for (k, v) in options.into_iter().flatten() {
+            if v.is_none() {
+                continue;
+            }
             let key: String = k.extract()?;
-            let text = if v.is_none() {
-                "auto".to_string()
-            } else if let Ok(b) = v.extract::<bool>() {
-                b.to_string()
-            } else {
-                v.str()?.to_string()
+            let text = match v.extract::<bool>() {
+                Ok(b) if v.is_instance_of::<pyo3::types::PyBool>() => b.to_string(),
+                _ => v.str()?.to_string(),
             };
-            spec = spec.with(&key, if v.is_none() && key.ends_with("model") { "shipped" } else { &text }).py_err()?;
+            spec = spec.with(&key, &text).py_err()?;
         }
         Ok(CodecSpec { inner: spec })
     }
@@ -238,7 +239,7 @@ pub fn evaluate<'py>(
     codebook: Option<PyRef<'py, Codebook>>,
     autoencoder: Option<PyRef<'py, Autoencoder>>,
     force_models: Option<ForceModels<'py>>,
-    labels: Option<PyReadonlyArray1<'py, u32>>,
+    labels: Option<PyReadonlyArray1<'py, i64>>,
     pca_means: Option<PyReadonlyArray2<'py, f64>>,
     pca_bases: Option<PyReadonlyArray3<'py, f64>>,
     embedding: Option<PyReadonlyArray2<'py, f64>>,
@@ -250,7 +251,7 @@ pub fn evaluate<'py>(
     let p = position.as_ref().map(|a| matrix(a, "position")).transpose()?.map(|m| m.0);
     let mut parts = parts_of(model.as_ref(), codebook.as_ref(), autoencoder.as_ref(), force_models.as_ref());
     if let Some(l) = &labels {
-        parts.labels = Some(l.as_slice().map_err(|_| InputError::new_err("labels must be contiguous"))?.to_vec());
+        parts.labels = Some(crate::cluster::labels_of(l)?);
     }
     if let (Some(m), Some(b)) = (&pca_means, &pca_bases) {
         parts.pca = Some(crate::drt::bases_of(m, b)?);

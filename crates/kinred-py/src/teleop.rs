@@ -27,7 +27,7 @@ fn config_err(field: &str, reason: impl std::fmt::Display) -> PyErr {
 }
 
 /// A codec as the Python layer describes it: {"spec": a CodecSpec, its text or JSON form, and the
-/// models it needs: "model" (LSTM), "codebook", "autoencoder", "models" (the three force models)}.
+/// models it needs: "model" (LSTM), "codebook", "autoencoder", "force_models" (the three force models)}.
 #[derive(FromPyObject)]
 #[pyo3(from_item_all)]
 pub struct CodecArgs<'py> {
@@ -39,14 +39,14 @@ pub struct CodecArgs<'py> {
     #[pyo3(default)]
     autoencoder: Option<PyRef<'py, Autoencoder>>,
     #[pyo3(default)]
-    models: Option<ForceModels<'py>>,
+    force_models: Option<ForceModels<'py>>,
 }
 
 impl CodecArgs<'_> {
     fn build(&self, which: &'static str) -> PyResult<StreamCodec> {
         let spec = CodecSpec::from_py(&self.spec)?;
         let parts =
-            parts_of(self.model.as_ref(), self.codebook.as_ref(), self.autoencoder.as_ref(), self.models.as_ref());
+            parts_of(self.model.as_ref(), self.codebook.as_ref(), self.autoencoder.as_ref(), self.force_models.as_ref());
         StreamCodec::from_spec(&spec, &parts, which).py_err()
     }
 }

@@ -201,7 +201,7 @@ pub fn evaluate(spec: &CodecSpec, signal: &Signal<'_>, parts: &Parts, opts: &Eva
         return Err(Error::Shape("the signal is empty".into()));
     }
     opts.hpw.validate()?;
-    let run = run_codec(spec, signal, parts, n)?;
+    let run = run_codec(spec, signal, parts, n, opts.bits_per_value)?;
     let hpw = hpw_psnr(x, &run.reconstruction, dof, &opts.hpw)?;
     let windows = match opts.summary_window.or(opts.hpw.window) {
         None => None,
@@ -237,7 +237,7 @@ pub fn evaluate(spec: &CodecSpec, signal: &Signal<'_>, parts: &Parts, opts: &Eva
     })
 }
 
-fn run_codec(spec: &CodecSpec, signal: &Signal<'_>, parts: &Parts, n: usize) -> Result<Run> {
+fn run_codec(spec: &CodecSpec, signal: &Signal<'_>, parts: &Parts, n: usize, bits_per_value: u32) -> Result<Run> {
     let (x, dof) = (signal.samples, signal.dof);
     Ok(match spec {
         CodecSpec::Raw => Run::flags(vec![true; n], x.to_vec(), dof),
@@ -291,7 +291,7 @@ fn run_codec(spec: &CodecSpec, signal: &Signal<'_>, parts: &Parts, n: usize) -> 
                 }
                 (None, None) => return Err(missing("codec", "the cluster codec needs a codebook or block labels")),
             };
-            let b = cluster::bits(&r, dof, 8);
+            let b = cluster::bits(&r, dof, bits_per_value);
             let packets = r.transmitted() + r.index_packets;
             let mut run = Run::flags(r.flags, r.reconstruction, dof);
             run.bits = Some(b);

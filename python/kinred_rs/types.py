@@ -1,0 +1,100 @@
+"""Typed dictionaries of what the Rust extension takes and returns (for type checkers; the
+extension's stub, ``_kinred_rs.pyi``, refers to them)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Optional, TypedDict
+
+import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from ._kinred_rs import Autoencoder, Codebook, CodecSpec, LstmModel, TreeEnsemble
+
+
+class StreamCodec(TypedDict, total=False):
+    """One stream's codec in the loop (:func:`kinred_rs.teleop.codec`): its spec and the models
+    it needs."""
+
+    spec: "CodecSpec | str | dict[str, Any]"
+    model: "LstmModel"
+    codebook: "Codebook"
+    autoencoder: "Autoencoder"
+    force_models: "tuple[TreeEnsemble, TreeEnsemble, TreeEnsemble]"
+
+
+class Windows(TypedDict):
+    """HPW-PSNR over consecutive windows (:func:`kinred_rs.hpw_psnr_windows`)."""
+
+    window: int
+    windows: int
+    median: float
+    mean_finite: float
+    perfect: int
+    flat: int
+    means: npt.NDArray[np.float64]
+
+
+class DrtNumbers(TypedDict):
+    embedding: npt.NDArray[np.float64]
+    dims: int
+    bits_eq_4_11: int
+    bits_quantized: int
+
+
+class PredictiveNumbers(TypedDict):
+    top_prediction: npt.NDArray[np.float64]
+    op_prediction: npt.NDArray[np.float64]
+    command_flags: npt.NDArray[np.bool_]
+    predictive_rate: float
+    prediction_rate: float
+
+
+class Evaluation(TypedDict):
+    """Everything one codec did to one signal (:func:`kinred_rs._kinred_rs.evaluate`)."""
+
+    spec: "CodecSpec"
+    n: int
+    dof: int
+    flags: npt.NDArray[np.bool_]
+    reconstruction: npt.NDArray[np.float64]
+    hpw: npt.NDArray[np.float64]
+    hpw_mean: float
+    hpw_min: float
+    windows: Optional[Windows]
+    transmitted: int
+    rate: float
+    bits: int
+    values_per_packet: int
+    packets: Optional[int]
+    tracking_rms: float
+    tracking_max: float
+    misses_outside: Optional[float]
+    misses_worst_ratio: Optional[float]
+    lstm_outputs: Optional[npt.NDArray[np.float64]]
+    alpha: Optional[float]
+    drt: Optional[DrtNumbers]
+    predictive: Optional[PredictiveNumbers]
+
+
+class ParamInfo(TypedDict):
+    name: str
+    values: str
+    default: str
+    doc: str
+
+
+class AliasInfo(TypedDict):
+    name: str
+    means: str
+
+
+class CodecInfo(TypedDict):
+    """One codec of :func:`kinred_rs.codec_catalogue`."""
+
+    name: str
+    summary: str
+    runs_on: str
+    packet_id: int
+    params: list[ParamInfo]
+    aliases: list[AliasInfo]
