@@ -38,8 +38,9 @@ pub enum ParamKind {
     Flag,
     /// One of the names; `auto` when allowed.
     Choice { names: &'static [&'static str], auto: bool },
-    /// A file; `shipped` (the default) is the one that ships for the signal.
-    File,
+    /// A file; with `shipped`, `shipped` (the default) is the one that ships for the signal,
+    /// else `none` (the default) is no file.
+    File { shipped: bool },
 }
 
 impl ParamKind {
@@ -56,7 +57,8 @@ impl ParamKind {
                 }
                 v.join(" | ")
             }
-            ParamKind::File => "a file, or shipped".into(),
+            ParamKind::File { shipped: true } => "a file, or shipped".into(),
+            ParamKind::File { shipped: false } => "a file, or none".into(),
         }
     }
 }
@@ -137,7 +139,7 @@ pub const CATALOGUE: &[CodecInfo] = &[
               "window (the thesis's) or streaming; auto: window on a recording, streaming in the loop"),
             p("receiver", ParamKind::Choice { names: &["zoh", "folp"], auto: false }, "zoh", "what the receiver runs between packets"),
             p("alpha", NUMBER, "0.1", "which shipped model: the alpha it was trained at"),
-            p("model", ParamKind::File, "shipped", "an LSTM weights file"),
+            p("model", ParamKind::File { shipped: true }, "shipped", "an LSTM weights file"),
         ],
     },
     CodecInfo {
@@ -153,7 +155,7 @@ pub const CATALOGUE: &[CodecInfo] = &[
             BLOCK,
             p("receiver", ParamKind::Choice { names: &["centroid", "hold", "folp"], auto: true }, "auto",
               "what a skipped sample is shown as; auto: centroid on a recording, hold in the loop"),
-            p("codebook", ParamKind::File, "none", "a codebook file (kinred train codebook): the causal streaming codec"),
+            p("codebook", ParamKind::File { shipped: false }, "none", "a codebook file (kinred train codebook): the causal streaming codec"),
             p("seed", ParamKind::Count { min: 0, auto: false }, "0", "the clustering's random state"),
         ],
     },
@@ -167,7 +169,7 @@ pub const CATALOGUE: &[CodecInfo] = &[
         name: "sae",
         summary: "the stacked autoencoder (section 2.4): its latent code crosses instead of the sample",
         runs_on: "recording, loop (force)",
-        params: &[BLOCK, QUANTIZE, p("model", ParamKind::File, "shipped", "an autoencoder weights file")],
+        params: &[BLOCK, QUANTIZE, p("model", ParamKind::File { shipped: true }, "shipped", "an autoencoder weights file")],
     },
     CodecInfo {
         name: "umap",
@@ -189,7 +191,7 @@ pub const CATALOGUE: &[CodecInfo] = &[
             p("alpha", NUMBER, "0.1", "the force JND alpha_f of eq. 2.66"),
             p("k_command", NUMBER, "0.1", "the command's velocity deadband (PD with eq. 2.7 recovery)"),
             p("floor", NUMBER, "0", "absolute tolerance, N: max(alpha_f |F|, floor)"),
-            p("model", ParamKind::File, "shipped", "a force-model manifest (gbdt)"),
+            p("model", ParamKind::File { shipped: true }, "shipped", "a force-model manifest (gbdt)"),
         ],
     },
 ];
@@ -250,14 +252,16 @@ impl Value {
             ParamKind::Choice { auto: true, .. } if t == "auto" => Value::Unset,
             ParamKind::Choice { names, .. } if names.contains(&t) => Value::Name(t.to_string()),
             ParamKind::Choice { .. } => return Err(wrong(&info.kind.describe())),
-            ParamKind::File if t == "shipped" || t == "none" || t.is_empty() => Value::Unset,
-            ParamKind::File => Value::Name(t.to_string()),
+            ParamKind::File { .. } if t == "shipped" || t == "none" || t.is_empty() => Value::Unset,
+            ParamKind::File { .. } => Value::Name(t.to_string()),
         })
     }
 
     fn from_json(info: &ParamInfo, v: &Json) -> Result<Value> {
         match v {
-            Json::Null => Value::parse(info, if matches!(info.kind, ParamKind::File) { "shipped" } else { "auto" }),
+            Json::Null => {
+                Value::parse(info, if matches!(info.kind, ParamKind::File { .. }) { "shipped" } else { "auto" })
+            }
             Json::Bool(b) if info.kind == ParamKind::Flag => Ok(Value::Flag(*b)),
             Json::Number(n) => Value::parse(info, &n.to_string()),
             Json::String(s) if !matches!(info.kind, ParamKind::Flag) => Value::parse(info, s),

@@ -2,6 +2,7 @@
 //! Each function converts its arguments, makes one core call and converts the result.
 
 mod arrays;
+mod channel;
 mod cluster;
 mod deadband;
 mod drt;
@@ -10,6 +11,7 @@ mod evaluate;
 mod gbdt;
 mod lstm;
 mod metrics;
+mod packet;
 mod recording;
 mod teleop;
 
@@ -53,15 +55,15 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(recording::simulate_raw, m)?)?;
     m.add_function(wrap_pyfunction!(recording::materials, m)?)?;
     m.add_function(wrap_pyfunction!(recording::motions, m)?)?;
-    m.add_class::<teleop::PacketHeader>()?;
-    m.add_class::<teleop::PacketReceiver>()?;
-    m.add_class::<teleop::UdpEnd>()?;
-    m.add_function(wrap_pyfunction!(teleop::teleop_loop, m)?)?;
-    m.add_function(wrap_pyfunction!(teleop::run_sessions, m)?)?;
-    m.add_function(wrap_pyfunction!(teleop::write_packet, m)?)?;
-    m.add_function(wrap_pyfunction!(teleop::read_packet, m)?)?;
-    m.add_function(wrap_pyfunction!(teleop::serve_top, m)?)?;
-    m.add_function(wrap_pyfunction!(teleop::run_op, m)?)?;
+    m.add_class::<packet::PacketHeader>()?;
+    m.add_class::<packet::PacketReceiver>()?;
+    m.add_class::<teleop::udp::UdpEnd>()?;
+    m.add_function(wrap_pyfunction!(teleop::closed_loop::teleop_loop, m)?)?;
+    m.add_function(wrap_pyfunction!(teleop::sessions::run_sessions, m)?)?;
+    m.add_function(wrap_pyfunction!(packet::write_packet, m)?)?;
+    m.add_function(wrap_pyfunction!(packet::read_packet, m)?)?;
+    m.add_function(wrap_pyfunction!(teleop::udp::serve_top, m)?)?;
+    m.add_function(wrap_pyfunction!(teleop::udp::run_op, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

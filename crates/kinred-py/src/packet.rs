@@ -1,0 +1,107 @@
+//! Binding of the packet format and its defensive receiver (core `packet`, docs/packet.md).
+
+use kinred_core::packet::{self, Header};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict, PyTuple};
+
+use crate::errors::IntoPy;
+use crate::teleop::receiver_dict;
+
+/// One packet's bytes (docs/packet.md).
+#[pyfunction]
+#[pyo3(signature = (codec, sequence, timestamp_us, values, *, dof=3, with_velocity=false, end=false))]
+#[allow(clippy::too_many_arguments)]
+pub fn write_packet<'py>(
+    py: Python<'py>,
+    codec: &str,
+    sequence: u32,
+    timestamp_us: u64,
+    values: Vec<f64>,
+    dof: u8,
+    with_velocity: bool,
+    end: bool,
+) -> PyResult<Bound<'py, PyBytes>> {
+    let h = Header { codec: codec.parse().py_err()?, dof, with_velocity, end, sequence, timestamp_us };
+    let mut out = Vec::new();
+    packet::write_packet(&h, &values, &mut out).py_err()?;
+    Ok(PyBytes::new(py, &out))
+}
+
+/// A packet's header fields (docs/packet.md).
+#[pyclass(module = "kinred_rs._kinred_rs", frozen, get_all, eq)]
+#[derive(PartialEq)]
+pub struct PacketHeader {
+    codec: &'static str,
+    dof: u8,
+    with_velocity: bool,
+    end: bool,
+    sequence: u32,
+    timestamp_us: u64,
+}
+
+#[pymethods]
+impl PacketHeader {
+    fn __repr__(&self) -> String {
+        format!(
+            "PacketHeader(codec={:?}, dof={}, with_velocity={}, end={}, sequence={}, timestamp_us={})",
+            self.codec,
+            self.dof,
+            if self.with_velocity { "True" } else { "False" },
+            if self.end { "True" } else { "False" },
+            self.sequence,
+            self.timestamp_us
+        )
+    }
+}
+
+fn header_of(h: &Header) -> PacketHeader {
+    PacketHeader {
+        codec: h.codec.name(),
+        dof: h.dof,
+        with_velocity: h.with_velocity,
+        end: h.end,
+        sequence: h.sequence,
+        timestamp_us: h.timestamp_us,
+    }
+}
+
+/// A packet's header and payload as Python sees them.
+type Parsed<'py> = (PacketHeader, Bound<'py, PyTuple>);
+
+/// Parses one datagram: (header, values as a tuple of floats); a malformed one raises
+/// PacketError naming the field.
+#[pyfunction]
+pub fn read_packet<'py>(py: Python<'py>, data: &[u8]) -> PyResult<Parsed<'py>> {
+    let mut values = [0.0; packet::MAX_VALUES];
+    let h = packet::read_packet(data, &mut values).py_err()?;
+    Ok((header_of(&h), PyTuple::new(py, &values[..h.values()])?))
+}
+
+/// The defensive receiving end of one stream: drops malformed, stale and duplicate datagrams and
+/// counts them.
+#[pyclass(module = "kinred_rs._kinred_rs")]
+pub struct PacketReceiver {
+    inner: packet::PacketReceiver,
+}
+
+#[pymethods]
+impl PacketReceiver {
+    #[new]
+    #[pyo3(signature = (codec, dof=3))]
+    fn new(codec: &str, dof: usize) -> PyResult<Self> {
+        Ok(PacketReceiver { inner: packet::PacketReceiver::new(codec.parse().py_err()?, dof).py_err()? })
+    }
+
+    /// (header, values) when the datagram is accepted, None when it is dropped (counted).
+    fn accept<'py>(&mut self, py: Python<'py>, data: &[u8]) -> PyResult<Option<Parsed<'py>>> {
+        match self.inner.accept(data) {
+            Some((h, v)) => Ok(Some((header_of(&h), PyTuple::new(py, v)?))),
+            None => Ok(None),
+        }
+    }
+
+    #[getter]
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        receiver_dict(py, &self.inner.stats())
+    }
+}
