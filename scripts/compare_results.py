@@ -15,14 +15,15 @@ the first ``--show`` of them in full).
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import json
 import math
 import sys
 from typing import Any, Iterator
 
 #: Paths that measure the machine, not the codecs: real UDP over loopback, wall-clock seconds,
-#: the interpreter's version.
-DEFAULT_IGNORES = ("udp", "python", "elapsed_s")
+#: the interpreter's version. A ``*`` stands for one part of a path.
+DEFAULT_IGNORES = ("udp", "python", "elapsed_s", "generalisation_demo.*.train_seconds")
 
 
 def _number(v: Any) -> Any:
@@ -37,7 +38,12 @@ def _number(v: Any) -> Any:
 
 
 def _ignored(path: str, ignores: tuple[str, ...]) -> bool:
-    return any(path == p or path.startswith(p + ".") for p in ignores)
+    parts = path.split(".")
+    for pattern in ignores:
+        want = pattern.split(".")
+        if len(parts) >= len(want) and all(fnmatch.fnmatchcase(a, b) for a, b in zip(parts, want)):
+            return True
+    return False
 
 
 def diff(a: Any, b: Any, rel: float, ignores: tuple[str, ...], path: str = "") -> Iterator[str]:

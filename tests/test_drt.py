@@ -247,3 +247,25 @@ def test_umap_codec_small(rec):
         drt.UMAPCodec(n_components=3).fit(x[:800])
     with pytest.raises(kr.ConfigError, match="neighbours"):
         drt.UMAPCodec().fit(x[:40])
+
+
+UMAP_HASH = """
+import hashlib, numpy as np, kinred_rs as kr
+from kinred_rs.drt import UMAPCodec
+rec = kr.simulate("foam", "tap", 1.5, seed=0)
+x = np.ascontiguousarray(np.hstack([rec.position, rec.velocity]))
+u = UMAPCodec(3, block=500, recon_epochs=2).fit(x[:1000])
+print(hashlib.sha256(np.ascontiguousarray(u.umap_.embedding_).tobytes() + u.transform(x[1000:]).tobytes()
+                     + u.decoder_.forward(u.transform(x[1000:])).tobytes()).hexdigest())
+"""
+
+
+def test_umap_is_the_same_in_every_process():
+    """umap-learn's spectral initialisation gave a different embedding in each process despite
+    random_state; the codec initialises by PCA, and two processes agree bit for bit."""
+    import subprocess
+    import sys
+
+    runs = [subprocess.run([sys.executable, "-c", UMAP_HASH], capture_output=True, text=True, check=True).stdout
+            for _ in range(2)]
+    assert runs[0] == runs[1] and len(runs[0].strip()) == 64

@@ -169,8 +169,9 @@ def require_umap() -> None:
 
 @dataclass
 class UMAPCodec:
-    """UMAP (umap-learn, §2.4.5: ``n_neighbors`` = 50, small ``min_dist``) fitted on training
-    samples, with the dense reconstruction network of Fig. 2.11 (d-128-256-512-128-D, trained in
+    """UMAP (umap-learn, §2.4.5: ``n_neighbors`` = 50, small ``min_dist``; initialised by PCA,
+    since umap-learn's default spectral initialisation gave a different embedding in each
+    process on this machine despite ``random_state``) fitted on training samples, with the dense reconstruction network of Fig. 2.11 (d-128-256-512-128-D, trained in
     torch on the training embedding) run in Rust. UMAP's own ``transform`` of new samples stays
     in Python; ``encode`` transforms, then sends and rebuilds (optionally quantised)."""
 
@@ -204,7 +205,8 @@ class UMAPCodec:
             warnings.simplefilter("ignore")  # umap-learn's notes on seeds and layouts
             self.umap_ = umap.UMAP(n_neighbors=self.n_neighbors, min_dist=self.min_dist,
                                    n_components=self.n_components, n_epochs=self.n_epochs,
-                                   random_state=self.random_state, compatibility_layout=True).fit(x)
+                                   random_state=self.random_state, init="pca",
+                                   compatibility_layout=True).fit(x)
         y = np.asarray(self.umap_.embedding_, dtype=np.float64)
         doc, _ = train_reconstruction(y, x, epochs=self.recon_epochs, seed=self.random_state)
         self.decoder_doc_ = doc
