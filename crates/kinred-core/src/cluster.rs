@@ -31,10 +31,10 @@ use std::str::FromStr;
 use serde::Deserialize;
 use serde_json::Value;
 
-use crate::deadband::check_samples;
 use crate::error::read_weights_text;
 use crate::nn::Isa;
 use crate::predict::{Predictor, PredictorKind};
+use crate::samples::check_samples;
 use crate::{Error, Result};
 
 /// `kind` of a codebook file.

@@ -1,9 +1,10 @@
 //! Whole-signal runs of a codec: sender and loss-free receiver in lock step, giving the
 //! transmit flags and what the receiver displays (the reconstruction).
 
-use crate::deadband::{check_samples, DeadbandConfig, DeadbandDecoder, DeadbandEncoder};
+use crate::deadband::{DeadbandConfig, DeadbandDecoder, DeadbandEncoder};
 use crate::predict::PredictorKind;
 use crate::recovery::PositionRecovery;
+use crate::samples::check_samples;
 use crate::Result;
 
 /// Flags and reconstruction of a whole signal.

@@ -12,10 +12,8 @@ use std::str::FromStr;
 use crate::norm::outside_deadband;
 use crate::predict::folp::folp;
 use crate::predict::{Predictor, PredictorKind};
+use crate::samples::{check_dof, check_sample, check_samples, MAX_DOF};
 use crate::{Error, Result};
-
-/// The largest number of degrees of freedom a codec accepts.
-pub const MAX_DOF: usize = 7;
 
 /// Whose magnitude scales the deadband radius.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -114,9 +112,7 @@ impl DeadbandConfig {
         if !(self.k.is_finite() && self.k >= 0.0) {
             return Err(Error::config("k", format!("deadband parameter must be finite and >= 0, got {}", self.k)));
         }
-        if self.dof == 0 || self.dof > MAX_DOF {
-            return Err(Error::config("dof", format!("must be 1..={MAX_DOF}, got {}", self.dof)));
-        }
+        check_dof(self.dof)?;
         if !(self.floor.is_finite() && self.floor >= 0.0) {
             return Err(Error::config("floor", format!("must be finite and >= 0, got {}", self.floor)));
         }
@@ -136,46 +132,6 @@ impl DeadbandConfig {
             Comparison::Tum => vec![TUM_INITIAL; self.dof],
         }
     }
-}
-
-/// Checks that `sample` has `dof` finite components.
-#[inline]
-pub(crate) fn check_sample(sample: &[f64], dof: usize, index: usize) -> Result<()> {
-    if sample.len() != dof {
-        return Err(Error::Shape(format!("sample has {} values, codec has {dof} DoF", sample.len())));
-    }
-    if sample.iter().any(|v| !v.is_finite()) {
-        return Err(Error::NonFinite { what: "sample", index });
-    }
-    Ok(())
-}
-
-/// Checks a row-major N × dof array; returns N.
-pub(crate) fn check_samples(samples: &[f64], dof: usize, what: &'static str) -> Result<usize> {
-    if dof == 0 || !samples.len().is_multiple_of(dof) {
-        return Err(Error::Shape(format!("{what}: {} values do not form rows of {dof}", samples.len())));
-    }
-    if !all_finite(samples) {
-        let i = samples.iter().position(|v| !v.is_finite()).unwrap_or(0);
-        return Err(Error::NonFinite { what, index: i / dof });
-    }
-    Ok(samples.len() / dof)
-}
-
-/// True when no value is NaN or ±inf. `v * 0.0` is 0 for finite v and NaN otherwise; eight
-/// independent lanes let the compiler vectorise the scan (a per-value branch does not).
-#[inline]
-pub(crate) fn all_finite(values: &[f64]) -> bool {
-    let mut lanes = [0.0f64; 8];
-    let chunks = values.chunks_exact(8);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for (l, v) in lanes.iter_mut().zip(c) {
-            *l += v * 0.0;
-        }
-    }
-    let tail: f64 = rest.iter().map(|v| v * 0.0).sum();
-    (lanes.iter().sum::<f64>() + tail) == 0.0
 }
 
 /// What the per-sample kernel needs of the configuration, resolved once.
@@ -652,9 +608,7 @@ pub struct DeadbandDecoder {
 impl DeadbandDecoder {
     /// Before the first packet the decoder outputs zeros.
     pub fn new(predictor: PredictorKind, dof: usize) -> Result<Self> {
-        if dof == 0 || dof > MAX_DOF {
-            return Err(Error::config("dof", format!("must be 1..={MAX_DOF}, got {dof}")));
-        }
+        check_dof(dof)?;
         Ok(DeadbandDecoder {
             dof,
             initial: vec![0.0; dof],
@@ -919,19 +873,5 @@ mod tests {
                 }
             }
         }
-    }
-
-    #[test]
-    fn all_finite_finds_every_position() {
-        let mut v = vec![1.0; 37];
-        assert!(all_finite(&v));
-        for i in 0..37 {
-            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-                v[i] = bad;
-                assert!(!all_finite(&v));
-                v[i] = 1.0;
-            }
-        }
-        assert!(all_finite(&[f64::MAX, -f64::MAX, 0.0]));
     }
 }

@@ -17,8 +17,8 @@
 
 use std::borrow::Cow;
 
-use crate::deadband::check_samples;
 use crate::nn::mlp::Mlp;
+use crate::samples::check_samples;
 use crate::{Error, Result};
 
 /// Bits per value of eq. 4.11.

@@ -30,6 +30,7 @@ pub mod predict;
 pub mod predictive;
 pub mod recording;
 pub mod recovery;
+pub mod samples;
 pub mod sim;
 pub mod teleop;
 

@@ -15,8 +15,8 @@
 
 use std::sync::Arc;
 
-use crate::deadband::{check_sample, check_samples, MAX_DOF};
 use crate::nn::{LstmMode, LstmModel, LstmState, Scratch, WindowPipeline};
+use crate::samples::{check_sample, check_samples, MAX_DOF};
 use crate::Result;
 
 /// The sending side of the LSTM codec: one decision per 1 kHz tick.

@@ -20,7 +20,7 @@
 //! The CRC makes a random datagram pass with probability 2⁻³², on top of the magic, the
 //! version, the exact length the header implies and the finite payload.
 
-use crate::deadband::MAX_DOF;
+use crate::samples::{check_dof, MAX_DOF};
 use crate::{Error, Result};
 
 /// The packet format's version.
@@ -207,9 +207,7 @@ pub struct PacketReceiver {
 
 impl PacketReceiver {
     pub fn new(codec: CodecId, dof: usize) -> Result<Self> {
-        if dof == 0 || dof > MAX_DOF {
-            return Err(Error::config("dof", format!("{dof} is outside 1..={MAX_DOF}")));
-        }
+        check_dof(dof)?;
         Ok(PacketReceiver {
             codec,
             dof: dof as u8,

@@ -2,7 +2,7 @@
 //! received position along the last received velocity, x′(i+m) = x̃(i) + ẋ̃(i)·m·Ts, and holds
 //! the velocity; force is simply held (eq. 2.8, the ZOH of [`crate::predict::zoh`]).
 
-use crate::deadband::{check_sample, MAX_DOF};
+use crate::samples::{check_dof, check_sample};
 use crate::{Error, Result};
 
 /// Receiver state of eq. 2.7.
@@ -20,9 +20,7 @@ pub struct PositionRecovery {
 impl PositionRecovery {
     /// `ts` is the sampling interval in seconds (1 ms at 1 kHz). Outputs zeros before a packet.
     pub fn new(dof: usize, ts: f64) -> Result<Self> {
-        if dof == 0 || dof > MAX_DOF {
-            return Err(Error::config("dof", format!("must be 1..={MAX_DOF}, got {dof}")));
-        }
+        check_dof(dof)?;
         if !(ts.is_finite() && ts > 0.0) {
             return Err(Error::config("ts", format!("sampling interval must be finite and > 0, got {ts}")));
         }

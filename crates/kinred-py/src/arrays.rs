@@ -8,7 +8,7 @@ use pyo3::types::{PyList, PyTuple};
 use crate::errors::InputError;
 
 /// The largest DoF a per-sample call accepts (the core's limit).
-pub const MAX_DOF: usize = kinred_core::deadband::MAX_DOF;
+pub const MAX_DOF: usize = kinred_core::samples::MAX_DOF;
 
 /// A C-contiguous float64 (N, D) array viewed as a row-major slice, or a clear error.
 pub fn matrix<'a>(a: &'a PyReadonlyArray2<'_, f64>, what: &str) -> PyResult<(&'a [f64], usize, usize)> {

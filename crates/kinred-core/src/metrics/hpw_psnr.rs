@@ -10,7 +10,7 @@
 //! (P = 0) with any error gives −∞. Values near the f64 limits are rescaled by a power of two
 //! before squaring, which leaves P²/MSE unchanged.
 
-use crate::deadband::check_samples;
+use crate::samples::check_samples;
 use crate::{Error, Result};
 
 /// Parameters of eq. 3.3: the JND fraction `t` (α in the thesis, 0.1) and the penalty `c` (k).

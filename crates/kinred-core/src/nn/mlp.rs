@@ -231,7 +231,7 @@ impl Mlp {
     /// the same order as one at a time: the same results (tested).
     #[allow(unsafe_code)]
     pub fn forward_into(&self, xs: &[f64], out: &mut Vec<f64>) -> Result<()> {
-        let n = crate::deadband::check_samples(xs, self.input_size(), "inputs")?;
+        let n = crate::samples::check_samples(xs, self.input_size(), "inputs")?;
         let d = self.output_size();
         let start = out.len();
         out.resize(start + n * d, 0.0);

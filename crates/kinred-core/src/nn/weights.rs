@@ -14,8 +14,9 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use super::lstm::{Isa, LstmNet, LstmState, Scratch, TorchLstmLayer};
-use crate::deadband::{Comparison, Magnitude, MAX_DOF};
+use crate::deadband::{Comparison, Magnitude};
 use crate::error::read_weights_text;
+use crate::samples::MAX_DOF;
 use crate::{Error, Result};
 
 /// `kind` of an LSTM weights file.

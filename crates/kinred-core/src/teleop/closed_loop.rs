@@ -10,9 +10,9 @@
 //! with no codec, no packets and no channel.
 
 use crate::channel::{Channel, ChannelConfig, ChannelStats};
-use crate::deadband::check_samples;
 use crate::metrics::hpw_psnr::{hpw_psnr, hpw_psnr_mean, HpwParams};
 use crate::packet::ReceiverStats;
+use crate::samples::check_samples;
 use crate::sim::MaterialParams;
 use crate::{Error, Result};
 

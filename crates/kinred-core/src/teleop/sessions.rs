@@ -22,13 +22,12 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use crate::deadband::{
-    check_samples, DeadbandConfig, DeadbandDecoder, DeadbandEncoder, Magnitude, ZohKernel3, ZohState3,
-};
+use crate::deadband::{DeadbandConfig, DeadbandDecoder, DeadbandEncoder, Magnitude, ZohKernel3, ZohState3};
 use crate::lstm_codec::LstmEncoder;
 use crate::nn::{LstmMode, LstmModel};
 use crate::packet::{CodecId, PacketReceiver, ReceiverStats, SequenceWindow, Stream, MAX_PACKET_BYTES, MAX_VALUES};
 use crate::predict::PredictorKind;
+use crate::samples::check_samples;
 use crate::{Error, Result};
 
 use super::stream::DOF;

@@ -15,7 +15,7 @@
 //!   at the probe's state; the force sensor reports it to 1 mN, exactly 0 in free air (as the
 //!   simulator's recordings do), and the force sender codes it.
 
-use crate::deadband::MAX_DOF;
+use crate::samples::MAX_DOF;
 use crate::sim::env::Surface;
 use crate::sim::MaterialParams;
 use crate::{Error, Result};

@@ -10,7 +10,7 @@
 use std::sync::Arc;
 
 use crate::cluster::{ClusterEncoder, Codebook, Receiver};
-use crate::deadband::{DeadbandConfig, DeadbandDecoder, DeadbandEncoder, MAX_DOF};
+use crate::deadband::{DeadbandConfig, DeadbandDecoder, DeadbandEncoder};
 use crate::gbdt::TreeEnsemble;
 use crate::lstm_codec::LstmEncoder;
 use crate::nn::mlp::{Autoencoder, MlpScratch};
@@ -18,6 +18,7 @@ use crate::nn::LstmModel;
 use crate::packet::{CodecId, PacketReceiver, ReceiverStats, Stream};
 use crate::predict::PredictorKind;
 use crate::recovery::PositionRecovery;
+use crate::samples::MAX_DOF;
 use crate::{Error, Result};
 
 /// Degrees of freedom of both streams: x, y, z.

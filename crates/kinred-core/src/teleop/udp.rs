@@ -23,8 +23,8 @@ use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use crate::channel::{Channel, ChannelConfig, ChannelStats};
-use crate::deadband::check_samples;
 use crate::packet::{ReceiverStats, MAX_PACKET_BYTES};
+use crate::samples::check_samples;
 use crate::sim::MaterialParams;
 use crate::{Error, Result};
 
