@@ -26,12 +26,12 @@
 //! differently, so the two can differ where two centroids are equally near to within rounding.
 
 use std::path::Path;
-use std::str::FromStr;
 
 use serde::Deserialize;
 use serde_json::Value;
 
 use crate::error::read_weights_text;
+use crate::names::named_enum;
 use crate::nn::Isa;
 use crate::predict::{Predictor, PredictorKind};
 use crate::samples::check_samples;
@@ -45,42 +45,24 @@ pub const CODEBOOK_FORMAT_VERSION: u64 = 1;
 pub const MAX_CLUSTER_DIM: usize = 64;
 pub const MAX_CLUSTERS: usize = 4096;
 
-/// What the receiver shows for a sample that was not sent.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Receiver {
-    /// The centroid of the sample's cluster (its index is sent).
-    Centroid,
-    /// The last sent sample.
-    Hold,
-    /// The line through the last two sent samples.
-    Folp,
+named_enum! {
+    /// What the receiver shows for a sample that was not sent.
+    pub enum Receiver("receiver") {
+        /// The centroid of the sample's cluster (its index is sent).
+        Centroid = "centroid",
+        /// The last sent sample.
+        Hold = "hold",
+        /// The line through the last two sent samples.
+        Folp = "folp",
+    }
 }
 
 impl Receiver {
-    pub fn name(self) -> &'static str {
-        match self {
-            Receiver::Centroid => "centroid",
-            Receiver::Hold => "hold",
-            Receiver::Folp => "folp",
-        }
-    }
     fn predictor(self) -> PredictorKind {
         if self == Receiver::Folp {
             PredictorKind::Folp
         } else {
             PredictorKind::Zoh
-        }
-    }
-}
-
-impl FromStr for Receiver {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "centroid" => Ok(Receiver::Centroid),
-            "hold" => Ok(Receiver::Hold),
-            "folp" => Ok(Receiver::Folp),
-            _ => Err(Error::config("receiver", format!("unknown receiver {s:?} (expected centroid, hold or folp)"))),
         }
     }
 }

@@ -7,72 +7,35 @@
 //! sample is always sent. Both sides run the same [`Predictor`], so the receiver's output is
 //! the prediction between packets and the received sample on a packet.
 
-use std::str::FromStr;
-
+use crate::names::named_enum;
 use crate::norm::outside_deadband;
 use crate::predict::folp::folp;
 use crate::predict::{Predictor, PredictorKind};
 use crate::samples::{check_dof, check_sample, check_samples, MAX_DOF};
 use crate::{Error, Result};
 
-/// Whose magnitude scales the deadband radius.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Magnitude {
-    /// k‖x̂‖: the last sent sample, or its prediction (eq. 2.2).
-    #[default]
-    Reference,
-    /// k‖x‖: the sample being decided (eq. 2.17, Table 2.2's labels).
-    Current,
-}
-
-impl Magnitude {
-    pub fn name(self) -> &'static str {
-        match self {
-            Magnitude::Reference => "reference",
-            Magnitude::Current => "current",
-        }
+named_enum! {
+    /// Whose magnitude scales the deadband radius.
+    #[derive(Default)]
+    pub enum Magnitude("magnitude") {
+        /// k‖x̂‖: the last sent sample, or its prediction (eq. 2.2).
+        #[default]
+        Reference = "reference",
+        /// k‖x‖: the sample being decided (eq. 2.17, Table 2.2's labels).
+        Current = "current",
     }
 }
 
-impl FromStr for Magnitude {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "reference" => Ok(Magnitude::Reference),
-            "current" => Ok(Magnitude::Current),
-            _ => Err(Error::config("magnitude", format!("unknown magnitude {s:?} (expected reference or current)"))),
-        }
-    }
-}
-
-/// How the distance is compared with the radius.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Comparison {
-    /// Send iff ‖x − x̂‖ > radius; the first sample is always sent (the thesis).
-    #[default]
-    Strict,
-    /// As the TUM haptic communication library: send iff ‖x − x̂‖ ≥ radius + 1e-5, with the
-    /// reference initialised to (10, …, 10) instead of "always send the first sample".
-    Tum,
-}
-
-impl Comparison {
-    pub fn name(self) -> &'static str {
-        match self {
-            Comparison::Strict => "strict",
-            Comparison::Tum => "tum",
-        }
-    }
-}
-
-impl FromStr for Comparison {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "strict" => Ok(Comparison::Strict),
-            "tum" => Ok(Comparison::Tum),
-            _ => Err(Error::config("comparison", format!("unknown comparison {s:?} (expected strict or tum)"))),
-        }
+named_enum! {
+    /// How the distance is compared with the radius.
+    #[derive(Default)]
+    pub enum Comparison("comparison") {
+        /// Send iff ‖x − x̂‖ > radius; the first sample is always sent (the thesis).
+        #[default]
+        Strict = "strict",
+        /// As the TUM haptic communication library: send iff ‖x − x̂‖ ≥ radius + 1e-5, with the
+        /// reference initialised to (10, …, 10) instead of "always send the first sample".
+        Tum = "tum",
     }
 }
 

@@ -77,6 +77,15 @@ impl Error {
         Error::weights(path, field, format!("{what}: {e}"))
     }
 
+    /// A configuration error (an unknown name, a value out of range) found in a weights file:
+    /// the same reason, as [`Error::Weights`] on the JSON path `field`.
+    pub(crate) fn in_weights(self, path: &str, field: &str) -> Self {
+        match self {
+            Error::Config { reason, .. } => Error::weights(path, field, reason),
+            e => e,
+        }
+    }
+
     pub(crate) fn recording(path: &str, line: usize, reason: impl Into<String>) -> Self {
         Error::Recording { at: Location { path: path.to_string(), line }, reason: reason.into() }
     }

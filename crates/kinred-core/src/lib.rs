@@ -23,6 +23,7 @@ pub mod error;
 pub mod gbdt;
 pub mod lstm_codec;
 pub mod metrics;
+mod names;
 pub mod nn;
 pub mod norm;
 pub mod packet;

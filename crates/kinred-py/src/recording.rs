@@ -55,12 +55,7 @@ fn options(
     time_unit: Option<&str>,
     derive_velocity: bool,
 ) -> PyResult<ReadOptions> {
-    let format = match format {
-        "auto" => Format::Auto,
-        "thesis" => Format::Thesis,
-        "csv" => Format::Csv,
-        _ => return Err(ConfigError::new_err(format!("unknown format {format:?} (expected auto, thesis or csv)"))),
-    };
+    let format = format.parse::<Format>().py_err()?;
     let columns = match columns {
         None => None,
         Some(d) => {

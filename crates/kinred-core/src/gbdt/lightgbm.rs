@@ -284,18 +284,9 @@ fn build(
         Value::Bool(v) => *v,
         v => return Err(Error::weights(path, format!("{at}.default_left"), format!("expected a boolean, got {v}"))),
     };
-    let missing = match string(path, &format!("{at}.missing_type"), &n.missing_type)? {
-        "None" => MissingType::None,
-        "Zero" => MissingType::Zero,
-        "NaN" => MissingType::NaN,
-        other => {
-            return Err(Error::weights(
-                path,
-                format!("{at}.missing_type"),
-                format!("unknown missing type {other:?} (None, Zero or NaN)"),
-            ))
-        }
-    };
+    let field = format!("{at}.missing_type");
+    let missing =
+        string(path, &field, &n.missing_type)?.parse::<MissingType>().map_err(|e| e.in_weights(path, &field))?;
     let (Some(left), Some(right)) = (&n.left_child, &n.right_child) else {
         let which = if n.left_child.is_none() { "left_child" } else { "right_child" };
         return Err(Error::weights(path, format!("{at}.{which}"), "missing: a split needs two children"));
@@ -395,7 +386,7 @@ mod tests {
         assert_field(&v, "tree_info[0].tree_structure.left_child.decision_type", "unknown decision type");
         let mut v = dump();
         v["tree_info"][0]["tree_structure"]["missing_type"] = json!("Sometimes");
-        assert_field(&v, "tree_info[0].tree_structure.missing_type", "unknown missing type");
+        assert_field(&v, "tree_info[0].tree_structure.missing_type", "unknown missing_type \"Sometimes\"");
         // dangling children: an empty child, a missing child, a leaf index out of range or reused
         let mut v = dump();
         v["tree_info"][0]["tree_structure"]["right_child"] = json!({});

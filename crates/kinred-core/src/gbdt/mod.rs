@@ -30,6 +30,7 @@
 mod fast;
 pub mod lightgbm;
 
+use crate::names::named_enum;
 use crate::{Error, Result};
 
 pub use lightgbm::{LightGbmInfo, GBDT_MAX_FEATURES};
@@ -48,24 +49,15 @@ const BLOCK: usize = 64;
 /// steps on LightGBM's unbalanced trees).
 const LANES: usize = 8;
 
-/// How a split treats missing values (LightGBM's `missing_type`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MissingType {
-    /// NaN is read as 0; no value is missing.
-    None,
-    /// 0 (|x| ≤ 1e-35) and NaN go to the default side.
-    Zero,
-    /// NaN goes to the default side.
-    NaN,
-}
-
-impl MissingType {
-    pub fn name(self) -> &'static str {
-        match self {
-            MissingType::None => "None",
-            MissingType::Zero => "Zero",
-            MissingType::NaN => "NaN",
-        }
+named_enum! {
+    /// How a split treats missing values (LightGBM's `missing_type`, named as in its dumps).
+    pub enum MissingType("missing_type") {
+        /// NaN is read as 0; no value is missing.
+        None = "None",
+        /// 0 (|x| ≤ 1e-35) and NaN go to the default side.
+        Zero = "Zero",
+        /// NaN goes to the default side.
+        NaN = "NaN",
     }
 }
 

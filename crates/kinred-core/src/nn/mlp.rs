@@ -13,6 +13,7 @@ use std::path::Path;
 use serde_json::Value;
 
 use crate::error::read_weights_text;
+use crate::names::named_enum;
 use crate::nn::Isa;
 use crate::{Error, Result};
 
@@ -27,29 +28,17 @@ pub const MAX_WIDTH: usize = 4096;
 /// Most layers accepted.
 pub const MAX_LAYERS: usize = 32;
 
-/// A layer's activation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Activation {
-    Identity,
-    Sigmoid,
-    Tanh,
-    Relu,
+named_enum! {
+    /// A layer's activation.
+    pub enum Activation("activation") {
+        Identity = "identity",
+        Sigmoid = "sigmoid",
+        Tanh = "tanh",
+        Relu = "relu",
+    }
 }
 
 impl Activation {
-    pub fn name(self) -> &'static str {
-        match self {
-            Activation::Identity => "identity",
-            Activation::Sigmoid => "sigmoid",
-            Activation::Tanh => "tanh",
-            Activation::Relu => "relu",
-        }
-    }
-    fn parse(s: &str) -> Option<Self> {
-        [Activation::Identity, Activation::Sigmoid, Activation::Tanh, Activation::Relu]
-            .into_iter()
-            .find(|a| a.name() == s)
-    }
     #[inline(always)]
     fn apply(self, v: f64) -> f64 {
         match self {
@@ -353,11 +342,13 @@ impl Mlp {
                 }
             }
             let bias = numbers(l.get("bias"), outputs).map_err(|r| bad(format!("{at}.bias"), &r))?;
+            let field = format!("{at}.activation");
             let act = l
                 .get("activation")
                 .and_then(|a| a.as_str())
-                .and_then(Activation::parse)
-                .ok_or_else(|| bad(format!("{at}.activation"), "expected identity, sigmoid, tanh or relu"))?;
+                .ok_or_else(|| bad(field.clone(), "missing or not a string"))?
+                .parse::<Activation>()
+                .map_err(|e| e.in_weights(path, &field))?;
             width = width.max(inputs).max(outputs);
             layers.push(Layer { inputs, outputs, weight, bias, act });
         }

@@ -7,7 +7,6 @@
 
 use std::borrow::Cow;
 use std::path::Path;
-use std::str::FromStr;
 
 use serde::de::{self, Deserializer, Visitor};
 use serde::Deserialize;
@@ -16,6 +15,7 @@ use serde_json::Value;
 use super::lstm::{Isa, LstmNet, LstmState, Scratch, TorchLstmLayer};
 use crate::deadband::{Comparison, Magnitude};
 use crate::error::read_weights_text;
+use crate::names::named_enum;
 use crate::samples::MAX_DOF;
 use crate::{Error, Result};
 
@@ -31,32 +31,13 @@ const MAX_HIDDEN: usize = 1024;
 const MAX_LAYERS: usize = 8;
 const MAX_TIMESTEP: usize = 10_000;
 
-/// How the encoder feeds the model (docs/weights.md).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LstmMode {
-    /// Each tick re-runs the last `timestep` samples from a zero state (the thesis, Table 2.2).
-    Window,
-    /// (h, c) carried from tick to tick: one LSTM step per tick.
-    Streaming,
-}
-
-impl LstmMode {
-    pub fn name(self) -> &'static str {
-        match self {
-            LstmMode::Window => "window",
-            LstmMode::Streaming => "streaming",
-        }
-    }
-}
-
-impl FromStr for LstmMode {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "window" => Ok(LstmMode::Window),
-            "streaming" => Ok(LstmMode::Streaming),
-            _ => Err(Error::config("mode", format!("unknown mode {s:?} (expected window or streaming)"))),
-        }
+named_enum! {
+    /// How the encoder feeds the model (docs/weights.md).
+    pub enum LstmMode("mode") {
+        /// Each tick re-runs the last `timestep` samples from a zero state (the thesis, Table 2.2).
+        Window = "window",
+        /// (h, c) carried from tick to tick: one LSTM step per tick.
+        Streaming = "streaming",
     }
 }
 
@@ -463,9 +444,7 @@ impl RawModel {
     fn validate(self, path: &str) -> Result<LstmModel> {
         check_kind(path, &self.kind, &self.format_version, LSTM_KIND)?;
         let mode_s = string(path, "mode", &self.mode)?;
-        let mode = LstmMode::from_str(mode_s).map_err(|_| {
-            Error::weights(path, "mode", format!("unknown mode {mode_s:?} (expected \"window\" or \"streaming\")"))
-        })?;
+        let mode = mode_s.parse::<LstmMode>().map_err(|e| e.in_weights(path, "mode"))?;
         let signal = string(path, "signal", &self.signal)?.to_string();
         let d = integer(path, "input_size", &self.input_size, 1, MAX_DOF)?;
         let h = integer(path, "hidden_size", &self.hidden_size, 1, MAX_HIDDEN)?;
@@ -496,13 +475,9 @@ impl RawModel {
             return Err(Error::weights(path, "labels.alpha", format!("must be finite and >= 0, got {alpha}")));
         }
         let magnitude = string(path, "labels.magnitude", &labels.magnitude)?;
-        let magnitude = Magnitude::from_str(magnitude).map_err(|_| {
-            Error::weights(path, "labels.magnitude", format!("unknown {magnitude:?} (expected reference or current)"))
-        })?;
+        let magnitude = magnitude.parse::<Magnitude>().map_err(|e| e.in_weights(path, "labels.magnitude"))?;
         let comparison = string(path, "labels.comparison", &labels.comparison)?;
-        let comparison = Comparison::from_str(comparison).map_err(|_| {
-            Error::weights(path, "labels.comparison", format!("unknown {comparison:?} (expected strict or tum)"))
-        })?;
+        let comparison = comparison.parse::<Comparison>().map_err(|e| e.in_weights(path, "labels.comparison"))?;
 
         let layers = required(path, "layers", &self.layers)?;
         if layers.len() != num_layers {

@@ -4,37 +4,17 @@
 pub mod folp;
 pub mod zoh;
 
-use std::str::FromStr;
+use crate::names::named_enum;
 
-use crate::Error;
-
-/// Which predictor runs between packets.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum PredictorKind {
-    /// Hold the last received sample (eq. 2.4).
-    #[default]
-    Zoh,
-    /// Extrapolate the line through the last two received samples (eq. 2.6).
-    Folp,
-}
-
-impl PredictorKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            PredictorKind::Zoh => "zoh",
-            PredictorKind::Folp => "folp",
-        }
-    }
-}
-
-impl FromStr for PredictorKind {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self, Error> {
-        match s {
-            "zoh" => Ok(PredictorKind::Zoh),
-            "folp" => Ok(PredictorKind::Folp),
-            _ => Err(Error::config("predictor", format!("unknown predictor {s:?} (expected zoh or folp)"))),
-        }
+named_enum! {
+    /// Which predictor runs between packets.
+    #[derive(Default)]
+    pub enum PredictorKind("predictor") {
+        /// Hold the last received sample (eq. 2.4).
+        #[default]
+        Zoh = "zoh",
+        /// Extrapolate the line through the last two received samples (eq. 2.6).
+        Folp = "folp",
     }
 }
 

@@ -11,35 +11,24 @@ mod csv;
 mod scan;
 mod thesis;
 
-use std::fmt;
 use std::path::Path;
-use std::str::FromStr;
 
 pub use csv::{write_csv, write_csv_file};
 pub use thesis::{write_thesis, write_thesis_file};
 
+use crate::names::named_enum;
 use crate::{Error, Result};
 
-/// One of the three kinesthetic signals of a recording.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum SignalKind {
-    Force,
-    Velocity,
-    Position,
+named_enum! {
+    /// One of the three kinesthetic signals of a recording (`ALL` in the thesis's column order).
+    pub enum SignalKind("signal") {
+        Force = "force",
+        Velocity = "velocity",
+        Position = "position",
+    }
 }
 
 impl SignalKind {
-    /// The three signals, in the thesis's column order (force, velocity, position).
-    pub const ALL: [SignalKind; 3] = [SignalKind::Force, SignalKind::Velocity, SignalKind::Position];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            SignalKind::Force => "force",
-            SignalKind::Velocity => "velocity",
-            SignalKind::Position => "position",
-        }
-    }
-
     /// The column prefix of Fig. 3.3: sensed force, master velocity, master position.
     fn thesis_prefix(self) -> &'static str {
         match self {
@@ -54,24 +43,6 @@ impl SignalKind {
             SignalKind::Force => 0,
             SignalKind::Velocity => 1,
             SignalKind::Position => 2,
-        }
-    }
-}
-
-impl fmt::Display for SignalKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for SignalKind {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "force" => Ok(SignalKind::Force),
-            "velocity" => Ok(SignalKind::Velocity),
-            "position" => Ok(SignalKind::Position),
-            _ => Err(Error::config("signal", format!("unknown signal {s:?} (expected force, velocity or position)"))),
         }
     }
 }
@@ -220,64 +191,37 @@ fn write_comments(out: &mut impl std::io::Write, header: &[String]) -> std::io::
     Ok(())
 }
 
-/// Which reader a file goes to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Format {
-    /// CSV when the first non-comment line has a comma or semicolon, or tabs under a header
-    /// that is not the thesis's names; the thesis format otherwise. With a column mapping,
-    /// always CSV.
-    #[default]
-    Auto,
-    /// Whitespace-separated columns of Fig. 3.3, time in ms.
-    Thesis,
-    /// Delimited columns under a header line, picked by name.
-    Csv,
-}
-
-impl FromStr for Format {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "auto" => Ok(Format::Auto),
-            "thesis" => Ok(Format::Thesis),
-            "csv" => Ok(Format::Csv),
-            _ => Err(Error::config("format", format!("unknown format {s:?} (expected auto, thesis or csv)"))),
-        }
+named_enum! {
+    /// Which reader a file goes to.
+    #[derive(Default)]
+    pub enum Format("format") {
+        /// CSV when the first non-comment line has a comma or semicolon, or tabs under a header
+        /// that is not the thesis's names; the thesis format otherwise. With a column mapping,
+        /// always CSV.
+        #[default]
+        Auto = "auto",
+        /// Whitespace-separated columns of Fig. 3.3, time in ms.
+        Thesis = "thesis",
+        /// Delimited columns under a header line, picked by name.
+        Csv = "csv",
     }
 }
 
-/// Unit of the time column in a file; [`Recording::time`] is always seconds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TimeUnit {
-    Seconds,
-    Milliseconds,
+named_enum! {
+    /// Unit of the time column in a file; [`Recording::time`] is always seconds.
+    pub enum TimeUnit("time_unit") {
+        Seconds = "s",
+        Milliseconds = "ms",
+    }
 }
 
 impl TimeUnit {
-    pub fn name(self) -> &'static str {
-        match self {
-            TimeUnit::Seconds => "s",
-            TimeUnit::Milliseconds => "ms",
-        }
-    }
-
     /// A file value in seconds. Milliseconds are divided by 1000 (correctly rounded, so
     /// `1311` ms becomes exactly the double nearest 1.311 s).
     pub fn to_seconds(self, value: f64) -> f64 {
         match self {
             TimeUnit::Seconds => value,
             TimeUnit::Milliseconds => value / 1000.0,
-        }
-    }
-}
-
-impl FromStr for TimeUnit {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "s" => Ok(TimeUnit::Seconds),
-            "ms" => Ok(TimeUnit::Milliseconds),
-            _ => Err(Error::config("time_unit", format!("unknown time unit {s:?} (expected s or ms)"))),
         }
     }
 }
@@ -446,7 +390,7 @@ mod tests {
         assert_eq!("s".parse::<TimeUnit>().unwrap().name(), "s");
         assert_eq!(
             "sec".parse::<TimeUnit>().unwrap_err().to_string(),
-            "invalid time_unit: unknown time unit \"sec\" (expected s or ms)"
+            "invalid time_unit: unknown time_unit \"sec\" (expected s or ms)"
         );
         assert_eq!("csv".parse::<Format>().unwrap(), Format::Csv);
         assert!("xml".parse::<Format>().is_err());

@@ -1,10 +1,7 @@
 //! The four virtual materials of the thesis's recordings (§3.2): marble, wood, ceramic tiles,
 //! foam, with the contact parameters the penalty renderer in [`super::env`] uses.
 
-use std::fmt;
-use std::str::FromStr;
-
-use crate::{Error, Result};
+use crate::names::named_enum;
 
 /// Contact parameters of one material, SI units.
 ///
@@ -39,29 +36,17 @@ pub struct MaterialParams {
     pub from_thesis: bool,
 }
 
-/// One of the thesis's four virtual materials.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Material {
-    Marble,
-    Wood,
-    Ceramic,
-    Foam,
+named_enum! {
+    /// One of the thesis's four virtual materials (`ALL` in the thesis's order).
+    pub enum Material("material") {
+        Marble = "marble",
+        Wood = "wood",
+        Ceramic = "ceramic",
+        Foam = "foam",
+    }
 }
 
 impl Material {
-    /// All four, in the thesis's order.
-    pub const ALL: [Material; 4] = [Material::Marble, Material::Wood, Material::Ceramic, Material::Foam];
-
-    /// The lower-case name [`FromStr`] accepts.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Material::Marble => "marble",
-            Material::Wood => "wood",
-            Material::Ceramic => "ceramic",
-            Material::Foam => "foam",
-        }
-    }
-
     /// The contact parameters; see [`MaterialParams`] for where each value comes from.
     pub fn params(&self) -> MaterialParams {
         // (k N/m, δ N·s/m, μ, μ_s, from the thesis); μ_s is written out rather than computed as
@@ -76,40 +61,9 @@ impl Material {
     }
 }
 
-impl fmt::Display for Material {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Material {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        Material::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
-            Error::config("material", format!("unknown material {s:?} (expected marble, wood, ceramic or foam)"))
-        })
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn names_round_trip_and_unknown_names_are_config_errors() {
-        for m in Material::ALL {
-            assert_eq!(m.name().parse::<Material>().unwrap(), m);
-            assert_eq!(m.to_string(), m.name());
-        }
-        match "granite".parse::<Material>() {
-            Err(Error::Config { field, reason }) => {
-                assert_eq!(field, "material");
-                assert!(reason.contains("granite"), "{reason}");
-            }
-            other => panic!("expected a config error, got {other:?}"),
-        }
-        assert!("Marble".parse::<Material>().is_err(), "names are lower case");
-    }
 
     #[test]
     fn thesis_values_are_kept_and_the_rest_is_plausible() {

@@ -11,47 +11,17 @@
 //! presses to a *force* they choose (drawn per press) and so, feeling the material, to the
 //! depth F/k; that is why foam is penetrated deeper than marble for the same force.
 
-use std::fmt;
-use std::str::FromStr;
-
 use super::portable;
 use super::rng::Rng;
-use crate::{Error, Result};
+use crate::names::named_enum;
 
-/// The two motions of the thesis's recordings.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Motion {
-    /// Presses perpendicular to the surface with minimal lateral displacement ("penetration").
-    Tap,
-    /// Lateral strokes across the surface while pressing into it.
-    Drag,
-}
-
-impl Motion {
-    pub const ALL: [Motion; 2] = [Motion::Tap, Motion::Drag];
-
-    /// The lower-case name [`FromStr`] accepts.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Motion::Tap => "tap",
-            Motion::Drag => "drag",
-        }
-    }
-}
-
-impl fmt::Display for Motion {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Motion {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        Motion::ALL
-            .into_iter()
-            .find(|m| m.name() == s)
-            .ok_or_else(|| Error::config("motion", format!("unknown motion {s:?} (expected tap or drag)")))
+named_enum! {
+    /// The two motions of the thesis's recordings.
+    pub enum Motion("motion") {
+        /// Presses perpendicular to the surface with minimal lateral displacement ("penetration").
+        Tap = "tap",
+        /// Lateral strokes across the surface while pressing into it.
+        Drag = "drag",
     }
 }
 
@@ -341,21 +311,6 @@ pub(crate) fn add_tremor(positions: &mut [f64], rate_hz: f64, rng: &mut Rng) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn names_round_trip_and_unknown_names_are_config_errors() {
-        for m in Motion::ALL {
-            assert_eq!(m.name().parse::<Motion>().unwrap(), m);
-            assert_eq!(m.to_string(), m.name());
-        }
-        match "poke".parse::<Motion>() {
-            Err(Error::Config { field, reason }) => {
-                assert_eq!(field, "motion");
-                assert!(reason.contains("poke"));
-            }
-            other => panic!("expected a config error, got {other:?}"),
-        }
-    }
 
     #[test]
     fn min_jerk_profile_and_its_inverse() {
