@@ -19,8 +19,9 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use kinred_core::isa::Isa;
 use kinred_core::lstm_codec::LstmEncoder;
-use kinred_core::nn::{Isa, LstmMode, LstmModel};
+use kinred_core::nn::{LstmMode, LstmModel};
 use kinred_core::sim::{simulate, Material, Motion, SimConfig};
 
 const DOF: usize = 3;

@@ -31,8 +31,8 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use crate::error::read_weights_text;
+use crate::isa::{dispatch, Isa};
 use crate::names::named_enum;
-use crate::nn::Isa;
 use crate::predict::{Predictor, PredictorKind};
 use crate::samples::check_samples;
 use crate::{Error, Result};
@@ -226,8 +226,8 @@ impl Codebook {
         check_samples(samples, self.dim, "samples")?;
         out.reserve(samples.len() / self.dim);
         match self.dim {
-            3 => rows_dispatch::<3>(&self.centroids, samples, out),
-            6 => rows_dispatch::<6>(&self.centroids, samples, out),
+            3 => rows_on::<3>(Isa::detect(), &self.centroids, samples, out),
+            6 => rows_on::<6>(Isa::detect(), &self.centroids, samples, out),
             d => out.extend(samples.chunks_exact(d).map(|x| nearest_dyn(&self.centroids, d, x) as u32)),
         }
         Ok(())
@@ -252,32 +252,14 @@ fn nearest<const D: usize>(centroids: &[f64], x: &[f64]) -> usize {
     best
 }
 
-/// [`nearest_rows`] compiled for the CPU's widest vectors ([`Isa::detect`]: the portable
-/// wheel's baseline is SSE2, two f64 lanes). No FMA contraction happens, so every build gives
-/// the same sums.
-#[allow(unsafe_code)]
-fn rows_dispatch<const D: usize>(centroids: &[f64], samples: &[f64], out: &mut Vec<u32>) {
-    match Isa::detect() {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `detect` returns Avx512 only where AVX-512 F is available.
-        Isa::Avx512 => unsafe { rows_avx512::<D>(centroids, samples, out) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `detect` returns Avx2Fma only where AVX2 is available.
-        Isa::Avx2Fma => unsafe { rows_avx2::<D>(centroids, samples, out) },
-        _ => nearest_rows::<D>(centroids, samples, out),
+dispatch! {
+    /// [`nearest_rows`] compiled for `isa`'s vectors (the portable wheel's baseline is SSE2, two
+    /// f64 lanes). No FMA contraction happens, so every build gives the same sums.
+    fn rows_on<const D: usize>(isa, centroids: &[f64], samples: &[f64], out: &mut Vec<u32>) {
+        baseline => nearest_rows::<D>(centroids, samples, out),
+        avx2 => nearest_rows::<D>(centroids, samples, out),
+        avx512 => nearest_rows::<D>(centroids, samples, out),
     }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn rows_avx512<const D: usize>(centroids: &[f64], samples: &[f64], out: &mut Vec<u32>) {
-    nearest_rows::<D>(centroids, samples, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn rows_avx2<const D: usize>(centroids: &[f64], samples: &[f64], out: &mut Vec<u32>) {
-    nearest_rows::<D>(centroids, samples, out)
 }
 
 /// Samples per block of [`nearest_rows`].

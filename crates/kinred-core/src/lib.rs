@@ -9,9 +9,12 @@
 //! packet format, channel emulator, UDP ends and many-sessions run (`packet`, `channel`,
 //! `teleop`). The Python binding (`kinred-py`) is a thin shell over this crate.
 //!
-//! No `unsafe` except in one place: the LSTM kernel's run-time choice of instruction set
-//! (`nn::lstm`: `LstmNet::step`, `run_window`, `pipeline_push`), which calls AVX2 / AVX-512 code only after
-//! the CPU was found to have it.
+//! `unsafe` is written in two places only. [`isa`]'s `dispatch!` macro, the one way a kernel runs
+//! with AVX2 / AVX-512 (the LSTM, the dense networks, nearest-centroid assignment, the tree walk),
+//! calls the code compiled for an instruction set only after [`isa::Isa::detect`] found it on the
+//! CPU; the `unsafe` blocks it expands into those modules are its text. And `gbdt::fast`, the
+//! AVX-512 tree walk, loads and gathers with `std::arch` at indices checked when its layout was
+//! built.
 #![deny(unsafe_code)]
 
 pub mod channel;
@@ -21,6 +24,7 @@ pub mod deadband;
 pub mod drt;
 pub mod error;
 pub mod gbdt;
+pub mod isa;
 pub mod lstm_codec;
 pub mod metrics;
 mod names;

@@ -12,7 +12,7 @@ use crate::Error;
 ///   given after the enum's name, `unknown predictor "x" (expected zoh or folp)`;
 /// - `Display`, the name.
 ///
-/// ```ignore
+/// ```text
 /// named_enum! {
 ///     /// Which predictor runs between packets.
 ///     pub enum PredictorKind("predictor") { Zoh = "zoh", Folp = "folp" }

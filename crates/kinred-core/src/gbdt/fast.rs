@@ -39,9 +39,11 @@
 //! once per block. 128 samples beat 16, 32 and 64 in both orders. A sample's leaf values are
 //! added lane-wise, in tree order: exactly the single-sample sum.
 //!
-//! This is the crate's only unsafe code beside the LSTM kernels' dispatch: the loads and gathers
-//! of `std::arch`. Every index they use is a slot or value index checked when the layout was
-//! built (the layout is immutable afterwards). Other architectures run the portable walk.
+//! The kernels are `std::arch` code for AVX-512, run through `crate::isa::dispatch!` like the
+//! crate's other kernels; a layout is built only where [`Isa::detect`] found AVX-512. Their
+//! loads and gathers are the crate's only `unsafe` outside [`crate::isa`]: every index they use
+//! is a slot or value index checked when the layout was built (the layout is immutable
+//! afterwards). Other architectures run the portable walk.
 
 #![allow(unsafe_code)]
 
@@ -49,6 +51,7 @@
 use std::arch::x86_64::*;
 
 use super::{MissingType, Node, LEAF, ZERO_THRESHOLD};
+use crate::isa::{dispatch, Isa};
 
 /// Trees per vector.
 const W: usize = 16;
@@ -97,9 +100,9 @@ pub(crate) type Block = [[u16; BLOCK_ROWS]; MAX_FEATURES];
 
 impl Fast {
     /// The compact copy, or None when the model is outside the layout's limits or the CPU has
-    /// no AVX-512 (`avx512f`).
+    /// no AVX-512 ([`Isa::Avx512`]).
     pub fn build(num_features: usize, nodes: &[Node], leaves: &[f64], roots: &[u32]) -> Option<Fast> {
-        if !avx512_available() || num_features > MAX_FEATURES {
+        if Isa::detect() != Isa::Avx512 || num_features > MAX_FEATURES {
             return None;
         }
         let mut cuts = vec![Vec::new(); num_features];
@@ -199,11 +202,7 @@ impl Fast {
 
     /// The sum of every tree's leaf for one sample, in tree order.
     pub fn sum_one(&self, ranks: &Ranks) -> f64 {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `Fast::build` returns a layout only on a CPU with AVX-512 F and BW.
-        return unsafe { sum_one_avx512(self, ranks) };
-        #[cfg(not(target_arch = "x86_64"))]
-        unreachable!("the AVX-512 layout is built on x86-64 only {ranks:?}")
+        one_on(Isa::detect(), self, ranks)
     }
 
     /// The walk stack [`Fast::sum_block`] needs.
@@ -215,20 +214,28 @@ impl Fast {
     /// in `active` (the other lanes are 0); `ranks[f][k]` is sample k's rank at feature f;
     /// `stack` comes from [`Fast::new_stack`].
     pub fn sum_block(&self, ranks: &Block, active: u128, stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as in `sum_one`.
-        return unsafe { sum_block_avx512(self, ranks, active, stack) };
-        #[cfg(not(target_arch = "x86_64"))]
-        unreachable!("the AVX-512 layout is built on x86-64 only {ranks:?} {active} {stack:?}")
+        block_on(Isa::detect(), self, ranks, active, stack)
     }
 }
 
-/// AVX-512 F and BW (the block kernel compares u16 lanes).
-fn avx512_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    return std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw");
-    #[cfg(not(target_arch = "x86_64"))]
-    false
+/// Why the kernels' dispatch never runs its `otherwise`: [`Fast::build`] makes no layout on a
+/// CPU without AVX-512.
+const ONLY_AVX512: &str = "an AVX-512 tree layout exists only on CPUs with AVX-512";
+
+dispatch! {
+    /// [`Fast::sum_one`]: [`sum_one_avx512`].
+    fn one_on(isa, m: &Fast, ranks: &Ranks) -> f64 {
+        avx512 => sum_one_avx512(m, ranks),
+        otherwise => unreachable!("{ONLY_AVX512}"),
+    }
+}
+
+dispatch! {
+    /// [`Fast::sum_block`]: [`sum_block_avx512`] (AVX-512 BW: it compares u16 lanes).
+    fn block_on(isa, m: &Fast, ranks: &Block, active: u128, stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
+        avx512 => sum_block_avx512(m, ranks, active, stack),
+        otherwise => unreachable!("{ONLY_AVX512}"),
+    }
 }
 
 #[cfg(target_arch = "x86_64")]

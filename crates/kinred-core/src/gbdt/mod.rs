@@ -615,7 +615,7 @@ mod tests {
         ] {
             let m = random(seed, trees, leaves, features, missing);
             let p = m.clone().portable();
-            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw") {
+            if crate::isa::Isa::detect() == crate::isa::Isa::Avx512 {
                 assert!(m.uses_avx512());
             }
             assert!(!p.uses_avx512());

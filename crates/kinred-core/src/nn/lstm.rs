@@ -26,73 +26,21 @@
 //! can only differ where the output is within about 1e-6 of 0).
 //!
 //! **Instruction sets** ([`Isa`]): the kernels are compiled three times, for the x86-64
-//! baseline (SSE2), for AVX2 + FMA and for AVX-512, and [`Isa::detect`] picks one at run time,
-//! so one portable wheel runs the wide kernel where the CPU has it. The variants differ only in
-//! how many panels they run side by side (8 vector accumulators each) and in fused multiply-add.
+//! baseline (SSE2), for AVX2 + FMA and for AVX-512 (`crate::isa::dispatch!`), and
+//! [`Isa::detect`] picks one at run time, so one portable wheel runs the wide kernel where the
+//! CPU has it. The variants differ only in how many panels they run side by side (8 vector
+//! accumulators each) and in fused multiply-add.
 //!
 //! σ and tanh go through one branch-free f32 exp (`exp_saturated`, relative error < 2e-7), so
 //! the activation loop vectorises too (a libm call per gate does not).
 
+use crate::isa::{dispatch, Isa};
 use crate::{Error, Result};
 
 /// Rows per weight panel: 32 f32 are 8 SSE registers, 4 AVX registers, 2 AVX-512 registers;
 /// the wider kernels run 2 or 4 panels side by side so that every variant keeps 8 independent
 /// accumulator chains.
 pub const PANEL: usize = 32;
-
-/// The instruction set an [`LstmNet`] runs its kernels with.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Isa {
-    /// x86-64 baseline (SSE2) or any other architecture: plain multiply and add.
-    Baseline,
-    /// AVX2 with fused multiply-add (x86-64-v3).
-    Avx2Fma,
-    /// AVX-512 F with fused multiply-add.
-    Avx512,
-}
-
-impl Isa {
-    /// Every variant, narrowest first.
-    pub const ALL: [Isa; 3] = [Isa::Baseline, Isa::Avx2Fma, Isa::Avx512];
-
-    /// The widest variant this CPU supports.
-    pub fn detect() -> Isa {
-        if Isa::Avx512.is_available() {
-            Isa::Avx512
-        } else if Isa::Avx2Fma.is_available() {
-            Isa::Avx2Fma
-        } else {
-            Isa::Baseline
-        }
-    }
-
-    /// Whether this CPU can run the variant.
-    pub fn is_available(self) -> bool {
-        match self {
-            Isa::Baseline => true,
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2Fma => std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma"),
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma"),
-            #[cfg(not(target_arch = "x86_64"))]
-            _ => false,
-        }
-    }
-
-    /// "baseline", "avx2+fma" or "avx512".
-    pub fn name(self) -> &'static str {
-        match self {
-            Isa::Baseline => "baseline",
-            Isa::Avx2Fma => "avx2+fma",
-            Isa::Avx512 => "avx512",
-        }
-    }
-
-    /// Parses [`Isa::name`].
-    pub fn from_name(name: &str) -> Option<Isa> {
-        Isa::ALL.into_iter().find(|i| i.name() == name)
-    }
-}
 
 /// One layer of a torch `nn.LSTM`, as torch stores it (row-major, gate rows ordered i, f, g, o).
 #[derive(Debug, Clone, Copy)]
@@ -364,7 +312,6 @@ impl LstmNet {
     /// When `x`, `state` or `scratch` do not have this network's sizes (make them with
     /// [`LstmNet::new_state`] and [`LstmNet::new_scratch`]).
     #[inline]
-    #[allow(unsafe_code)]
     pub fn step(&self, state: &mut LstmState, x: &[f64], scratch: &mut Scratch) -> f64 {
         let h = self.hidden_size;
         assert!(
@@ -374,17 +321,7 @@ impl LstmNet {
                 && scratch.gates.len() == self.padded_rows,
             "LstmNet::step: sample, state or scratch of another network"
         );
-        match self.isa {
-            Isa::Baseline => step_kernel::<1, Plain>(self, state, x, scratch),
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `isa` is Avx2Fma only after `Isa::is_available` found AVX2 and FMA.
-            Isa::Avx2Fma => unsafe { step_avx2(self, state, x, scratch) },
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `isa` is Avx512 only after `Isa::is_available` found AVX-512 F and FMA.
-            Isa::Avx512 => unsafe { step_avx512(self, state, x, scratch) },
-            #[cfg(not(target_arch = "x86_64"))]
-            _ => step_kernel::<1, Plain>(self, state, x, scratch),
-        }
+        step_on(self.isa, self, state, x, scratch)
     }
 
     /// The output after running the normalised samples `older` then `newer` (rows of
@@ -396,7 +333,6 @@ impl LstmNet {
     /// # Panics
     /// When the rows do not have `input_size` values or there are more than the scratch's
     /// [`Scratch::window`].
-    #[allow(unsafe_code)]
     pub fn run_window(&self, older: &[f64], newer: &[f64], scratch: &mut Scratch) -> f64 {
         let d = self.input_size;
         assert!(
@@ -406,17 +342,7 @@ impl LstmNet {
                 && scratch.gates.len() == self.padded_rows,
             "LstmNet::run_window: rows of another width, or a window longer than the scratch"
         );
-        match self.isa {
-            Isa::Baseline => window_kernel::<1, Plain>(self, older, newer, scratch),
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: as in `step`.
-            Isa::Avx2Fma => unsafe { window_avx2(self, older, newer, scratch) },
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: as in `step`.
-            Isa::Avx512 => unsafe { window_avx512(self, older, newer, scratch) },
-            #[cfg(not(target_arch = "x86_64"))]
-            _ => window_kernel::<1, Plain>(self, older, newer, scratch),
-        }
+        window_on(self.isa, self, older, newer, scratch)
     }
 
     /// An empty pipeline of windows of `timestep` (≥ 1) samples for [`LstmNet::pipeline_push`].
@@ -442,7 +368,6 @@ impl LstmNet {
     ///
     /// # Panics
     /// When `x` or the pipeline are not of this network (make it with [`LstmNet::new_pipeline`]).
-    #[allow(unsafe_code)]
     pub fn pipeline_push(&self, pipeline: &mut WindowPipeline, x: &[f64]) -> f64 {
         assert!(
             x.len() == self.input_size
@@ -450,17 +375,7 @@ impl LstmNet {
                 && pipeline.h.len() == pipeline.timestep * self.layers.len() * self.hidden_size,
             "LstmNet::pipeline_push: sample or pipeline of another network"
         );
-        match self.isa {
-            Isa::Baseline => pipeline_kernel::<1, Plain>(self, pipeline, x),
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: as in `step`.
-            Isa::Avx2Fma => unsafe { pipeline_avx2(self, pipeline, x) },
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: as in `step`.
-            Isa::Avx512 => unsafe { pipeline_avx512(self, pipeline, x) },
-            #[cfg(not(target_arch = "x86_64"))]
-            _ => pipeline_kernel::<1, Plain>(self, pipeline, x),
-        }
+        pipeline_on(self.isa, self, pipeline, x)
     }
 
     /// The linear head on the last layer's h, in f64.
@@ -514,28 +429,23 @@ impl MulAdd for Fused {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn step_avx2(net: &LstmNet, state: &mut LstmState, x: &[f64], scratch: &mut Scratch) -> f64 {
-    step_kernel::<2, Fused>(net, state, x, scratch)
+dispatch! {
+    /// [`LstmNet::step`] on `isa`: 1, 2 or 4 panels side by side, FMA where there is one.
+    #[inline]
+    fn step_on(isa, net: &LstmNet, state: &mut LstmState, x: &[f64], scratch: &mut Scratch) -> f64 {
+        baseline => step_kernel::<1, Plain>(net, state, x, scratch),
+        avx2 => step_kernel::<2, Fused>(net, state, x, scratch),
+        avx512 => step_kernel::<4, Fused>(net, state, x, scratch),
+    }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,fma")]
-fn step_avx512(net: &LstmNet, state: &mut LstmState, x: &[f64], scratch: &mut Scratch) -> f64 {
-    step_kernel::<4, Fused>(net, state, x, scratch)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn window_avx2(net: &LstmNet, older: &[f64], newer: &[f64], scratch: &mut Scratch) -> f64 {
-    window_kernel::<2, Fused>(net, older, newer, scratch)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,fma")]
-fn window_avx512(net: &LstmNet, older: &[f64], newer: &[f64], scratch: &mut Scratch) -> f64 {
-    window_kernel::<4, Fused>(net, older, newer, scratch)
+dispatch! {
+    /// [`LstmNet::run_window`] on `isa`, panels as in [`step_on`].
+    fn window_on(isa, net: &LstmNet, older: &[f64], newer: &[f64], scratch: &mut Scratch) -> f64 {
+        baseline => window_kernel::<1, Plain>(net, older, newer, scratch),
+        avx2 => window_kernel::<2, Fused>(net, older, newer, scratch),
+        avx512 => window_kernel::<4, Fused>(net, older, newer, scratch),
+    }
 }
 
 /// `out[g] += Σ_k W[panel p + g][column first + k] · v[k]` for the `W` panels `p .. p + W`, with
@@ -660,16 +570,13 @@ fn window_kernel<const G: usize, M: MulAdd>(net: &LstmNet, older: &[f64], newer:
     net.head(&sequence[(t - 1) * h..t * h])
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn pipeline_avx2(net: &LstmNet, pipeline: &mut WindowPipeline, x: &[f64]) -> f64 {
-    pipeline_kernel::<3, Fused>(net, pipeline, x)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,fma")]
-fn pipeline_avx512(net: &LstmNet, pipeline: &mut WindowPipeline, x: &[f64]) -> f64 {
-    pipeline_kernel::<8, Fused>(net, pipeline, x)
+dispatch! {
+    /// [`LstmNet::pipeline_push`] on `isa`: 1, 3 or 8 windows' states at once ([`panel_states`]).
+    fn pipeline_on(isa, net: &LstmNet, pipeline: &mut WindowPipeline, x: &[f64]) -> f64 {
+        baseline => pipeline_kernel::<1, Plain>(net, pipeline, x),
+        avx2 => pipeline_kernel::<3, Fused>(net, pipeline, x),
+        avx512 => pipeline_kernel::<8, Fused>(net, pipeline, x),
+    }
 }
 
 /// `gates[s][panel p] += Σ_k W[panel p][column first + k] · v_s[k]` for `S` states at once (S = 1,
@@ -1133,16 +1040,12 @@ mod tests {
     }
 
     #[test]
-    fn isa_names_and_availability() {
-        assert!(Isa::Baseline.is_available());
-        assert!(Isa::detect().is_available());
+    fn with_isa_accepts_what_this_cpu_has() {
         for isa in Isa::ALL {
-            assert_eq!(Isa::from_name(isa.name()), Some(isa));
             let mut seed = 2;
             let net = net_of(&random_naive(1, 4, 1, &mut seed), 1);
             assert_eq!(net.with_isa(isa).is_ok(), isa.is_available());
         }
-        assert_eq!(Isa::from_name("sse9"), None);
     }
 
     #[test]

@@ -13,8 +13,8 @@ use std::path::Path;
 use serde_json::Value;
 
 use crate::error::read_weights_text;
+use crate::isa::{dispatch, Isa};
 use crate::names::named_enum;
-use crate::nn::Isa;
 use crate::{Error, Result};
 
 /// `kind` of a single-network file.
@@ -218,7 +218,6 @@ impl Mlp {
     /// autoencoder (AVX-512, encode + decode): one at a time with libm's tanh 160 ns per sample;
     /// 8 lanes 64 ns, with the activation over whole layers 48 ns, 16 lanes 46 ns, 32 lanes 43 ns. The same operations in
     /// the same order as one at a time: the same results (tested).
-    #[allow(unsafe_code)]
     pub fn forward_into(&self, xs: &[f64], out: &mut Vec<f64>) -> Result<()> {
         let n = crate::samples::check_samples(xs, self.input_size(), "inputs")?;
         let d = self.output_size();
@@ -227,15 +226,7 @@ impl Mlp {
         let out = &mut out[start..];
         let full = n / LANES * LANES;
         let (head, tail) = out.split_at_mut(full * d);
-        match Isa::detect() {
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `detect` returns Avx512 only where AVX-512 F is available.
-            Isa::Avx512 => unsafe { lanes_avx512(self, &xs[..full * self.input_size()], head) },
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `detect` returns Avx2Fma only where AVX2 is available.
-            Isa::Avx2Fma => unsafe { lanes_avx2(self, &xs[..full * self.input_size()], head) },
-            _ => self.lanes(&xs[..full * self.input_size()], head),
-        }
+        lanes_on(Isa::detect(), self, &xs[..full * self.input_size()], head);
         let mut s = self.new_scratch();
         for (x, o) in xs[full * self.input_size()..].chunks_exact(self.input_size()).zip(tail.chunks_exact_mut(d)) {
             self.forward(x, &mut s, o);
@@ -374,16 +365,13 @@ impl Mlp {
 /// Inputs per block of [`Mlp::forward_into`].
 pub const LANES: usize = 32;
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn lanes_avx512(m: &Mlp, xs: &[f64], out: &mut [f64]) {
-    m.lanes(xs, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn lanes_avx2(m: &Mlp, xs: &[f64], out: &mut [f64]) {
-    m.lanes(xs, out)
+dispatch! {
+    /// [`Mlp::lanes`] compiled for `isa`'s vectors (the same operations: no `mul_add`).
+    fn lanes_on(isa, m: &Mlp, xs: &[f64], out: &mut [f64]) {
+        baseline => m.lanes(xs, out),
+        avx2 => m.lanes(xs, out),
+        avx512 => m.lanes(xs, out),
+    }
 }
 
 fn numbers(v: Option<&Value>, n: usize) -> std::result::Result<Vec<f64>, String> {

@@ -12,9 +12,10 @@ use serde::de::{self, Deserializer, Visitor};
 use serde::Deserialize;
 use serde_json::Value;
 
-use super::lstm::{Isa, LstmNet, LstmState, Scratch, TorchLstmLayer};
+use super::lstm::{LstmNet, LstmState, Scratch, TorchLstmLayer};
 use crate::deadband::{Comparison, Magnitude};
 use crate::error::read_weights_text;
+use crate::isa::Isa;
 use crate::names::named_enum;
 use crate::samples::MAX_DOF;
 use crate::{Error, Result};
