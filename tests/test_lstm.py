@@ -121,7 +121,7 @@ def _base():
         (lambda d: d.update(num_layers=3), "layers"),
         (lambda d: d.update(hidden_size=0), "hidden_size"),
         (lambda d: d.pop("scaler"), "scaler"),
-        (lambda d: d["layers"][0]["weight_hh"][2].__setitem__(1, "x"), "(json): unexpected JSON content"),
+        (lambda d: d["layers"][0]["weight_hh"][2].__setitem__(1, "x"), "(document): unexpected JSON content"),
     ],
 )
 def test_bad_weights_name_the_field(tmp_path, mutate, field):

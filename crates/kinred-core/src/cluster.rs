@@ -27,14 +27,13 @@
 
 use std::path::Path;
 
-use serde::Deserialize;
 use serde_json::Value;
 
-use crate::error::read_weights_text;
 use crate::isa::{dispatch, Isa};
 use crate::names::named_enum;
 use crate::predict::{Predictor, PredictorKind};
 use crate::samples::check_samples;
+use crate::weights::{boolean, finite_list, integer, parse_document, read_text, required};
 use crate::{Error, Result};
 
 /// `kind` of a codebook file.
@@ -113,38 +112,16 @@ impl Codebook {
     /// Reads a codebook file (docs/weights.md); every problem is an [`Error::Weights`] naming the
     /// field, I/O problems [`Error::Io`].
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
-        let (text, shown) = read_weights_text(path.as_ref())?;
+        let (text, shown) = read_text(path.as_ref())?;
         Self::from_json(&text, &shown)
     }
 
     /// Parses and checks a codebook's JSON; `path` only names it in errors.
     pub fn from_json(text: &str, path: &str) -> Result<Self> {
-        #[derive(Deserialize)]
-        struct Raw {
-            kind: Option<Value>,
-            format_version: Option<Value>,
-            method: Option<Value>,
-            signal: Option<Value>,
-            dim: Option<Value>,
-            centroids: Option<Value>,
-            sent: Option<Value>,
-        }
-        let raw: Raw = serde_json::from_str(text).map_err(|e| Error::weights_json(path, "(file)", e))?;
+        let (doc, _): (Value, _) = parse_document(text, path, CODEBOOK_KIND, &[CODEBOOK_FORMAT_VERSION])?;
         let bad = |field: &str, reason: String| Error::weights(path, field, reason);
-        let need =
-            |field: &str, v: &Option<Value>| -> Result<Value> { v.clone().ok_or_else(|| bad(field, "missing".into())) };
-        if need("kind", &raw.kind)?.as_str() != Some(CODEBOOK_KIND) {
-            return Err(bad("kind", format!("expected {CODEBOOK_KIND:?}")));
-        }
-        if need("format_version", &raw.format_version)?.as_u64() != Some(CODEBOOK_FORMAT_VERSION) {
-            return Err(bad("format_version", format!("expected {CODEBOOK_FORMAT_VERSION}")));
-        }
-        let dim = need("dim", &raw.dim)?
-            .as_u64()
-            .filter(|&d| d >= 1 && d as usize <= MAX_CLUSTER_DIM)
-            .ok_or_else(|| bad("dim", format!("expected an integer in 1..={MAX_CLUSTER_DIM}")))?
-            as usize;
-        let rows = need("centroids", &raw.centroids)?;
+        let dim = integer(path, "dim", doc.get("dim"), 1, MAX_CLUSTER_DIM as u64)? as usize;
+        let rows = required(path, "centroids", doc.get("centroids"))?;
         let rows = rows.as_array().ok_or_else(|| bad("centroids", "expected a list of rows".into()))?;
         if rows.is_empty() || rows.len() > MAX_CLUSTERS {
             return Err(bad("centroids", format!("{} rows is outside 1..={MAX_CLUSTERS}", rows.len())));
@@ -152,18 +129,13 @@ impl Codebook {
         let mut centroids = Vec::with_capacity(rows.len() * dim);
         for (i, row) in rows.iter().enumerate() {
             let field = format!("centroids[{i}]");
-            let row = row.as_array().ok_or_else(|| bad(&field, "expected a list of numbers".into()))?;
+            let row = finite_list(path, &field, Some(row), None)?;
             if row.len() != dim {
                 return Err(bad(&field, format!("{} values, but dim is {dim}", row.len())));
             }
-            for (j, v) in row.iter().enumerate() {
-                match v.as_f64() {
-                    Some(x) if x.is_finite() => centroids.push(x),
-                    _ => return Err(bad(&format!("{field}[{j}]"), "expected a finite number".into())),
-                }
-            }
+            centroids.extend(row);
         }
-        let sent = need("sent", &raw.sent)?;
+        let sent = required(path, "sent", doc.get("sent"))?;
         let sent = sent.as_array().ok_or_else(|| bad("sent", "expected a list of booleans".into()))?;
         if sent.len() != rows.len() {
             return Err(bad("sent", format!("{} flags for {} centroids", sent.len(), rows.len())));
@@ -171,12 +143,12 @@ impl Codebook {
         let sent = sent
             .iter()
             .enumerate()
-            .map(|(i, v)| v.as_bool().ok_or_else(|| bad(&format!("sent[{i}]"), "expected true or false".into())))
+            .map(|(i, v)| boolean(path, &format!("sent[{i}]"), Some(v)))
             .collect::<Result<Vec<bool>>>()?;
-        let text_of = |v: &Option<Value>| v.as_ref().and_then(|v| v.as_str()).unwrap_or("").to_string();
+        let text_of = |key: &str| doc.get(key).and_then(|v| v.as_str()).unwrap_or("").to_string();
         let mut cb = Codebook::new(dim, centroids, sent)?;
-        cb.method = text_of(&raw.method);
-        cb.signal = text_of(&raw.signal);
+        cb.method = text_of("method");
+        cb.signal = text_of("signal");
         Ok(cb)
     }
 
@@ -668,7 +640,7 @@ mod tests {
                 "centroids[0][1]",
             ),
             (r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[],"sent":[]}"#, "centroids"),
-            (r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,0]]"#, "(file)"),
+            (r#"{"kind":"kinred.codebook","format_version":1,"dim":2,"centroids":[[0,0]]"#, crate::weights::DOCUMENT),
         ] {
             match Codebook::from_json(text, "c.json") {
                 Err(Error::Weights { field: f, .. }) => assert_eq!(f, field, "{text}"),

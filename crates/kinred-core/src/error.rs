@@ -66,36 +66,9 @@ impl Error {
         Error::Weights { path: path.to_string(), field: field.into(), reason: reason.into() }
     }
 
-    /// A weights file's JSON that serde could not read, as [`Error::Weights`] on `field`:
-    /// "truncated JSON", "invalid JSON" or "unexpected JSON content", then serde's message.
-    pub(crate) fn weights_json(path: &str, field: &str, e: serde_json::Error) -> Self {
-        let what = match e.classify() {
-            serde_json::error::Category::Eof => "truncated JSON",
-            serde_json::error::Category::Syntax => "invalid JSON",
-            _ => "unexpected JSON content",
-        };
-        Error::weights(path, field, format!("{what}: {e}"))
-    }
-
-    /// A configuration error (an unknown name, a value out of range) found in a weights file:
-    /// the same reason, as [`Error::Weights`] on the JSON path `field`.
-    pub(crate) fn in_weights(self, path: &str, field: &str) -> Self {
-        match self {
-            Error::Config { reason, .. } => Error::weights(path, field, reason),
-            e => e,
-        }
-    }
-
     pub(crate) fn recording(path: &str, line: usize, reason: impl Into<String>) -> Self {
         Error::Recording { at: Location { path: path.to_string(), line }, reason: reason.into() }
     }
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
-
-/// The text of a weights file and the path as shown in errors; I/O problems are [`Error::Io`].
-pub(crate) fn read_weights_text(path: &std::path::Path) -> Result<(String, String)> {
-    let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: shown.clone(), source })?;
-    Ok((text, shown))
-}

@@ -38,5 +38,6 @@ pub mod recovery;
 pub mod samples;
 pub mod sim;
 pub mod teleop;
+pub mod weights;
 
 pub use error::{Error, Result};

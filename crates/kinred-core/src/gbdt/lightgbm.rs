@@ -16,7 +16,7 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use super::{Builder, MissingType, TreeEnsemble};
-use crate::error::read_weights_text;
+use crate::weights::{boolean, finite, integer, named, parse, read_text, required, string};
 use crate::{Error, Result};
 
 /// The most features a model may split on (a sanity bound: the force predictor has 6).
@@ -73,37 +73,19 @@ struct RawNode {
 impl TreeEnsemble {
     /// Reads a LightGBM JSON model dump; I/O problems are [`Error::Io`].
     pub fn load_lightgbm(path: impl AsRef<Path>) -> Result<(Self, LightGbmInfo)> {
-        let (text, shown) = read_weights_text(path.as_ref())?;
+        let (text, shown) = read_text(path.as_ref())?;
         Self::from_lightgbm_json(&text, &shown)
     }
 
     /// Parses and checks the text of a LightGBM JSON model dump; `path` only names it in errors.
     pub fn from_lightgbm_json(text: &str, path: &str) -> Result<(Self, LightGbmInfo)> {
-        let raw: RawDump = serde_json::from_str(text).map_err(|e| Error::weights_json(path, "(document)", e))?;
-        raw.check(path)
+        parse::<RawDump>(text, path)?.check(path)
     }
 }
 
-fn req<'a>(path: &str, field: &str, v: &'a Option<Value>) -> Result<&'a Value> {
-    v.as_ref().ok_or_else(|| Error::weights(path, field, "missing"))
-}
-
+/// A count or an index.
 fn uint(path: &str, field: &str, v: &Option<Value>) -> Result<u64> {
-    let v = req(path, field, v)?;
-    v.as_u64().ok_or_else(|| Error::weights(path, field, format!("expected a non-negative integer, got {v}")))
-}
-
-fn string<'a>(path: &str, field: &str, v: &'a Option<Value>) -> Result<&'a str> {
-    let v = req(path, field, v)?;
-    v.as_str().ok_or_else(|| Error::weights(path, field, format!("expected a string, got {v}")))
-}
-
-fn finite(path: &str, field: &str, v: &Option<Value>) -> Result<f64> {
-    let v = req(path, field, v)?;
-    match v.as_f64() {
-        Some(x) if x.is_finite() => Ok(x),
-        _ => Err(Error::weights(path, field, format!("expected a finite number, got {v}"))),
-    }
+    integer(path, field, v.as_ref(), 0, u64::MAX)
 }
 
 impl RawDump {
@@ -113,7 +95,7 @@ impl RawDump {
                 return Err(Error::weights(path, "name", format!("expected \"tree\" (a LightGBM dump), got {name}")));
             }
         }
-        let version = string(path, "version", &self.version)?.to_string();
+        let version = string(path, "version", self.version.as_ref())?.to_string();
         if version != "v4" {
             return Err(Error::weights(path, "version", format!("expected \"v4\" (LightGBM 4), got {version:?}")));
         }
@@ -128,7 +110,7 @@ impl RawDump {
                 ),
             ));
         }
-        let objective = string(path, "objective", &self.objective)?.to_string();
+        let objective = string(path, "objective", self.objective.as_ref())?.to_string();
         let head = objective.split_whitespace().next().unwrap_or("");
         if !RAW_OBJECTIVES.contains(&head) {
             return Err(Error::weights(
@@ -140,20 +122,11 @@ impl RawDump {
                 ),
             ));
         }
-        let max_idx = uint(path, "max_feature_idx", &self.max_feature_idx)? as usize;
-        if max_idx >= GBDT_MAX_FEATURES {
-            return Err(Error::weights(
-                path,
-                "max_feature_idx",
-                format!("must be < {GBDT_MAX_FEATURES}, got {max_idx}"),
-            ));
-        }
-        let num_features = max_idx + 1;
+        let max_idx = integer(path, "max_feature_idx", self.max_feature_idx.as_ref(), 0, GBDT_MAX_FEATURES as u64 - 1)?;
+        let num_features = max_idx as usize + 1;
         let average = match &self.average_output {
             None => false,
-            Some(v) => v
-                .as_bool()
-                .ok_or_else(|| Error::weights(path, "average_output", format!("expected a boolean, got {v}")))?,
+            v => boolean(path, "average_output", v.as_ref())?,
         };
         let mut feature_names = Vec::new();
         if let Some(names) = &self.feature_names {
@@ -165,13 +138,10 @@ impl RawDump {
                 ));
             }
             for (i, n) in names.iter().enumerate() {
-                let s = n
-                    .as_str()
-                    .ok_or_else(|| Error::weights(path, format!("feature_names[{i}]"), "expected a string"))?;
-                feature_names.push(s.to_string());
+                feature_names.push(string(path, &format!("feature_names[{i}]"), Some(n))?.to_string());
             }
         }
-        let trees = self.tree_info.as_ref().ok_or_else(|| Error::weights(path, "tree_info", "missing"))?;
+        let trees = required(path, "tree_info", self.tree_info.as_ref())?;
         if trees.is_empty() {
             return Err(Error::weights(path, "tree_info", "no trees"));
         }
@@ -191,10 +161,7 @@ impl RawDump {
                     ));
                 }
             }
-            let root = tree
-                .tree_structure
-                .as_ref()
-                .ok_or_else(|| Error::weights(path, format!("{at}.tree_structure"), "missing"))?;
+            let root = required(path, &format!("{at}.tree_structure"), tree.tree_structure.as_ref())?;
             let mut seen = Seen { splits: vec![false; leaves.saturating_sub(1)], leaves: vec![false; leaves] };
             let (nodes0, leaves0) = b.counts();
             let link =
@@ -260,10 +227,10 @@ fn build(
         } else {
             mark(path, &format!("{at}.leaf_index"), &n.leaf_index, &mut seen.leaves, "leaf_index")?;
         }
-        return Ok(b.leaf(finite(path, &format!("{at}.leaf_value"), &n.leaf_value)?));
+        return Ok(b.leaf(finite(path, &format!("{at}.leaf_value"), n.leaf_value.as_ref())?));
     }
     mark(path, &format!("{at}.split_index"), &n.split_index, &mut seen.splits, "split_index")?;
-    let decision = string(path, &format!("{at}.decision_type"), &n.decision_type)?;
+    let decision = string(path, &format!("{at}.decision_type"), n.decision_type.as_ref())?;
     if decision != "<=" {
         return Err(Error::weights(
             path,
@@ -279,14 +246,9 @@ fn build(
             format!("feature {feature}, but the model has {features} (max_feature_idx + 1)"),
         ));
     }
-    let threshold = finite(path, &format!("{at}.threshold"), &n.threshold)?;
-    let default_left = match req(path, &format!("{at}.default_left"), &n.default_left)? {
-        Value::Bool(v) => *v,
-        v => return Err(Error::weights(path, format!("{at}.default_left"), format!("expected a boolean, got {v}"))),
-    };
-    let field = format!("{at}.missing_type");
-    let missing =
-        string(path, &field, &n.missing_type)?.parse::<MissingType>().map_err(|e| e.in_weights(path, &field))?;
+    let threshold = finite(path, &format!("{at}.threshold"), n.threshold.as_ref())?;
+    let default_left = boolean(path, &format!("{at}.default_left"), n.default_left.as_ref())?;
+    let missing: MissingType = named(path, &format!("{at}.missing_type"), n.missing_type.as_ref())?;
     let (Some(left), Some(right)) = (&n.left_child, &n.right_child) else {
         let which = if n.left_child.is_none() { "left_child" } else { "right_child" };
         return Err(Error::weights(path, format!("{at}.{which}"), "missing: a split needs two children"));

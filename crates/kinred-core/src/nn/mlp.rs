@@ -12,9 +12,9 @@ use std::path::Path;
 
 use serde_json::Value;
 
-use crate::error::read_weights_text;
 use crate::isa::{dispatch, Isa};
 use crate::names::named_enum;
+use crate::weights::{finite, finite_list, named, parse_document, read_text, required};
 use crate::{Error, Result};
 
 /// `kind` of a single-network file.
@@ -311,10 +311,7 @@ impl Mlp {
                     return Err(bad(format!("{at}.weight[{r}]"), "rows of different lengths"));
                 }
                 for (c, x) in row.iter().enumerate() {
-                    match x.as_f64() {
-                        Some(x) if x.is_finite() => weight.push(x),
-                        _ => return Err(bad(format!("{at}.weight[{r}][{c}]"), "expected a finite number")),
-                    }
+                    weight.push(finite(path, &format!("{at}.weight[{r}][{c}]"), Some(x))?);
                 }
             }
             let inputs = inputs.unwrap_or(0);
@@ -332,14 +329,8 @@ impl Mlp {
                     ));
                 }
             }
-            let bias = numbers(l.get("bias"), outputs).map_err(|r| bad(format!("{at}.bias"), &r))?;
-            let field = format!("{at}.activation");
-            let act = l
-                .get("activation")
-                .and_then(|a| a.as_str())
-                .ok_or_else(|| bad(field.clone(), "missing or not a string"))?
-                .parse::<Activation>()
-                .map_err(|e| e.in_weights(path, &field))?;
+            let bias = finite_list(path, &format!("{at}.bias"), l.get("bias"), Some(outputs))?;
+            let act: Activation = named(path, &format!("{at}.activation"), l.get("activation"))?;
             width = width.max(inputs).max(outputs);
             layers.push(Layer { inputs, outputs, weight, bias, act });
         }
@@ -347,8 +338,8 @@ impl Mlp {
             match obj.get(key) {
                 None | Some(Value::Null) => Ok(None),
                 Some(s) => {
-                    let min = numbers(s.get("min"), n).map_err(|r| bad(format!("{field}.{key}.min"), &r))?;
-                    let max = numbers(s.get("max"), n).map_err(|r| bad(format!("{field}.{key}.max"), &r))?;
+                    let min = finite_list(path, &format!("{field}.{key}.min"), s.get("min"), Some(n))?;
+                    let max = finite_list(path, &format!("{field}.{key}.max"), s.get("max"), Some(n))?;
                     if min.iter().zip(&max).any(|(a, b)| b < a) {
                         return Err(bad(format!("{field}.{key}"), "max below min"));
                     }
@@ -374,36 +365,15 @@ dispatch! {
     }
 }
 
-fn numbers(v: Option<&Value>, n: usize) -> std::result::Result<Vec<f64>, String> {
-    let a = v.and_then(|v| v.as_array()).ok_or("missing or not a list")?;
-    if a.len() != n {
-        return Err(format!("{} values, expected {n}", a.len()));
-    }
-    a.iter()
-        .map(|x| x.as_f64().filter(|x| x.is_finite()).ok_or_else(|| "expected finite numbers".to_string()))
-        .collect()
-}
-
-fn header(text: &str, path: &str, kind: &str) -> Result<Value> {
-    let v: Value = serde_json::from_str(text).map_err(|e| Error::weights_json(path, "(file)", e))?;
-    if v.get("kind").and_then(|k| k.as_str()) != Some(kind) {
-        return Err(Error::weights(path, "kind", format!("expected {kind:?}")));
-    }
-    if v.get("format_version").and_then(|k| k.as_u64()) != Some(MLP_FORMAT_VERSION) {
-        return Err(Error::weights(path, "format_version", format!("expected {MLP_FORMAT_VERSION}")));
-    }
-    Ok(v)
-}
-
 impl Mlp {
     /// Reads a `kinred.mlp` file.
     pub fn load(path: impl AsRef<Path>) -> Result<Mlp> {
-        let (text, shown) = read_weights_text(path.as_ref())?;
+        let (text, shown) = read_text(path.as_ref())?;
         Self::from_json(&text, &shown)
     }
     /// Parses a `kinred.mlp` document; `path` only names it in errors.
     pub fn from_json(text: &str, path: &str) -> Result<Mlp> {
-        let v = header(text, path, MLP_KIND)?;
+        let (v, _): (Value, _) = parse_document(text, path, MLP_KIND, &[MLP_FORMAT_VERSION])?;
         Mlp::from_value(&v, path, "network").map_err(|e| match e {
             // the network is the document itself: drop the "network." prefix from field paths
             Error::Weights { path, field, reason } => {
@@ -425,13 +395,13 @@ pub struct Autoencoder {
 impl Autoencoder {
     /// Reads a `kinred.autoencoder` file.
     pub fn load(path: impl AsRef<Path>) -> Result<Autoencoder> {
-        let (text, shown) = read_weights_text(path.as_ref())?;
+        let (text, shown) = read_text(path.as_ref())?;
         Self::from_json(&text, &shown)
     }
     /// Parses a `kinred.autoencoder` document; `path` only names it in errors.
     pub fn from_json(text: &str, path: &str) -> Result<Autoencoder> {
-        let v = header(text, path, AUTOENCODER_KIND)?;
-        let get = |k: &str| v.get(k).ok_or_else(|| Error::weights(path, k, "missing"));
+        let (v, _): (Value, _) = parse_document(text, path, AUTOENCODER_KIND, &[MLP_FORMAT_VERSION])?;
+        let get = |k: &str| required(path, k, v.get(k));
         let encoder = Mlp::from_value(get("encoder")?, path, "encoder")?;
         let decoder = Mlp::from_value(get("decoder")?, path, "decoder")?;
         if decoder.input_size() != encoder.output_size() || decoder.output_size() != encoder.input_size() {
@@ -514,7 +484,7 @@ mod tests {
             (NET.replace(r#"[0,-1]"#, r#"[0,"x"]"#), "layers[0].weight[1][1]"),
             (NET.replace(r#""max":[2,4]"#, r#""max":[2]"#), "input_scaler.max"),
             (NET.replace("kinred.mlp", "kinred.lstm"), "kind"),
-            (NET[..40].to_string(), "(file)"),
+            (NET[..40].to_string(), crate::weights::DOCUMENT),
         ] {
             match Mlp::from_json(&change, "n.json") {
                 Err(Error::Weights { field: f, .. }) => assert_eq!(f, field, "{change}"),

@@ -8,16 +8,16 @@
 use std::borrow::Cow;
 use std::path::Path;
 
-use serde::de::{self, Deserializer, Visitor};
+use serde::de::{self, DeserializeOwned, Deserializer, Visitor};
 use serde::Deserialize;
 use serde_json::Value;
 
 use super::lstm::{LstmNet, LstmState, Scratch, TorchLstmLayer};
 use crate::deadband::{Comparison, Magnitude};
-use crate::error::read_weights_text;
 use crate::isa::Isa;
 use crate::names::named_enum;
 use crate::samples::MAX_DOF;
+use crate::weights::{finite, integer, named, parse_document, read_text, required, string};
 use crate::{Error, Result};
 
 /// `kind` of an LSTM weights file.
@@ -83,13 +83,13 @@ impl std::fmt::Debug for LstmModel {
 impl LstmModel {
     /// Reads and validates a weights file; I/O problems are [`Error::Io`].
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
-        let (text, shown) = read_weights_text(path.as_ref())?;
+        let (text, shown) = read_text(path.as_ref())?;
         Self::from_json_str(&text, &shown)
     }
 
     /// Parses and validates the JSON text of a weights file; `path` only names it in errors.
     pub fn from_json_str(text: &str, path: &str) -> Result<Self> {
-        let raw: RawModel = parse_json(text, path)?;
+        let raw: RawModel = parse_lstm(text, path, LSTM_KIND)?;
         raw.validate(path)
     }
 
@@ -172,12 +172,12 @@ pub struct Golden {
 
 impl Golden {
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
-        let (text, shown) = read_weights_text(path.as_ref())?;
+        let (text, shown) = read_text(path.as_ref())?;
         Self::from_json_str(&text, &shown)
     }
 
     pub fn from_json_str(text: &str, path: &str) -> Result<Self> {
-        let raw: RawGolden = parse_json(text, path)?;
+        let raw: RawGolden = parse_lstm(text, path, GOLDEN_KIND)?;
         raw.validate(path)
     }
 
@@ -254,8 +254,6 @@ type Vector = Option<Vec<Num>>;
 
 #[derive(Deserialize)]
 struct RawModel {
-    kind: Option<Value>,
-    format_version: Option<Value>,
     mode: Option<Value>,
     signal: Option<Value>,
     input_size: Option<Value>,
@@ -298,21 +296,16 @@ struct RawHead {
 
 #[derive(Deserialize)]
 struct RawGolden {
-    kind: Option<Value>,
-    format_version: Option<Value>,
     model: Option<Value>,
     inputs: Matrix,
     outputs: Vector,
     tolerance: Option<Value>,
 }
 
-/// The field name given to problems of the document as a whole (syntax, truncation, a value
-/// of the wrong JSON type inside an array).
-const DOCUMENT: &str = "(json)";
-
-fn parse_json<T: for<'de> Deserialize<'de>>(text: &str, path: &str) -> Result<T> {
-    let text = quote_non_finite(text);
-    serde_json::from_str(&text).map_err(|e| Error::weights_json(path, DOCUMENT, e))
+/// A document of `kind` (either this loader reads): the bare non-finite tokens quoted (see
+/// [`quote_non_finite`]), its header checked, then parsed as `T`.
+fn parse_lstm<T: DeserializeOwned>(text: &str, path: &str, kind: &str) -> Result<T> {
+    Ok(parse_document(&quote_non_finite(text), path, kind, &[LSTM_FORMAT_VERSION])?.0)
 }
 
 /// Puts the bare tokens `NaN`, `Infinity` and `-Infinity` (outside strings) in quotes, so
@@ -352,66 +345,17 @@ fn quote_non_finite(text: &str) -> Cow<'_, str> {
 // ---------------------------------------------------------------------------------------------
 // Validation
 
-fn required<'a, T>(path: &str, field: &str, v: &'a Option<T>) -> Result<&'a T> {
-    v.as_ref().ok_or_else(|| Error::weights(path, field, "missing (or null)"))
-}
-
-fn describe(v: &Value) -> String {
-    let s = v.to_string();
-    if s.len() > 40 {
-        format!("{}…", &s[..s.char_indices().nth(40).map_or(s.len(), |(i, _)| i)])
-    } else {
-        s
-    }
-}
-
-fn string<'a>(path: &str, field: &str, v: &'a Option<Value>) -> Result<&'a str> {
-    let v = required(path, field, v)?;
-    v.as_str().ok_or_else(|| Error::weights(path, field, format!("expected a string, got {}", describe(v))))
-}
-
-fn integer(path: &str, field: &str, v: &Option<Value>, lo: usize, hi: usize) -> Result<usize> {
-    let v = required(path, field, v)?;
-    let n =
-        v.as_u64().ok_or_else(|| Error::weights(path, field, format!("expected an integer, got {}", describe(v))))?;
-    if n < lo as u64 || n > hi as u64 {
-        return Err(Error::weights(path, field, format!("must be {lo}..={hi}, got {n}")));
-    }
-    Ok(n as usize)
-}
-
-fn number(path: &str, field: &str, v: &Option<Value>) -> Result<f64> {
-    let v = required(path, field, v)?;
-    let x = v.as_f64().ok_or_else(|| Error::weights(path, field, format!("expected a number, got {}", describe(v))))?;
-    Ok(x)
-}
-
-fn check_kind(path: &str, kind: &Option<Value>, version: &Option<Value>, want: &str) -> Result<()> {
-    let k = string(path, "kind", kind)?;
-    if k != want {
-        return Err(Error::weights(path, "kind", format!("expected {want:?}, got {k:?}")));
-    }
-    let v = required(path, "format_version", version)?;
-    if v.as_u64() != Some(LSTM_FORMAT_VERSION) {
-        return Err(Error::weights(
-            path,
-            "format_version",
-            format!("unsupported version {} (this build reads {LSTM_FORMAT_VERSION})", describe(v)),
-        ));
-    }
-    Ok(())
-}
-
 /// A vector of exactly `n` finite values.
 fn vector(path: &str, field: &str, v: &Vector, n: usize, what: &str) -> Result<Vec<f64>> {
-    let v = required(path, field, v)?;
+    let v = required(path, field, v.as_ref())?;
     if v.len() != n {
         return Err(Error::weights(path, field, format!("has {} values, expected {what} = {n}", v.len())));
     }
-    v.iter().enumerate().map(|(i, x)| finite(path, || format!("{field}[{i}]"), x.0)).collect()
+    v.iter().enumerate().map(|(i, x)| finite_num(path, || format!("{field}[{i}]"), x.0)).collect()
 }
 
-fn finite(path: &str, field: impl FnOnce() -> String, x: f64) -> Result<f64> {
+/// `x` (a [`Num`] read), or an error naming the element when it is NaN or ±inf.
+fn finite_num(path: &str, field: impl FnOnce() -> String, x: f64) -> Result<f64> {
     if x.is_finite() {
         Ok(x)
     } else {
@@ -421,7 +365,7 @@ fn finite(path: &str, field: impl FnOnce() -> String, x: f64) -> Result<f64> {
 
 /// A `rows` × `cols` matrix of finite values, flattened row-major.
 fn matrix(path: &str, field: &str, m: &Matrix, rows: (usize, &str), cols: (usize, &str)) -> Result<Vec<f64>> {
-    let m = required(path, field, m)?;
+    let m = required(path, field, m.as_ref())?;
     if m.len() != rows.0 {
         return Err(Error::weights(path, field, format!("has {} rows, expected {} = {}", m.len(), rows.1, rows.0)));
     }
@@ -435,7 +379,7 @@ fn matrix(path: &str, field: &str, m: &Matrix, rows: (usize, &str), cols: (usize
             ));
         }
         for (j, x) in row.iter().enumerate() {
-            out.push(finite(path, || format!("{field}[{i}][{j}]"), x.0)?);
+            out.push(finite_num(path, || format!("{field}[{i}][{j}]"), x.0)?);
         }
     }
     Ok(out)
@@ -443,16 +387,16 @@ fn matrix(path: &str, field: &str, m: &Matrix, rows: (usize, &str), cols: (usize
 
 impl RawModel {
     fn validate(self, path: &str) -> Result<LstmModel> {
-        check_kind(path, &self.kind, &self.format_version, LSTM_KIND)?;
-        let mode_s = string(path, "mode", &self.mode)?;
-        let mode = mode_s.parse::<LstmMode>().map_err(|e| e.in_weights(path, "mode"))?;
-        let signal = string(path, "signal", &self.signal)?.to_string();
-        let d = integer(path, "input_size", &self.input_size, 1, MAX_DOF)?;
-        let h = integer(path, "hidden_size", &self.hidden_size, 1, MAX_HIDDEN)?;
-        let num_layers = integer(path, "num_layers", &self.num_layers, 1, MAX_LAYERS)?;
-        let timestep = integer(path, "timestep", &self.timestep, 1, MAX_TIMESTEP)?;
+        let mode: LstmMode = named(path, "mode", self.mode.as_ref())?;
+        let signal = string(path, "signal", self.signal.as_ref())?.to_string();
+        let size =
+            |field: &str, v: &Option<Value>, hi: usize| Ok(integer(path, field, v.as_ref(), 1, hi as u64)? as usize);
+        let d = size("input_size", &self.input_size, MAX_DOF)?;
+        let h = size("hidden_size", &self.hidden_size, MAX_HIDDEN)?;
+        let num_layers = size("num_layers", &self.num_layers, MAX_LAYERS)?;
+        let timestep = size("timestep", &self.timestep, MAX_TIMESTEP)?;
 
-        let scaler = required(path, "scaler", &self.scaler)?;
+        let scaler = required(path, "scaler", self.scaler.as_ref())?;
         let lo = vector(path, "scaler.min", &scaler.min, d, "input_size")?;
         let hi = vector(path, "scaler.max", &scaler.max, d, "input_size")?;
         let mut range = Vec::with_capacity(d);
@@ -470,17 +414,15 @@ impl RawModel {
             range.push(r);
         }
 
-        let labels = required(path, "labels", &self.labels)?;
-        let alpha = number(path, "labels.alpha", &labels.alpha)?;
-        if !(alpha.is_finite() && alpha >= 0.0) {
-            return Err(Error::weights(path, "labels.alpha", format!("must be finite and >= 0, got {alpha}")));
+        let labels = required(path, "labels", self.labels.as_ref())?;
+        let alpha = finite(path, "labels.alpha", labels.alpha.as_ref())?;
+        if alpha < 0.0 {
+            return Err(Error::weights(path, "labels.alpha", format!("must be >= 0, got {alpha}")));
         }
-        let magnitude = string(path, "labels.magnitude", &labels.magnitude)?;
-        let magnitude = magnitude.parse::<Magnitude>().map_err(|e| e.in_weights(path, "labels.magnitude"))?;
-        let comparison = string(path, "labels.comparison", &labels.comparison)?;
-        let comparison = comparison.parse::<Comparison>().map_err(|e| e.in_weights(path, "labels.comparison"))?;
+        let magnitude: Magnitude = named(path, "labels.magnitude", labels.magnitude.as_ref())?;
+        let comparison: Comparison = named(path, "labels.comparison", labels.comparison.as_ref())?;
 
-        let layers = required(path, "layers", &self.layers)?;
+        let layers = required(path, "layers", self.layers.as_ref())?;
         if layers.len() != num_layers {
             return Err(Error::weights(
                 path,
@@ -499,7 +441,7 @@ impl RawModel {
             let b_hh = vector(path, &f("bias_hh"), &layer.bias_hh, 4 * h, "4 * hidden_size")?;
             flat.push([w_ih, w_hh, b_ih, b_hh]);
         }
-        let head = required(path, "head", &self.head)?;
+        let head = required(path, "head", self.head.as_ref())?;
         let head_w = matrix(path, "head.weight", &head.weight, (1, "1 (one output)"), (h, "hidden_size"))?;
         let head_b = vector(path, "head.bias", &head.bias, 1, "1 (one output)")?[0];
 
@@ -531,9 +473,8 @@ impl RawModel {
 
 impl RawGolden {
     fn validate(self, path: &str) -> Result<Golden> {
-        check_kind(path, &self.kind, &self.format_version, GOLDEN_KIND)?;
-        let model = string(path, "model", &self.model)?.to_string();
-        let rows = required(path, "inputs", &self.inputs)?;
+        let model = string(path, "model", self.model.as_ref())?.to_string();
+        let rows = required(path, "inputs", self.inputs.as_ref())?;
         let dof = rows.first().map_or(0, Vec::len);
         if dof == 0 || dof > MAX_DOF {
             return Err(Error::weights(path, "inputs", format!("rows must have 1..={MAX_DOF} values, got {dof}")));
@@ -541,7 +482,7 @@ impl RawGolden {
         let inputs =
             matrix(path, "inputs", &self.inputs, (rows.len(), "its row count"), (dof, "the first row's length"))?;
         let outputs = vector(path, "outputs", &self.outputs, rows.len(), "the number of inputs")?;
-        let tolerance = number(path, "tolerance", &self.tolerance)?;
+        let tolerance = finite(path, "tolerance", self.tolerance.as_ref())?;
         if !(tolerance.is_finite() && tolerance > 0.0) {
             return Err(Error::weights(path, "tolerance", format!("must be finite and > 0, got {tolerance}")));
         }
@@ -552,6 +493,7 @@ impl RawGolden {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::weights::DOCUMENT;
 
     /// A valid weights file: D inputs, H hidden, L layers, every weight from `w(index)`.
     pub(crate) fn model_json(d: usize, h: usize, layers: usize, mode: &str, timestep: usize) -> Value {
@@ -762,7 +704,7 @@ pub(crate) mod tests {
         let r = LstmModel::from_json_str("", "m.json");
         assert_field(r, DOCUMENT, "truncated JSON");
         let r = LstmModel::from_json_str("[1, 2]", "m.json");
-        assert_field(r, DOCUMENT, "unexpected JSON content");
+        assert_field(r, DOCUMENT, "expected a JSON object, got [1,2]");
         let bad = text.replacen("\"bias\":[0.02]", "\"bias\":[\"x\"]", 1);
         assert_field(LstmModel::from_json_str(&bad, "m.json"), DOCUMENT, "expected a number at line 1 column");
     }
