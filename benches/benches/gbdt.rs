@@ -21,7 +21,7 @@ use std::hint::black_box;
 use std::path::{Path, PathBuf};
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use kinred_core::gbdt::TreeEnsemble;
+use kinred_core::gbdt::{ForceModel, TreeEnsemble};
 use kinred_core::sim::{simulate, Material, Motion, SimConfig};
 
 fn rows() -> Vec<f64> {
@@ -34,13 +34,8 @@ fn rows() -> Vec<f64> {
     x
 }
 
-fn load(dir: &Path, stem: &str) -> [TreeEnsemble; 3] {
-    ["x", "y", "z"].map(|a| {
-        let p = dir.join(format!("{stem}.{a}.json"));
-        TreeEnsemble::load_lightgbm(&p)
-            .unwrap_or_else(|e| panic!("{}: {e} (run benches/make_gbdt_fixture.py)", p.display()))
-            .0
-    })
+fn load(manifest: &Path) -> [TreeEnsemble; 3] {
+    ForceModel::load(manifest).unwrap_or_else(|e| panic!("{e} (run benches/make_gbdt_fixture.py)")).models
 }
 
 /// (model/evaluation name, the three regressors), each model in both evaluations.
@@ -49,9 +44,10 @@ fn models() -> Vec<(String, [TreeEnsemble; 3])> {
     let fixture =
         std::env::var_os("KINRED_GBDT_FIXTURE").map(PathBuf::from).unwrap_or(root.join("target/gbdt_fixture"));
     let mut out = Vec::new();
-    for (id, m) in
-        [("fixture", load(&fixture, "force")), ("shipped", load(&root.join("python/kinred_rs/models"), "gbdt_force"))]
-    {
+    for (id, m) in [
+        ("fixture", load(&fixture.join("force.json"))),
+        ("shipped", load(&root.join("python/kinred_rs/models/gbdt_force.json"))),
+    ] {
         let isa = if m[0].uses_avx512() { "avx512" } else { "portable (no AVX-512)" };
         out.push((format!("{id}/{isa}"), m.clone()));
         if m[0].uses_avx512() {

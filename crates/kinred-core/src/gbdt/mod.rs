@@ -28,11 +28,13 @@
 //! overlap (measured on 3 × 1000 trees of 31 leaves: 2.4× faster than one tree after another).
 
 mod fast;
+pub mod force_model;
 pub mod lightgbm;
 
 use crate::names::named_enum;
 use crate::{Error, Result};
 
+pub use force_model::{ForceModel, FORCE_AXES, FORCE_FEATURES, FORCE_MODEL_FORMAT_VERSION, FORCE_MODEL_KIND};
 pub use lightgbm::{LightGbmInfo, GBDT_MAX_FEATURES};
 
 /// LightGBM's `kZeroThreshold` (declared `1e-35f`: an f32 value, compared in f64).

@@ -605,11 +605,10 @@ mod tests {
 
     #[test]
     fn the_predictive_scheme_in_the_loop_is_the_open_loop_scheme_on_the_loops_signals() {
-        use crate::gbdt::TreeEnsemble;
+        use crate::gbdt::ForceModel;
         use crate::predictive::{run_predictive, ForcePredictor};
         let (x, v) = track(Material::Marble, Motion::Tap, 4.0, 5);
-        let load = |a: &str| TreeEnsemble::load_lightgbm(format!("{}/gbdt_force.{a}.json", models_dir())).unwrap().0;
-        let models = Arc::new([load("x"), load("y"), load("z")]);
+        let models = Arc::new(ForceModel::load(format!("{}/gbdt_force.json", models_dir())).unwrap().models);
         let cfg = LoopConfig {
             position_codec: pd(0.1, PredictorKind::Zoh),
             force_codec: StreamCodec::Predictive { models: models.clone(), alpha: 0.1, floor: 0.05 },
