@@ -35,6 +35,7 @@ __all__ = [
     "hpw_psnr",
     "hpw_psnr_mean",
     "hpw_psnr_windows",
+    "load_force_model",
     "materials",
     "motions",
     "network_codec",
@@ -269,6 +270,13 @@ def hpw_psnr_windows(series: npt.NDArray[np.float64], window: int) -> dict[str, 
     window means, ±inf sorted to the ends), ``mean_finite`` (mean over finite windows; -inf when
     none), ``perfect`` (+inf windows: exact reconstruction), ``flat`` (-inf windows: constant
     reference with an error), ``means`` (float64 array, time order)."""
+
+def load_force_model(
+    path: Union[str, PathLike[str]],
+) -> tuple[TreeEnsemble, TreeEnsemble, TreeEnsemble, dict[str, Any]]:
+    """Read a force-model manifest (``kind = "kinred.gbdt.force"``) and the three LightGBM dumps
+    it names: (the F_x, F_y and F_z ensembles, the manifest's ``trainer`` dict). WeightsError
+    names the file and field that is wrong; a missing file is FileNotFoundError."""
 
 def predictive_scheme(
     force: _Matrix,

@@ -8,7 +8,6 @@ default (``models/gbdt_force.json``) was trained on simulated marble tapping (do
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from importlib import resources
@@ -19,11 +18,6 @@ import numpy as np
 
 from . import _kinred_rs as _rs
 from ._kinred_rs import TreeEnsemble
-
-KIND = "kinred.gbdt.force"
-FORMAT_VERSION = 1
-AXES = ("x", "y", "z")
-FEATURES = ["position_x", "position_y", "position_z", "velocity_x", "velocity_y", "velocity_z"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -42,37 +36,12 @@ class ForceModel:
         return np.stack([m.predict(x) for m in self.models], axis=1)
 
 
-def _bad(path: Path, field: str, reason: str) -> _rs.WeightsError:
-    return _rs.WeightsError(f"{path}: field {field}: {reason}")
-
-
 def load_force_model(path: PathLike) -> ForceModel:
-    """Read a force-model manifest and its three dumps; WeightsError names what is wrong."""
+    """Read a force-model manifest and its three dumps (the core's ``ForceModel::load``);
+    WeightsError names the file and field that is wrong, FileNotFoundError a missing file."""
     path = Path(os.fspath(path))
-    text = path.read_text()  # FileNotFoundError as is
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise _bad(path, "(document)", f"{'truncated' if e.pos >= len(text) - 1 else 'invalid'} JSON: {e}") from None
-    if not isinstance(doc, dict):
-        raise _bad(path, "(document)", "expected a JSON object")
-    if doc.get("kind") != KIND:
-        raise _bad(path, "kind", f"expected {KIND!r}, got {doc.get('kind')!r}")
-    if doc.get("format_version") != FORMAT_VERSION:
-        raise _bad(path, "format_version", f"this reader knows {FORMAT_VERSION}, got {doc.get('format_version')!r}")
-    if doc.get("features") != FEATURES:
-        raise _bad(path, "features", f"expected {FEATURES}, got {doc.get('features')!r}")
-    axes = doc.get("axes")
-    if not isinstance(axes, dict) or sorted(axes) != sorted(AXES) or not all(isinstance(v, str) for v in axes.values()):
-        raise _bad(path, "axes", "expected file names for x, y and z")
-    models = []
-    for a in AXES:
-        m = TreeEnsemble.load_lightgbm(path.parent / axes[a])
-        if m.num_features != len(FEATURES):
-            raise _bad(path, f"axes.{a}", f"the dump takes {m.num_features} features, a force model {len(FEATURES)}")
-        models.append(m)
-    trainer = doc.get("trainer") if isinstance(doc.get("trainer"), dict) else {}
-    return ForceModel(path, (models[0], models[1], models[2]), trainer)
+    x, y, z, trainer = _rs.load_force_model(path)
+    return ForceModel(path, (x, y, z), trainer)
 
 
 def default_force_model_path() -> Path:

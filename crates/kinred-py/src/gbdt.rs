@@ -1,11 +1,12 @@
 //! Binding of the tree-ensemble evaluation (core `gbdt`): a LightGBM regression model loaded
-//! from its JSON dump, evaluated with LightGBM's decision semantics, and the predictive scheme
-//! it drives (eq. 2.64–2.66) with its predictive rate (eq. 5.15–5.16).
+//! from its JSON dump, evaluated with LightGBM's decision semantics, the force model's manifest
+//! naming three of them, and the predictive scheme they drive (eq. 2.64–2.66) with its
+//! predictive rate (eq. 5.15–5.16).
 
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use kinred_core::gbdt::{LightGbmInfo, TreeEnsemble as CoreEnsemble};
+use kinred_core::gbdt::{ForceModel, LightGbmInfo, TreeEnsemble as CoreEnsemble};
 use kinred_core::predictive::{self, ForcePredictor};
 use numpy::{PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
@@ -123,6 +124,21 @@ impl TreeEnsemble {
             self.inner.num_leaves()
         )
     }
+}
+
+/// Reads a force-model manifest (`kind = "kinred.gbdt.force"`) and the three LightGBM dumps it
+/// names: (the F_x, F_y and F_z ensembles, the manifest's `trainer` dict). A malformed file
+/// raises WeightsError naming the file and field; a missing one FileNotFoundError.
+#[pyfunction]
+pub fn load_force_model(
+    py: Python<'_>,
+    path: PathBuf,
+) -> PyResult<(TreeEnsemble, TreeEnsemble, TreeEnsemble, Py<PyAny>)> {
+    let ForceModel { models: [x, y, z], infos: [ix, iy, iz], trainer, .. } =
+        py.detach(|| ForceModel::load(&path)).py_err()?;
+    let trainer = py.import("json")?.call_method1("loads", (serde_json::Value::Object(trainer).to_string(),))?;
+    let ensemble = |inner, info| TreeEnsemble { inner: Arc::new(inner), info };
+    Ok((ensemble(x, ix), ensemble(y, iy), ensemble(z, iz), trainer.unbind()))
 }
 
 /// (updates, felt, TOP prediction, OP prediction) of a predictive-scheme run.

@@ -41,6 +41,7 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(metrics::hpw_psnr_windows, m)?)?;
     m.add_function(wrap_pyfunction!(metrics::transmission_rate, m)?)?;
     m.add_function(wrap_pyfunction!(metrics::bits, m)?)?;
+    m.add_function(wrap_pyfunction!(gbdt::load_force_model, m)?)?;
     m.add_function(wrap_pyfunction!(gbdt::predictive_scheme, m)?)?;
     m.add_function(wrap_pyfunction!(gbdt::predictive_rate, m)?)?;
     m.add_function(wrap_pyfunction!(recording::read_recording_raw, m)?)?;
