@@ -30,12 +30,7 @@ pub const MAX_LAYERS: usize = 32;
 
 named_enum! {
     /// A layer's activation.
-    pub enum Activation("activation") {
-        Identity = "identity",
-        Sigmoid = "sigmoid",
-        Tanh = "tanh",
-        Relu = "relu",
-    }
+    pub enum Activation("activation") { Identity = "identity", Sigmoid = "sigmoid", Tanh = "tanh", Relu = "relu" }
 }
 
 impl Activation {

@@ -21,11 +21,7 @@ use crate::{Error, Result};
 
 named_enum! {
     /// One of the three kinesthetic signals of a recording (`ALL` in the thesis's column order).
-    pub enum SignalKind("signal") {
-        Force = "force",
-        Velocity = "velocity",
-        Position = "position",
-    }
+    pub enum SignalKind("signal") { Force = "force", Velocity = "velocity", Position = "position" }
 }
 
 impl SignalKind {
@@ -209,10 +205,7 @@ named_enum! {
 
 named_enum! {
     /// Unit of the time column in a file; [`Recording::time`] is always seconds.
-    pub enum TimeUnit("time_unit") {
-        Seconds = "s",
-        Milliseconds = "ms",
-    }
+    pub enum TimeUnit("time_unit") { Seconds = "s", Milliseconds = "ms" }
 }
 
 impl TimeUnit {

@@ -38,12 +38,7 @@ pub struct MaterialParams {
 
 named_enum! {
     /// One of the thesis's four virtual materials (`ALL` in the thesis's order).
-    pub enum Material("material") {
-        Marble = "marble",
-        Wood = "wood",
-        Ceramic = "ceramic",
-        Foam = "foam",
-    }
+    pub enum Material("material") { Marble = "marble", Wood = "wood", Ceramic = "ceramic", Foam = "foam" }
 }
 
 impl Material {
