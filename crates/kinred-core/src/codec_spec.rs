@@ -22,6 +22,7 @@ use serde_json::{Map, Value as Json};
 
 use crate::cluster::Receiver;
 use crate::deadband::{Comparison, DeadbandConfig, Magnitude};
+use crate::names::named_enum;
 use crate::nn::LstmMode;
 use crate::packet::CodecId;
 use crate::predict::PredictorKind;
@@ -369,83 +370,27 @@ fn name(v: Option<&str>) -> Value {
     v.map_or(Value::Unset, |s| Value::Name(s.to_string()))
 }
 
-/// The clustering method of the cluster codec.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ClusterMethod {
-    KMeans,
-    Hierarchical,
+named_enum! {
+    /// The clustering method of the cluster codec.
+    pub enum ClusterMethod("method") { KMeans = "kmeans", Hierarchical = "hierarchical" }
 }
 
-impl ClusterMethod {
-    pub fn name(self) -> &'static str {
-        match self {
-            ClusterMethod::KMeans => "kmeans",
-            ClusterMethod::Hierarchical => "hierarchical",
-        }
+named_enum! {
+    /// How position is recovered between packets (the PD codec on position).
+    #[derive(Default)]
+    pub enum Recovery("recovery") {
+        /// Position on its own deadband, held (ZOH) or extrapolated (FOLP).
+        #[default]
+        Hold = "hold",
+        /// Position and velocity sent together when the velocity leaves its deadband; position
+        /// recovered by eq. 2.7.
+        Velocity = "velocity",
     }
 }
 
-impl FromStr for ClusterMethod {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "kmeans" => Ok(ClusterMethod::KMeans),
-            "hierarchical" => Ok(ClusterMethod::Hierarchical),
-            _ => Err(bad("method", format!("unknown method {s:?} (expected kmeans or hierarchical)"))),
-        }
-    }
-}
-
-/// How position is recovered between packets (the PD codec on position).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Recovery {
-    /// Position on its own deadband, held (ZOH) or extrapolated (FOLP).
-    #[default]
-    Hold,
-    /// Position and velocity sent together when the velocity leaves its deadband; position
-    /// recovered by eq. 2.7.
-    Velocity,
-}
-
-impl FromStr for Recovery {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "hold" => Ok(Recovery::Hold),
-            "velocity" => Ok(Recovery::Velocity),
-            _ => Err(bad("recovery", format!("unknown recovery {s:?} (expected hold or velocity)"))),
-        }
-    }
-}
-
-/// The force predictor of the predictive scheme.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ForcePredictorKind {
-    Gbdt,
-    Zoh,
-    Folp,
-}
-
-impl ForcePredictorKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            ForcePredictorKind::Gbdt => "gbdt",
-            ForcePredictorKind::Zoh => "zoh",
-            ForcePredictorKind::Folp => "folp",
-        }
-    }
-}
-
-impl FromStr for ForcePredictorKind {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "gbdt" => Ok(ForcePredictorKind::Gbdt),
-            "zoh" => Ok(ForcePredictorKind::Zoh),
-            "folp" => Ok(ForcePredictorKind::Folp),
-            _ => Err(bad("predictor", format!("unknown predictor {s:?} (expected gbdt, zoh or folp)"))),
-        }
-    }
+named_enum! {
+    /// The force predictor of the predictive scheme.
+    pub enum ForcePredictorKind("predictor") { Gbdt = "gbdt", Zoh = "zoh", Folp = "folp" }
 }
 
 /// The PD codec's options.
@@ -651,7 +596,7 @@ impl CodecSpec {
                 .put("magnitude", name(Some(s.magnitude.name())))
                 .put("comparison", name(Some(s.comparison.name())))
                 .put("floor", num(s.floor))
-                .put("recovery", name(Some(if s.recovery == Recovery::Velocity { "velocity" } else { "hold" }))),
+                .put("recovery", name(Some(s.recovery.name()))),
             CodecSpec::Lstm(s) => d
                 .put("mode", name(s.mode.map(LstmMode::name)))
                 .put("receiver", name(Some(s.receiver.name())))
@@ -904,6 +849,23 @@ mod tests {
             assert!(!m.contains('\n'), "{m}");
         }
         assert!("pd-fop".parse::<CodecSpec>().unwrap_err().to_string().contains("older names: pd-zoh, pd-folp"));
+    }
+
+    #[test]
+    fn choices_are_the_enums_names() {
+        let choices = |codec: &str, param: &str| match info(codec).unwrap().params.iter().find(|p| p.name == param) {
+            Some(ParamInfo { kind: ParamKind::Choice { names, .. }, .. }) => names.to_vec(),
+            _ => panic!("{codec}.{param}"),
+        };
+        assert_eq!(choices("pd", "predictor"), PredictorKind::ALL.map(PredictorKind::name));
+        assert_eq!(choices("pd", "magnitude"), Magnitude::ALL.map(Magnitude::name));
+        assert_eq!(choices("pd", "comparison"), Comparison::ALL.map(Comparison::name));
+        assert_eq!(choices("pd", "recovery"), Recovery::ALL.map(Recovery::name));
+        assert_eq!(choices("lstm", "mode"), LstmMode::ALL.map(LstmMode::name));
+        assert_eq!(choices("lstm", "receiver"), PredictorKind::ALL.map(PredictorKind::name));
+        assert_eq!(choices("cluster", "method"), ClusterMethod::ALL.map(ClusterMethod::name));
+        assert_eq!(choices("cluster", "receiver"), Receiver::ALL.map(Receiver::name));
+        assert_eq!(choices("predictive", "predictor"), ForcePredictorKind::ALL.map(ForcePredictorKind::name));
     }
 
     #[test]

@@ -7,74 +7,35 @@
 //! sample is always sent. Both sides run the same [`Predictor`], so the receiver's output is
 //! the prediction between packets and the received sample on a packet.
 
-use std::str::FromStr;
-
+use crate::names::named_enum;
 use crate::norm::outside_deadband;
 use crate::predict::folp::folp;
 use crate::predict::{Predictor, PredictorKind};
+use crate::samples::{check_dof, check_sample, check_samples, MAX_DOF};
 use crate::{Error, Result};
 
-/// The largest number of degrees of freedom a codec accepts.
-pub const MAX_DOF: usize = 7;
-
-/// Whose magnitude scales the deadband radius.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Magnitude {
-    /// k‖x̂‖: the last sent sample, or its prediction (eq. 2.2).
-    #[default]
-    Reference,
-    /// k‖x‖: the sample being decided (eq. 2.17, Table 2.2's labels).
-    Current,
-}
-
-impl Magnitude {
-    pub fn name(self) -> &'static str {
-        match self {
-            Magnitude::Reference => "reference",
-            Magnitude::Current => "current",
-        }
+named_enum! {
+    /// Whose magnitude scales the deadband radius.
+    #[derive(Default)]
+    pub enum Magnitude("magnitude") {
+        /// k‖x̂‖: the last sent sample, or its prediction (eq. 2.2).
+        #[default]
+        Reference = "reference",
+        /// k‖x‖: the sample being decided (eq. 2.17, Table 2.2's labels).
+        Current = "current",
     }
 }
 
-impl FromStr for Magnitude {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "reference" => Ok(Magnitude::Reference),
-            "current" => Ok(Magnitude::Current),
-            _ => Err(Error::config("magnitude", format!("unknown magnitude {s:?} (expected reference or current)"))),
-        }
-    }
-}
-
-/// How the distance is compared with the radius.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Comparison {
-    /// Send iff ‖x − x̂‖ > radius; the first sample is always sent (the thesis).
-    #[default]
-    Strict,
-    /// As the TUM haptic communication library: send iff ‖x − x̂‖ ≥ radius + 1e-5, with the
-    /// reference initialised to (10, …, 10) instead of "always send the first sample".
-    Tum,
-}
-
-impl Comparison {
-    pub fn name(self) -> &'static str {
-        match self {
-            Comparison::Strict => "strict",
-            Comparison::Tum => "tum",
-        }
-    }
-}
-
-impl FromStr for Comparison {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "strict" => Ok(Comparison::Strict),
-            "tum" => Ok(Comparison::Tum),
-            _ => Err(Error::config("comparison", format!("unknown comparison {s:?} (expected strict or tum)"))),
-        }
+named_enum! {
+    /// How the distance is compared with the radius.
+    #[derive(Default)]
+    pub enum Comparison("comparison") {
+        /// Send iff ‖x − x̂‖ > radius; the first sample is always sent (the thesis).
+        #[default]
+        Strict = "strict",
+        /// As the TUM haptic communication library: send iff ‖x − x̂‖ ≥ radius + 1e-5, with the
+        /// reference initialised to (10, …, 10) instead of "always send the first sample".
+        Tum = "tum",
     }
 }
 
@@ -114,9 +75,7 @@ impl DeadbandConfig {
         if !(self.k.is_finite() && self.k >= 0.0) {
             return Err(Error::config("k", format!("deadband parameter must be finite and >= 0, got {}", self.k)));
         }
-        if self.dof == 0 || self.dof > MAX_DOF {
-            return Err(Error::config("dof", format!("must be 1..={MAX_DOF}, got {}", self.dof)));
-        }
+        check_dof(self.dof)?;
         if !(self.floor.is_finite() && self.floor >= 0.0) {
             return Err(Error::config("floor", format!("must be finite and >= 0, got {}", self.floor)));
         }
@@ -136,46 +95,6 @@ impl DeadbandConfig {
             Comparison::Tum => vec![TUM_INITIAL; self.dof],
         }
     }
-}
-
-/// Checks that `sample` has `dof` finite components.
-#[inline]
-pub(crate) fn check_sample(sample: &[f64], dof: usize, index: usize) -> Result<()> {
-    if sample.len() != dof {
-        return Err(Error::Shape(format!("sample has {} values, codec has {dof} DoF", sample.len())));
-    }
-    if sample.iter().any(|v| !v.is_finite()) {
-        return Err(Error::NonFinite { what: "sample", index });
-    }
-    Ok(())
-}
-
-/// Checks a row-major N × dof array; returns N.
-pub(crate) fn check_samples(samples: &[f64], dof: usize, what: &'static str) -> Result<usize> {
-    if dof == 0 || !samples.len().is_multiple_of(dof) {
-        return Err(Error::Shape(format!("{what}: {} values do not form rows of {dof}", samples.len())));
-    }
-    if !all_finite(samples) {
-        let i = samples.iter().position(|v| !v.is_finite()).unwrap_or(0);
-        return Err(Error::NonFinite { what, index: i / dof });
-    }
-    Ok(samples.len() / dof)
-}
-
-/// True when no value is NaN or ±inf. `v * 0.0` is 0 for finite v and NaN otherwise; eight
-/// independent lanes let the compiler vectorise the scan (a per-value branch does not).
-#[inline]
-pub(crate) fn all_finite(values: &[f64]) -> bool {
-    let mut lanes = [0.0f64; 8];
-    let chunks = values.chunks_exact(8);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for (l, v) in lanes.iter_mut().zip(c) {
-            *l += v * 0.0;
-        }
-    }
-    let tail: f64 = rest.iter().map(|v| v * 0.0).sum();
-    (lanes.iter().sum::<f64>() + tail) == 0.0
 }
 
 /// What the per-sample kernel needs of the configuration, resolved once.
@@ -652,9 +571,7 @@ pub struct DeadbandDecoder {
 impl DeadbandDecoder {
     /// Before the first packet the decoder outputs zeros.
     pub fn new(predictor: PredictorKind, dof: usize) -> Result<Self> {
-        if dof == 0 || dof > MAX_DOF {
-            return Err(Error::config("dof", format!("must be 1..={MAX_DOF}, got {dof}")));
-        }
+        check_dof(dof)?;
         Ok(DeadbandDecoder {
             dof,
             initial: vec![0.0; dof],
@@ -919,19 +836,5 @@ mod tests {
                 }
             }
         }
-    }
-
-    #[test]
-    fn all_finite_finds_every_position() {
-        let mut v = vec![1.0; 37];
-        assert!(all_finite(&v));
-        for i in 0..37 {
-            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-                v[i] = bad;
-                assert!(!all_finite(&v));
-                v[i] = 1.0;
-            }
-        }
-        assert!(all_finite(&[f64::MAX, -f64::MAX, 0.0]));
     }
 }

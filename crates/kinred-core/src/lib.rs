@@ -9,9 +9,12 @@
 //! packet format, channel emulator, UDP ends and many-sessions run (`packet`, `channel`,
 //! `teleop`). The Python binding (`kinred-py`) is a thin shell over this crate.
 //!
-//! No `unsafe` except in one place: the LSTM kernel's run-time choice of instruction set
-//! (`nn::lstm`: `LstmNet::step`, `run_window`, `pipeline_push`), which calls AVX2 / AVX-512 code only after
-//! the CPU was found to have it.
+//! `unsafe` is written in two places only. [`isa`]'s `dispatch!` macro, the one way a kernel runs
+//! with AVX2 / AVX-512 (the LSTM, the dense networks, nearest-centroid assignment, the tree walk),
+//! calls the code compiled for an instruction set only after [`isa::Isa::detect`] found it on the
+//! CPU; the `unsafe` blocks it expands into those modules are its text. And `gbdt::fast`, the
+//! AVX-512 tree walk, loads and gathers with `std::arch` at indices checked when its layout was
+//! built.
 #![deny(unsafe_code)]
 
 pub mod channel;
@@ -22,8 +25,10 @@ pub mod drt;
 pub mod error;
 pub mod evaluate;
 pub mod gbdt;
+pub mod isa;
 pub mod lstm_codec;
 pub mod metrics;
+mod names;
 pub mod nn;
 pub mod norm;
 pub mod packet;
@@ -31,7 +36,9 @@ pub mod predict;
 pub mod predictive;
 pub mod recording;
 pub mod recovery;
+pub mod samples;
 pub mod sim;
 pub mod teleop;
+pub mod weights;
 
 pub use error::{Error, Result};

@@ -16,7 +16,7 @@ pub use runs::{reconstruct, run_deadband, run_position_velocity, CodecRun};
 
 use crate::cluster::{self, Codebook, Receiver};
 use crate::codec_spec::{CodecSpec, ForcePredictorKind, Recovery};
-use crate::deadband::{check_samples, DeadbandConfig};
+use crate::deadband::DeadbandConfig;
 use crate::drt::{run_networks, run_pca, DrtRun};
 use crate::gbdt::TreeEnsemble;
 use crate::lstm_codec::LstmEncoder;
@@ -28,6 +28,7 @@ use crate::nn::mlp::{Autoencoder, Mlp};
 use crate::nn::LstmModel;
 use crate::predict::PredictorKind;
 use crate::predictive::{run_predictive, ForcePredictor, AXES, FEATURES};
+use crate::samples::check_samples;
 use crate::{Error, Result};
 
 /// The signal a codec codes, and what travels beside it.

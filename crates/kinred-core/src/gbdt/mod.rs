@@ -28,10 +28,13 @@
 //! overlap (measured on 3 × 1000 trees of 31 leaves: 2.4× faster than one tree after another).
 
 mod fast;
+pub mod force_model;
 pub mod lightgbm;
 
+use crate::names::named_enum;
 use crate::{Error, Result};
 
+pub use force_model::{ForceModel, FORCE_AXES, FORCE_FEATURES, FORCE_MODEL_FORMAT_VERSION, FORCE_MODEL_KIND};
 pub use lightgbm::{LightGbmInfo, GBDT_MAX_FEATURES};
 
 /// LightGBM's `kZeroThreshold` (declared `1e-35f`: an f32 value, compared in f64).
@@ -48,24 +51,15 @@ const BLOCK: usize = 64;
 /// steps on LightGBM's unbalanced trees).
 const LANES: usize = 8;
 
-/// How a split treats missing values (LightGBM's `missing_type`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MissingType {
-    /// NaN is read as 0; no value is missing.
-    None,
-    /// 0 (|x| ≤ 1e-35) and NaN go to the default side.
-    Zero,
-    /// NaN goes to the default side.
-    NaN,
-}
-
-impl MissingType {
-    pub fn name(self) -> &'static str {
-        match self {
-            MissingType::None => "None",
-            MissingType::Zero => "Zero",
-            MissingType::NaN => "NaN",
-        }
+named_enum! {
+    /// How a split treats missing values (LightGBM's `missing_type`, named as in its dumps).
+    pub enum MissingType("missing_type") {
+        /// NaN is read as 0; no value is missing.
+        None = "None",
+        /// 0 (|x| ≤ 1e-35) and NaN go to the default side.
+        Zero = "Zero",
+        /// NaN goes to the default side.
+        NaN = "NaN",
     }
 }
 
@@ -623,7 +617,7 @@ mod tests {
         ] {
             let m = random(seed, trees, leaves, features, missing);
             let p = m.clone().portable();
-            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw") {
+            if crate::isa::Isa::detect() == crate::isa::Isa::Avx512 {
                 assert!(m.uses_avx512());
             }
             assert!(!p.uses_avx512());

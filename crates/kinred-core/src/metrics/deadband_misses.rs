@@ -2,7 +2,7 @@
 //! the deadband of what the receiver showed, ‖x − x̂‖ > k‖x̂‖ (eq. 2.2 read at the receiver). A
 //! PD codec has none by construction; a learned one (the LSTM, §2.3) may.
 
-use crate::deadband::check_samples;
+use crate::samples::check_samples;
 use crate::{Error, Result};
 
 /// The misses of one run.

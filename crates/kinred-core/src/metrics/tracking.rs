@@ -2,7 +2,7 @@
 //! Euclidean distance per sample (the position tracking error of the closed loop, and of
 //! position coded alone or recovered by eq. 2.7).
 
-use crate::deadband::check_samples;
+use crate::samples::check_samples;
 use crate::{Error, Result};
 
 /// RMS and largest ‖a_i − b_i‖ over the samples, in the signal's unit.
