@@ -5,7 +5,7 @@ prediction; the teleoperator (TOP) side predicts it from the command it reconstr
 velocity with eq. 2.7 position recovery, deadband ``k_command``) and triggers an update when
 its prediction is noticeably off the measured force (‖F − F″‖ > α_f ‖F‖). At an update the true
 sample is sent back and felt (the thesis's accounting). ZOH and FOLP run under the same rule.
-The loop itself runs in the Rust core (``crates/kinred-core/src/predictive.rs``).
+The loop itself runs in the Rust core (``crates/kinred-core/src/predictive_scheme.rs``).
 
 The recording's force stands for the force the TOP measures: a recording is open loop, so it is
 the force of the true motion, not of the reconstructed command (the closed loop is issue 7).

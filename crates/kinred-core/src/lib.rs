@@ -33,7 +33,7 @@ pub mod nn;
 pub mod norm;
 pub mod packet;
 pub mod predict;
-pub mod predictive;
+pub mod predictive_scheme;
 pub mod recording;
 pub mod recovery;
 pub mod samples;

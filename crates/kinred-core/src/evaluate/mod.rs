@@ -27,7 +27,7 @@ use crate::metrics::{
 use crate::nn::mlp::{Autoencoder, Mlp};
 use crate::nn::LstmModel;
 use crate::predict::PredictorKind;
-use crate::predictive::{run_predictive, ForcePredictor, AXES, FEATURES};
+use crate::predictive_scheme::{run_predictive, ForcePredictor, AXES, FEATURES};
 use crate::samples::check_samples;
 use crate::{Error, Result};
 

@@ -602,7 +602,7 @@ mod tests {
     #[test]
     fn the_predictive_scheme_in_the_loop_is_the_open_loop_scheme_on_the_loops_signals() {
         use crate::gbdt::ForceModel;
-        use crate::predictive::{run_predictive, ForcePredictor};
+        use crate::predictive_scheme::{run_predictive, ForcePredictor};
         let (x, v) = track(Material::Marble, Motion::Tap, 4.0, 5);
         let models = Arc::new(ForceModel::load(format!("{}/gbdt_force.json", models_dir())).unwrap().models);
         let cfg = LoopConfig {

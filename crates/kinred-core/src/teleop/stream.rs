@@ -332,7 +332,7 @@ impl ForceSender {
         let fired = match &self.coding {
             ForceCoding::Predictive { models, alpha, floor } => {
                 let p = predict(models, &features(command.0, command.1));
-                crate::predictive::noticeable(force, &p, *alpha, *floor) || due
+                crate::predictive_scheme::noticeable(force, &p, *alpha, *floor) || due
             }
             _ => self.trigger.push(force, due),
         };
