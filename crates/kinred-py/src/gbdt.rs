@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use kinred_core::gbdt::{ForceModel, LightGbmInfo, TreeEnsemble as CoreEnsemble};
-use kinred_core::predictive_scheme::{self, ForcePredictor};
+use kinred_core::predictive_scheme::{self as scheme, ForcePredictor};
 use numpy::{PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
 
@@ -162,7 +162,7 @@ pub fn predictive_scheme<'py>(
     floor: f64,
 ) -> PyResult<PredictiveOut<'py>> {
     let (f, n, d) = matrix(&force, "force")?;
-    if d != predictive_scheme::AXES {
+    if d != scheme::AXES {
         return Err(crate::errors::InputError::new_err(format!("force must be (N, 3), got (N, {d})")));
     }
     let (xo, _, _) = matrix(&op_features, "op_features")?;
@@ -179,7 +179,7 @@ pub fn predictive_scheme<'py>(
             return Err(ConfigError::new_err(format!("unknown predictor {other:?} (expected gbdt, zoh or folp)")))
         }
     };
-    let run = py.detach(|| predictive_scheme::run_predictive(kind, alpha_f, floor, xo, xt, f)).py_err()?;
+    let run = py.detach(|| scheme::run_predictive(kind, alpha_f, floor, xo, xt, f)).py_err()?;
     Ok((
         PyArray1::from_vec(py, run.updates),
         to_matrix(py, run.felt, n, 3)?,
