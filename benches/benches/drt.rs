@@ -8,7 +8,6 @@
 //! The signal is the simulated foam tapping (seed 0, 60 s), position and velocity side by side.
 
 use std::hint::black_box;
-use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use kinred_core::nn::mlp::Autoencoder;
@@ -27,7 +26,7 @@ fn rows() -> Vec<f64> {
 fn bench(c: &mut Criterion) {
     let x = rows();
     let n = x.len() / 6;
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../python/kinred_rs/models/sae_position_velocity.json");
+    let path = kinred_benches::shipped_model("sae_position_velocity.json");
     let ae = Autoencoder::load(&path).expect("the shipped autoencoder");
     let (enc, dec) = (&ae.encoder, &ae.decoder);
     let mut g = c.benchmark_group("sae_roundtrip");

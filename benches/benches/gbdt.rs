@@ -46,7 +46,7 @@ fn models() -> Vec<(String, [TreeEnsemble; 3])> {
     let mut out = Vec::new();
     for (id, m) in [
         ("fixture", load(&fixture.join("force.json"))),
-        ("shipped", load(&root.join("python/kinred_rs/models/gbdt_force.json"))),
+        ("shipped", load(&kinred_benches::shipped_model("gbdt_force.json"))),
     ] {
         let isa = if m[0].uses_avx512() { "avx512" } else { "portable (no AVX-512)" };
         out.push((format!("{id}/{isa}"), m.clone()));

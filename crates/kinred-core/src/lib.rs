@@ -42,3 +42,10 @@ pub mod teleop;
 pub mod weights;
 
 pub use error::{Error, Result};
+
+/// The shipped models, where the package keeps them (`python/kinred_rs/models/`, the one place
+/// the wheel, these tests and the benches read): the path of `name` there, for the core's tests.
+#[cfg(test)]
+pub(crate) fn shipped_model(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../python/kinred_rs/models").join(name)
+}

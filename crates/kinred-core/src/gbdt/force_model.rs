@@ -161,8 +161,7 @@ mod tests {
 
     #[test]
     fn the_shipped_model_loads() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../python/kinred_rs/models/gbdt_force.json");
-        let m = ForceModel::load(path).unwrap();
+        let m = ForceModel::load(crate::shipped_model("gbdt_force.json")).unwrap();
         assert!(m.models.iter().all(|e| e.num_features() == 6 && e.num_trees() > 0));
         assert_eq!(m.infos[0].feature_names, FORCE_FEATURES);
     }

@@ -518,8 +518,7 @@ mod tests {
     }
 
     fn model(name: &str) -> Arc<LstmModel> {
-        let path = format!("{}/../../python/kinred_rs/models/{name}", env!("CARGO_MANIFEST_DIR"));
-        Arc::new(LstmModel::load(path).unwrap())
+        Arc::new(LstmModel::load(crate::shipped_model(name)).unwrap())
     }
 
     #[test]
@@ -569,15 +568,11 @@ mod tests {
         assert!(matches!(run_loop(&bad, &x, &v), Err(Error::Config { field: "refresh", .. })));
     }
 
-    fn models_dir() -> String {
-        format!("{}/../../python/kinred_rs/models", env!("CARGO_MANIFEST_DIR"))
-    }
-
     #[test]
     fn the_autoencoder_codes_force_every_tick_and_the_op_decodes_it() {
         use crate::nn::mlp::Autoencoder;
         let (x, v) = track(Material::Foam, Motion::Tap, 3.0, 2);
-        let ae = Arc::new(Autoencoder::load(format!("{}/sae_force.json", models_dir())).unwrap());
+        let ae = Arc::new(Autoencoder::load(crate::shipped_model("sae_force.json")).unwrap());
         let cfg = LoopConfig {
             position_codec: pd(0.1, PredictorKind::Zoh),
             force_codec: StreamCodec::Autoencoder(ae.clone()),
@@ -604,7 +599,7 @@ mod tests {
         use crate::gbdt::ForceModel;
         use crate::predictive_scheme::{run_predictive, ForcePredictor};
         let (x, v) = track(Material::Marble, Motion::Tap, 4.0, 5);
-        let models = Arc::new(ForceModel::load(format!("{}/gbdt_force.json", models_dir())).unwrap().models);
+        let models = Arc::new(ForceModel::load(crate::shipped_model("gbdt_force.json")).unwrap().models);
         let cfg = LoopConfig {
             position_codec: pd(0.1, PredictorKind::Zoh),
             force_codec: StreamCodec::Predictive { models: models.clone(), alpha: 0.1, floor: 0.05 },
