@@ -45,7 +45,7 @@ test-rust: ## cargo test, clippy with warnings as errors, rustfmt check
 test-python: build ## pytest, the stub check and ruff
 	$(BIN)/pytest -q
 	$(BIN)/python -m mypy.stubtest kinred_rs._kinred_rs
-	$(BIN)/ruff check python tests training benches
+	$(BIN)/ruff check python tests benches scripts
 
 test: test-rust test-python wheel ## everything CI runs (wheel: checks the abi3 wheel in a clean venv)
 

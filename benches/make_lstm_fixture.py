@@ -8,7 +8,8 @@ not depend on the values; the rounding keeps the JSON files small and their numb
 float64). The scaler is fitted on the benchmark signal, the simulator's foam/tap velocity, 60 s
 at 1 kHz, seed 0, so the inputs span [−0.5, 0.5] as a trained model's would. Both files hold
 the same weights (``lstm_2x64_window.json`` and ``lstm_2x64_streaming.json`` differ only in
-``mode``) and are written by the one exporter, ``training/export.py``. Deterministic: running it
+``mode``) and are written by the one writer (``kinred_rs.training.export`` through
+``kinred_rs.weights``). Deterministic: running it
 twice gives the same bytes (with the same torch).
 """
 

@@ -41,7 +41,7 @@ def _ignored(path: str, ignores: tuple[str, ...]) -> bool:
     parts = path.split(".")
     for pattern in ignores:
         want = pattern.split(".")
-        if len(parts) >= len(want) and all(fnmatch.fnmatchcase(a, b) for a, b in zip(parts, want)):
+        if len(parts) >= len(want) and all(fnmatch.fnmatchcase(a, b) for a, b in zip(parts[: len(want)], want, strict=True)):
             return True
     return False
 
@@ -65,7 +65,7 @@ def diff(a: Any, b: Any, rel: float, ignores: tuple[str, ...], path: str = "") -
     if isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
             yield f"{path}: {len(a)} items against {len(b)}"
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=False)):  # a length difference is reported above
             yield from diff(x, y, rel, ignores, f"{path}.{i}")
         return
     x, y = _number(a), _number(b)

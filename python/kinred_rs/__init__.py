@@ -24,6 +24,7 @@ from ._kinred_rs import (
     ClusterDecoder,
     ClusterEncoder,
     Codebook,
+    CodecSpec,
     ConfigError,
     DeadbandDecoder,
     DeadbandEncoder,
@@ -43,6 +44,7 @@ from ._kinred_rs import (
     bits,
     block_cluster_codec,
     codebook_codec,
+    codec_catalogue,
     deadband_codec,
     hpw_psnr,
     hpw_psnr_mean,
@@ -52,14 +54,12 @@ from ._kinred_rs import (
     pca_inverse,
     position_velocity_codec,
     predictive_rate,
-    codec_catalogue,
     predictive_scheme,
     read_packet,
     reconstruct,
     transmission_rate,
     write_packet,
 )
-from ._kinred_rs import CodecSpec
 from .codecs import CODECS, CodecResult, encode, evaluate, spec_of
 from .recording import (
     LEVER_LOGS,

@@ -17,13 +17,12 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, field
 from os import PathLike
-from pathlib import Path
 from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 
 from . import _kinred_rs as _rs
-from . import jsonio
+from . import weights
 
 METHODS = ("kmeans", "hierarchical")
 RECEIVERS = ("centroid", "hold", "folp")
@@ -216,16 +215,18 @@ class StreamingClusterCodec:
     def encode(self, x: Any, bits_per_value: int = 8) -> ClusterResult:
         return _result(_rs.codebook_codec(_matrix(x), self._book(), self.receiver, bits_per_value))
 
-    def to_json(self) -> str:
+    def to_dict(self) -> dict[str, Any]:
+        """The codebook file's document (``kind = "kinred.codebook"``, docs/weights.md)."""
         b = self._book()
-        return jsonio.dumps({
-            "kind": CODEBOOK_KIND, "format_version": CODEBOOK_FORMAT_VERSION, "method": b.method,
-            "signal": b.signal, "dim": b.dim, "centroids": b.centroids.tolist(), "sent": b.sent,
-            "trainer": {"n_sent": self.n_sent, "random_state": self.random_state},
-        }, indent=1)
+        return {"kind": CODEBOOK_KIND, "format_version": CODEBOOK_FORMAT_VERSION, "method": b.method,
+                "signal": b.signal, "dim": b.dim, "centroids": b.centroids.tolist(), "sent": b.sent,
+                "trainer": {"n_sent": self.n_sent, "random_state": self.random_state}}
+
+    def to_json(self) -> str:
+        return weights.text(self.to_dict())
 
     def save(self, path: Union[str, PathLike[str]]) -> None:
-        Path(path).write_text(self.to_json())
+        weights.write(path, self.to_dict())
 
     @classmethod
     def load(cls, path: Union[str, PathLike[str]], receiver: str = "centroid") -> "StreamingClusterCodec":

@@ -259,11 +259,11 @@ def encode(
     if spec.name == "predictive":
         raise _rs.ConfigError("the predictive scheme runs on a recording: kinred_rs.predictive.run (kinred evaluate "
                               "--predictor)")
-    path_of = (lambda v: None if v is None or not isinstance(v, (str, os.PathLike)) else os.fspath(v))
+    book_path = os.fspath(codebook) if spec.name == "cluster" and isinstance(codebook, (str, os.PathLike)) else None
     spec = spec_of(spec, k=k if spec.name == "pd" else None, alpha=k if spec.name == "lstm" else None,
                    magnitude=magnitude, comparison=comparison, floor=floor, recovery=recovery, mode=lstm_mode,
                    clusters=clusters, sent=sent, block=block, receiver=receiver, seed=seed, dims=dims,
-                   quantize=quantize, codebook=path_of(codebook) if spec.name == "cluster" else None)
+                   quantize=quantize, codebook=book_path)
     if isinstance(source, Recording) and signal == "position_velocity":
         x = _as_matrix(np.hstack([source.signal("position"), source.signal("velocity")]), signal)
     elif isinstance(source, Recording):

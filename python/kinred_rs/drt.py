@@ -22,6 +22,7 @@ from typing import Any, Optional, Union
 import numpy as np
 
 from . import _kinred_rs as _rs
+from . import weights
 
 #: Embedding size per signal (the thesis: position + velocity 6 → 3, force 3 → 2).
 TARGET_DIMS = {"position_velocity": 3, "force": 2, "velocity": 2, "position": 2}
@@ -130,15 +131,13 @@ class SAECodec:
         return self.autoencoder
 
     def fit(self, x: Any) -> "SAECodec":
-        import json
-
         try:
             from .training.train_drt import train_sae
         except ImportError as e:
             raise _rs.ConfigError(f"training the autoencoder needs torch: pip install 'kinred-rs[train]' ({e})") from e
 
         doc, _ = train_sae(_matrix(x), self.signal, epochs=self.epochs, seed=self.seed)
-        self.autoencoder = _rs.Autoencoder.from_json(json.dumps(doc), "trained")
+        self.autoencoder = _rs.Autoencoder.from_json(weights.text(doc), "trained")
         return self
 
     def encode(self, x: Any) -> DrtResult:
@@ -171,9 +170,10 @@ def require_umap() -> None:
 class UMAPCodec:
     """UMAP (umap-learn, §2.4.5: ``n_neighbors`` = 50, small ``min_dist``; initialised by PCA,
     since umap-learn's default spectral initialisation gave a different embedding in each
-    process on this machine despite ``random_state``) fitted on training samples, with the dense reconstruction network of Fig. 2.11 (d-128-256-512-128-D, trained in
-    torch on the training embedding) run in Rust. UMAP's own ``transform`` of new samples stays
-    in Python; ``encode`` transforms, then sends and rebuilds (optionally quantised)."""
+    process on this machine despite ``random_state``) fitted on training samples, with the dense
+    reconstruction network of Fig. 2.11 (d-128-256-512-128-D, trained in torch on the training
+    embedding) run in Rust. UMAP's own ``transform`` of new samples stays in Python; ``encode``
+    transforms, then sends and rebuilds (optionally quantised)."""
 
     n_components: int = 2
     n_neighbors: int = 50
@@ -188,7 +188,6 @@ class UMAPCodec:
     decoder_doc_: Optional[dict[str, Any]] = field(default=None, repr=False)
 
     def fit(self, x: Any) -> "UMAPCodec":
-        import json
         import warnings
 
         require_umap()
@@ -210,7 +209,7 @@ class UMAPCodec:
         y = np.asarray(self.umap_.embedding_, dtype=np.float64)
         doc, _ = train_reconstruction(y, x, epochs=self.recon_epochs, seed=self.random_state)
         self.decoder_doc_ = doc
-        self.decoder_ = _rs.Mlp.from_json(json.dumps(doc), "umap-reconstruction")
+        self.decoder_ = _rs.Mlp.from_json(weights.text(doc), "umap-reconstruction")
         return self
 
     def transform(self, x: Any) -> np.ndarray:

@@ -25,6 +25,7 @@ from ._kinred_rs import CodecSpec
 from .codecs import SpecLike, parts, spec_of
 from .recording import Recording, read_recording, simulate
 
+
 @dataclass
 class Channel:
     """One direction of the emulated network (kinred_core::channel): constant delay, Gaussian

@@ -1,4 +1,5 @@
-"""The one writer of the LSTM weights format (docs/weights.md) and of its golden files.
+"""The LSTM weights format (docs/weights.md) and its golden files, from a torch model (written
+by :mod:`kinred_rs.weights`, the one writer of every weights file).
 
 ``export_lstm`` writes ``kind = "kinred.lstm"``, ``format_version = 1``: the torch
 ``nn.LSTM`` + ``nn.Linear(H, 1)`` parameters as float64 JSON numbers (``repr`` precision, so
@@ -14,8 +15,6 @@ from __future__ import annotations
 
 import copy
 import hashlib
-import json
-import math
 import os
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Optional, Union
@@ -24,6 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from .. import weights
 from .labels import Scaler
 
 KIND = "kinred.lstm"
@@ -116,37 +116,8 @@ def model_dict(
         "head": {"weight": _floats(head.weight), "bias": _floats(head.bias)},
         "trainer": trainer,
     }
-    _check_finite(d)
+    weights.check(d)
     return d
-
-
-def _check_finite(d: Mapping[str, Any]) -> None:
-    def walk(v: Any, where: str) -> None:
-        if isinstance(v, float) and not math.isfinite(v):
-            raise ValueError(f"non-finite value at {where}")
-        if isinstance(v, list):
-            for i, e in enumerate(v):
-                walk(e, f"{where}[{i}]")
-
-    for k in ("scaler", "layers", "head"):
-        v = d[k]
-        if isinstance(v, dict):
-            for kk, vv in v.items():
-                walk(vv, f"{k}.{kk}")
-        else:
-            for i, layer in enumerate(v):
-                for kk, vv in layer.items():
-                    walk(vv, f"{k}[{i}].{kk}")
-
-
-def _write_json(path: Path, d: Mapping[str, Any]) -> None:
-    """One top-level key per line, arrays compact; written atomically (temp file + rename)."""
-    body = ",\n".join(f" {json.dumps(k)}: {json.dumps(v, separators=(',', ':'), allow_nan=False)}"
-                       for k, v in d.items())
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("{\n" + body + "\n}\n", encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def export_lstm(
@@ -166,10 +137,8 @@ def export_lstm(
     ``trainer_info``: epochs, loss, data fingerprint and anything else worth keeping (the torch
     version is added here).
     """
-    p = Path(path)
-    _write_json(p, model_dict(model, mode=mode, signal=signal, timestep=timestep, scaler=scaler,
-                              labels=labels, trainer_info=trainer_info))
-    return p
+    return weights.write(path, model_dict(model, mode=mode, signal=signal, timestep=timestep, scaler=scaler,
+                                          labels=labels, trainer_info=trainer_info))
 
 
 def golden_path(model_path: PathLike) -> Path:
@@ -243,7 +212,7 @@ def export_golden(
     name = model_name if model_name is not None else Path(path).name
     if name.endswith(".golden.json"):
         name = name[: -len(".golden.json")] + ".json"
-    _write_json(
+    weights.write(
         gp,
         {
             "kind": GOLDEN_KIND,

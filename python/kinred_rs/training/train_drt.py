@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .. import jsonio
+from .. import weights
 
 SAE_SHAPES = {"position_velocity": (6, 4, 3), "force": (3, 2)}
 GOLDEN_TOLERANCE = 1e-5
@@ -175,7 +175,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     x = np.concatenate([np.hstack([r.position, r.velocity]) if a.signal == "position_velocity" else r.force
                         for r in recs])
     doc, loss = train_sae(np.ascontiguousarray(x), a.signal, a.hidden, a.epochs, a.seed)
-    a.output.write_text(jsonio.dumps(doc))
+    weights.write(a.output, doc)
     print(f"wrote {a.output}: {a.signal} SAE, final scaled MSE {loss:.3g}")
     return 0
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import sys
 import time
 from pathlib import Path
@@ -29,7 +28,7 @@ import lightgbm as lgb
 import numpy as np
 
 import kinred_rs as kr
-from kinred_rs import jsonio
+from kinred_rs import weights
 
 from ..predictive import features
 
@@ -101,19 +100,18 @@ def export(boosters: Sequence[lgb.Booster], out: PathLike, *, golden_rows: np.nd
     p["manifest"].parent.mkdir(parents=True, exist_ok=True)
     files = {}
     for a, b in zip(AXES, boosters, strict=True):
-        text = json.dumps(stripped_dump(b), separators=(",", ":"))
-        p[a].write_text(text)
+        weights.write_dump(p[a], stripped_dump(b))
         files[a] = p[a].name
     rows = np.ascontiguousarray(golden_rows, dtype=np.float64)
     golden = {"kind": KIND + ".golden", "format_version": FORMAT_VERSION, "model": p["manifest"].name,
-              # a missing feature (LightGBM's NaN) is JSON's null: kinred writes no NaN (jsonio)
+              # a missing feature (LightGBM's NaN) is JSON's null: kinred writes no NaN
               "inputs": [[None if np.isnan(v) else v for v in r] for r in rows.tolist()],
               "outputs": {a: b.predict(rows, num_threads=1).tolist() for a, b in zip(AXES, boosters, strict=True)},
               "tolerance_rel": 1e-9}
-    p["golden"].write_text(jsonio.dumps(golden))
+    weights.write(p["golden"], golden)
     manifest = {"kind": KIND, "format_version": FORMAT_VERSION, "features": FEATURE_NAMES, "axes": files,
                 "golden": p["golden"].name, "trainer": trainer}
-    p["manifest"].write_text(jsonio.dumps(manifest, indent=1))
+    weights.write(p["manifest"], manifest)
     return p["manifest"]
 
 

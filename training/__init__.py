@@ -1,1 +1,0 @@
-"""Entry points of the training pipelines; the code lives in :mod:`kinred_rs.training`."""
