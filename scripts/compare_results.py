@@ -41,7 +41,8 @@ def _ignored(path: str, ignores: tuple[str, ...]) -> bool:
     parts = path.split(".")
     for pattern in ignores:
         want = pattern.split(".")
-        if len(parts) >= len(want) and all(fnmatch.fnmatchcase(a, b) for a, b in zip(parts[: len(want)], want, strict=True)):
+        head = parts[: len(want)]
+        if len(head) == len(want) and all(fnmatch.fnmatchcase(a, b) for a, b in zip(head, want, strict=True)):
             return True
     return False
 
