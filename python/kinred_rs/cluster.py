@@ -23,6 +23,7 @@ import numpy as np
 
 from . import _kinred_rs as _rs
 from . import weights
+from .arrays import matrix
 
 METHODS = ("kmeans", "hierarchical")
 RECEIVERS = ("centroid", "hold", "folp")
@@ -43,17 +44,6 @@ def require() -> None:
     except ImportError as e:
         raise _rs.ConfigError(f"the clustering codecs need scikit-learn and scipy: "
                               f"pip install 'kinred-rs[cluster]' ({e})") from e
-
-
-def _matrix(x: Any, name: str = "samples") -> np.ndarray:
-    a = np.asarray(x, dtype=np.float64)
-    if a.ndim == 1:
-        a = a.reshape(-1, 1)
-    if a.ndim != 2 or a.shape[0] == 0:
-        raise _rs.InputError(f"{name} must be a non-empty (N, D) array, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise _rs.InputError(f"{name} has a non-finite value")
-    return np.ascontiguousarray(a)
 
 
 def _check(method: str, k: int, n_sent: int, receiver: str) -> None:
@@ -80,7 +70,7 @@ def fit_labels(x: np.ndarray, method: str, k: int, seed: int = 0) -> np.ndarray:
     its centroid (documented behaviour, tested).
     """
     require()
-    x = _matrix(x)
+    x = matrix(x)
     if k > len(x):
         raise _rs.ConfigError(f"invalid clusters: {k} clusters for a block of {len(x)} samples")
     distinct = len(np.unique(x, axis=0))
@@ -99,7 +89,7 @@ def fit_labels(x: np.ndarray, method: str, k: int, seed: int = 0) -> np.ndarray:
 def block_labels(x: np.ndarray, method: str, k: int, block: int = DEFAULT_BLOCK, seed: int = 0) -> np.ndarray:
     """Each sample's label within its block of ``block`` samples (the last block may be shorter;
     a last block with fewer samples than K is clustered into as many clusters as it has rows)."""
-    x = _matrix(x)
+    x = matrix(x)
     if block < 1:
         raise _rs.ConfigError(f"invalid block: {block} (expected ≥ 1)")
     if k > min(block, len(x)):
@@ -145,7 +135,7 @@ class BlockClusterCodec:
 
     def fit(self, x: Any) -> "BlockClusterCodec":
         _check(self.method, self.n_clusters, self.n_sent, self.receiver)
-        self.labels_ = block_labels(_matrix(x), self.method, self.n_clusters, self.block, self.random_state)
+        self.labels_ = block_labels(matrix(x), self.method, self.n_clusters, self.block, self.random_state)
         return self
 
     def fit_predict(self, x: Any) -> np.ndarray:
@@ -155,7 +145,7 @@ class BlockClusterCodec:
         return labels
 
     def encode(self, x: Any, bits_per_value: int = 8) -> ClusterResult:
-        x = _matrix(x)
+        x = matrix(x)
         if self.labels_ is None or len(self.labels_) != len(x):
             self.fit(x)
         return _result(_rs.block_cluster_codec(x, self.labels_, self.block, self.n_sent, self.receiver,
@@ -180,7 +170,7 @@ class StreamingClusterCodec:
     def fit(self, x: Any) -> "StreamingClusterCodec":
         _check(self.method, self.n_clusters, self.n_sent, self.receiver)
         require()
-        x = _matrix(x)
+        x = matrix(x)
         if self.n_clusters > len(x):
             raise _rs.ConfigError(f"invalid clusters: {self.n_clusters} clusters for {len(x)} training samples")
         if self.method == "kmeans" and len(np.unique(x, axis=0)) >= self.n_clusters:
@@ -210,10 +200,10 @@ class StreamingClusterCodec:
 
     def predict(self, x: Any) -> np.ndarray:
         """The nearest centroid of each sample."""
-        return self._book().assign(_matrix(x))
+        return self._book().assign(matrix(x))
 
     def encode(self, x: Any, bits_per_value: int = 8) -> ClusterResult:
-        return _result(_rs.codebook_codec(_matrix(x), self._book(), self.receiver, bits_per_value))
+        return _result(_rs.codebook_codec(matrix(x), self._book(), self.receiver, bits_per_value))
 
     def to_dict(self) -> dict[str, Any]:
         """The codebook file's document (``kind = "kinred.codebook"``, docs/weights.md)."""
@@ -247,7 +237,7 @@ def k_scores(x: Any, method: str, ks: Sequence[int] = tuple(range(2, 21)), block
     require()
     from sklearn.metrics import calinski_harabasz_score, davies_bouldin_score, silhouette_score
 
-    x = _matrix(x)
+    x = matrix(x)
     parts = [x[s : s + block] for s in range(0, len(x), block)][:blocks]
     parts = [p for p in parts if len(p) > max(ks)] or [x]
     out: dict[str, list[float]] = {"k": [float(k) for k in ks], "inertia": [], "sc": [], "chi": [], "dbi": []}

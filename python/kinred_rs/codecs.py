@@ -19,6 +19,7 @@ import numpy as np
 from . import _kinred_rs as _rs
 from . import jsonio
 from ._kinred_rs import CodecSpec
+from .arrays import matrix
 from .recording import Recording
 
 #: Every codec's canonical name and its older names (the core's catalogue; ``kinred codecs``).
@@ -134,17 +135,6 @@ def window_summary(reference: np.ndarray, reconstruction: np.ndarray, window: in
     w = _rs.hpw_psnr_windows(_rs.hpw_psnr(reference, reconstruction, t, c, window), window)
     w.pop("means")
     return w
-
-
-def _as_matrix(a: np.ndarray, name: str) -> np.ndarray:
-    a = np.asarray(a)
-    if a.dtype != np.float64:
-        a = a.astype(np.float64)
-    if a.ndim == 1:
-        a = a.reshape(-1, 1)
-    if a.ndim != 2:
-        raise _rs.InputError(f"{name} must be (N, D), got shape {a.shape}")
-    return np.ascontiguousarray(a)
 
 
 SpecLike = Union[str, CodecSpec, dict]
@@ -265,11 +255,11 @@ def encode(
                    clusters=clusters, sent=sent, block=block, receiver=receiver, seed=seed, dims=dims,
                    quantize=quantize, codebook=book_path)
     if isinstance(source, Recording) and signal == "position_velocity":
-        x = _as_matrix(np.hstack([source.signal("position"), source.signal("velocity")]), signal)
+        x = matrix(np.hstack([source.signal("position"), source.signal("velocity")]), signal, empty=True, finite=False)
     elif isinstance(source, Recording):
-        x = _as_matrix(source.signal(signal), signal)
+        x = matrix(source.signal(signal), signal, empty=True, finite=False)
     else:
-        x = _as_matrix(source, "samples")
+        x = matrix(source, "samples", empty=True, finite=False)
     if len(x) == 0:
         raise _rs.InputError("the signal is empty")
     opts: dict[str, Any] = dict(t=t, c=c, window=window, summary_window=summary_window,
@@ -279,7 +269,7 @@ def encode(
     if spec.name == "pd" and p["recovery"] == "velocity":
         if signal != "position" or not isinstance(source, Recording):
             raise _rs.ConfigError("recovery='velocity' needs a Recording and signal='position'")
-        opts.update(velocity=_as_matrix(source.signal("velocity"), "velocity"), ts=source.sample_interval)
+        opts.update(velocity=matrix(source.signal("velocity"), "velocity", finite=False), ts=source.sample_interval)
         name = f"{name}+velocity-recovery"
     elif spec.name == "lstm" and recovery not in (None, "hold"):
         raise _rs.ConfigError("the LSTM codecs support recovery='hold' only")

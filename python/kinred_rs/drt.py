@@ -23,19 +23,11 @@ import numpy as np
 
 from . import _kinred_rs as _rs
 from . import weights
+from .arrays import matrix
 
 #: Embedding size per signal (the thesis: position + velocity 6 → 3, force 3 → 2).
 TARGET_DIMS = {"position_velocity": 3, "force": 2, "velocity": 2, "position": 2}
 DEFAULT_BLOCK = 1000
-
-
-def _matrix(x: Any, name: str = "samples") -> np.ndarray:
-    a = np.asarray(x, dtype=np.float64)
-    if a.ndim != 2 or a.shape[0] == 0:
-        raise _rs.InputError(f"{name} must be a non-empty (N, D) array, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise _rs.InputError(f"{name} has a non-finite value")
-    return np.ascontiguousarray(a)
 
 
 @dataclass
@@ -64,7 +56,7 @@ class PCACodec:
         except ImportError as e:
             raise _rs.ConfigError(f"the PCA codec needs scikit-learn: pip install 'kinred-rs[drt]' ({e})") from e
 
-        x = _matrix(x)
+        x = matrix(x)
         d = self.n_components
         if not 1 <= d <= x.shape[1]:
             raise _rs.ConfigError(f"invalid n_components: {d} for {x.shape[1]}-D samples")
@@ -83,7 +75,7 @@ class PCACodec:
         return self
 
     def encode(self, x: Any) -> DrtResult:
-        x = _matrix(x)
+        x = matrix(x)
         if self.means_ is None or len(self.means_) != -(-len(x) // self.block):
             self.fit(x)
         emb, rec, info = _rs.pca_codec(x, self.means_, self.bases_, self.block, self.quantize)
@@ -99,7 +91,7 @@ class PCACodec:
         """X_R = Y Pᵀ + μ with each block's fitted basis and mean (Rust)."""
         if self.means_ is None or self.bases_ is None:
             raise _rs.ConfigError("the PCA codec is not fitted")
-        return _rs.pca_inverse(_matrix(y, "embedding"), self.means_, self.bases_, self.block)
+        return _rs.pca_inverse(matrix(y, "embedding"), self.means_, self.bases_, self.block)
 
 
 def default_sae_path(signal: str) -> Any:
@@ -136,23 +128,23 @@ class SAECodec:
         except ImportError as e:
             raise _rs.ConfigError(f"training the autoencoder needs torch: pip install 'kinred-rs[train]' ({e})") from e
 
-        doc, _ = train_sae(_matrix(x), self.signal, epochs=self.epochs, seed=self.seed)
+        doc, _ = train_sae(matrix(x), self.signal, epochs=self.epochs, seed=self.seed)
         self.autoencoder = _rs.Autoencoder.from_json(weights.text(doc), "trained")
         return self
 
     def encode(self, x: Any) -> DrtResult:
         m = self._model()
-        x = _matrix(x)
+        x = matrix(x)
         if x.shape[1] != m.input_size:
             raise _rs.ConfigError(f"the autoencoder takes {m.input_size}-D samples, got {x.shape[1]}")
         emb, rec, info = _rs.network_codec(x, autoencoder=m, block=self.block, quantize=self.quantize)
         return DrtResult(emb, rec, int(info["bits_eq_4_11"]), int(info["bits_quantized"]))
 
     def transform(self, x: Any) -> np.ndarray:
-        return self._model().encode(_matrix(x))
+        return self._model().encode(matrix(x))
 
     def inverse_transform(self, y: Any) -> np.ndarray:
-        return self._model().decode(_matrix(y, "embedding"))
+        return self._model().decode(matrix(y, "embedding"))
 
 
 def require_umap() -> None:
@@ -195,7 +187,7 @@ class UMAPCodec:
 
         from .training.train_drt import train_reconstruction
 
-        x = _matrix(x)
+        x = matrix(x)
         if not 1 <= self.n_components < x.shape[1]:
             raise _rs.ConfigError(f"invalid n_components: {self.n_components} for {x.shape[1]}-D samples")
         if len(x) <= self.n_neighbors:
@@ -219,12 +211,12 @@ class UMAPCodec:
             raise _rs.ConfigError("the UMAP codec is not fitted")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return np.ascontiguousarray(self.umap_.transform(_matrix(x)), dtype=np.float64)
+            return np.ascontiguousarray(self.umap_.transform(matrix(x)), dtype=np.float64)
 
     def inverse_transform(self, y: Any) -> np.ndarray:
         if self.decoder_ is None:
             raise _rs.ConfigError("the UMAP codec is not fitted")
-        return self.decoder_.forward(_matrix(y, "embedding"))
+        return self.decoder_.forward(matrix(y, "embedding"))
 
     def encode(self, x: Any) -> DrtResult:
         return self.send_embedding(self.transform(x))
@@ -233,6 +225,6 @@ class UMAPCodec:
         """The codec from an embedding already made by :meth:`transform` (its slow part)."""
         if self.decoder_ is None:
             raise _rs.ConfigError("the UMAP codec is not fitted")
-        emb, rec, info = _rs.network_codec(_matrix(y, "embedding"), decoder=self.decoder_, block=self.block,
+        emb, rec, info = _rs.network_codec(matrix(y, "embedding"), decoder=self.decoder_, block=self.block,
                                            quantize=self.quantize)
         return DrtResult(emb, rec, int(info["bits_eq_4_11"]), int(info["bits_quantized"]))

@@ -21,26 +21,20 @@ import numpy as np
 
 import kinred_rs as kr
 
+from ..arrays import matrix
+
 #: Label of a sent sample and of a skipped one (Table 2.2).
 SEND = 0.5
 SKIP = -0.5
 MAGNITUDES = ("current", "reference")
 
 
-def _matrix(x: np.ndarray, name: str = "samples") -> np.ndarray:
-    a = np.asarray(x, dtype=np.float64)
-    if a.ndim == 1:
-        a = a.reshape(-1, 1)
-    if a.ndim != 2:
-        raise ValueError(f"{name} must be (N, D), got shape {a.shape}")
-    return np.ascontiguousarray(a)
-
-
 def pd_flags(x: np.ndarray, alpha: float, magnitude: str = "current") -> np.ndarray:
     """PD's transmit decisions over ``x`` (N, D): True where a sample is sent (eq. 2.17)."""
     if magnitude not in MAGNITUDES:
         raise ValueError(f"unknown magnitude {magnitude!r} (expected current or reference)")
-    flags, _ = kr.deadband_codec(_matrix(x), float(alpha), magnitude=magnitude, comparison="strict")
+    x = matrix(x, empty=True, finite=False)
+    flags, _ = kr.deadband_codec(x, float(alpha), magnitude=magnitude, comparison="strict")
     return np.asarray(flags, dtype=bool)
 
 
@@ -61,7 +55,7 @@ class Scaler:
         """Min and max per axis over all ``arrays`` (each (N, D)). An axis that never changes
         (max == min) is widened to [v − w/2, v + w/2] with w = max(|v|, 1), so it scales to 0
         instead of dividing by zero."""
-        mats = [_matrix(a) for a in arrays]
+        mats = [matrix(a, empty=True, finite=False) for a in arrays]
         if not mats or sum(len(m) for m in mats) == 0:
             raise ValueError("no training samples to fit the scaler on")
         if len({m.shape[1] for m in mats}) != 1:
@@ -90,7 +84,7 @@ class Scaler:
 
     def transform(self, x: np.ndarray) -> np.ndarray:
         """Scale ``x`` (N, D) in float64; samples outside the training range land outside ±0.5."""
-        a = _matrix(x)
+        a = matrix(x, empty=True, finite=False)
         if a.shape[1] != self.dof:
             raise ValueError(f"samples have {a.shape[1]} axes, the scaler {self.dof}")
         return (a - self.min) / (self.max - self.min) - 0.5
@@ -111,7 +105,7 @@ def windows(xn: np.ndarray, labels: np.ndarray, timestep: int, ends: np.ndarray 
     Returns ``(X, y)`` with X of shape (M, timestep, D). For large data the trainer gathers
     windows per batch instead of materialising them all.
     """
-    xn = _matrix(xn, "xn")
+    xn = matrix(xn, "xn", empty=True, finite=False)
     labels = np.asarray(labels, dtype=np.float64)
     if labels.shape != (len(xn),):
         raise ValueError(f"labels must be ({len(xn)},), got {labels.shape}")
@@ -129,6 +123,6 @@ def time_split(x: np.ndarray, train_fraction: float) -> tuple[np.ndarray, np.nda
     test. Nothing is shuffled across the boundary."""
     if not 0.0 < train_fraction <= 1.0:
         raise ValueError("train_fraction must be in (0, 1]")
-    a = _matrix(x)
+    a = matrix(x, empty=True, finite=False)
     cut = int(round(len(a) * train_fraction))
     return a[:cut], a[cut:]
