@@ -8,11 +8,13 @@ written (kinred never produces it; a NaN reaching the writer is an error). Pytho
 ``json.dumps`` would write the bare tokens ``Infinity`` / ``NaN``, which strict parsers reject;
 :func:`dumps` refuses to.
 
-Read a value back with :func:`number` (``"inf"`` → ``math.inf``).
+Read a value back with :func:`number` (``"inf"`` → ``math.inf``), or a whole document with
+:func:`decode`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from typing import Any, Union
@@ -24,14 +26,17 @@ INF, NEG_INF = "inf", "-inf"
 
 def encode(obj: Any) -> Any:
     """``obj`` with every float ±∞ replaced by ``"inf"`` / ``"-inf"`` (recursively through dicts,
-    lists and tuples; numpy scalars and arrays become Python numbers and lists). A NaN raises
-    ValueError naming where it was."""
+    lists and tuples; a dataclass instance becomes the dict of its fields, in their order; numpy
+    scalars and arrays become Python numbers and lists). A NaN raises ValueError naming where it
+    was."""
     return _encode(obj, "")
 
 
 def _encode(obj: Any, where: str) -> Any:
     if isinstance(obj, dict):
         return {k: _encode(v, f"{where}.{k}") for k, v in obj.items()}
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _encode(getattr(obj, f.name), f"{where}.{f.name}") for f in dataclasses.fields(obj)}
     if isinstance(obj, (list, tuple)):
         return [_encode(v, f"{where}[{i}]") for i, v in enumerate(obj)]
     if isinstance(obj, np.ndarray):
@@ -53,6 +58,18 @@ def _encode(obj: Any, where: str) -> Any:
 def dumps(obj: Any, **kwargs: Any) -> str:
     """``json.dumps`` of :func:`encode` (``obj``), refusing any non-finite number."""
     return json.dumps(encode(obj), allow_nan=False, **kwargs)
+
+
+def decode(obj: Any) -> Any:
+    """The inverse of :func:`encode` on a JSON-ready document: every ``"inf"`` / ``"-inf"``
+    back to a float, recursively through dicts and lists."""
+    if isinstance(obj, dict):
+        return {k: decode(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [decode(v) for v in obj]
+    if isinstance(obj, str) and obj in (INF, NEG_INF):
+        return number(obj)
+    return obj
 
 
 def number(v: Union[str, float, int, None]) -> float:

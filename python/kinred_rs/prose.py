@@ -1,8 +1,8 @@
 """Numbers in the report's sentences, each read from the run's ``results.json``.
 
 Every number a sentence of ``report.md`` states is written by :class:`Facts`: the caller hands
-it the dict or list of the results that holds the value (a row of a table, the run's
-``config``, the thesis's ``claims``) and the key, and gets the formatted text back. ``Facts``
+it the dict, list or dataclass row of the results that holds the value (a row of a table, the
+run's ``config``, the thesis's ``claims``) and the key, and gets the formatted text back. ``Facts``
 knows where that container sits in the results, so it records the value's path (a JSON
 pointer as a list) and its format. A number worked out from the tables (a difference, a range,
 a share) is :meth:`Facts.derive`-d: stored under ``results["derived"]`` first, then formatted.
@@ -13,6 +13,7 @@ the report's sentences (references such as eq. 2.66 and settings written ``k = 0
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable, Sequence, Union
 
 from . import jsonio
@@ -43,7 +44,9 @@ FORMATS: dict[str, Callable[[Any], str]] = {
 
 
 class Facts:
-    """The numbers of one report's prose, with where in ``results`` each came from."""
+    """The numbers of one report's prose, with where in ``results`` each came from. ``results``
+    is the document before it is written: dicts, lists and dataclass rows, ±∞ as floats
+    (:func:`kinred_rs.jsonio.encode` makes it JSON)."""
 
     def __init__(self, results: dict[str, Any]):
         self.results = results
@@ -61,14 +64,22 @@ class Facts:
             self._where[id(obj)] = at
             for i, v in enumerate(obj):
                 self._index(v, [*at, i])
+        elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+            self._where[id(obj)] = at
+            for f in dataclasses.fields(obj):
+                self._index(getattr(obj, f.name), [*at, f.name])
 
-    def __call__(self, container: Union[dict[str, Any], Sequence[Any]], key: Union[str, int],
+    def __call__(self, container: Union[dict[str, Any], Sequence[Any], Any], key: Union[str, int],
                  fmt: str = "g") -> str:
-        """The formatted ``container[key]``; ``container`` must be part of the results."""
+        """The formatted ``container[key]`` (a dataclass row: its field ``key``); ``container``
+        must be part of the results."""
         where = self._where.get(id(container))
         if where is None:
             raise KeyError(f"a number for the report's prose that is not in results.json: {key!r}")
-        value = container[key]  # type: ignore[index]
+        if dataclasses.is_dataclass(container):
+            value = getattr(container, str(key))
+        else:
+            value = container[key]  # type: ignore[index]
         text = FORMATS[fmt](value)
         self.used.append({"path": [*where, key], "format": fmt, "text": text})
         return text
@@ -77,7 +88,7 @@ class Facts:
         """Store a number worked out from the tables under ``results["derived"][name]`` and
         format it."""
         derived = self.results["derived"]
-        derived[name] = jsonio.encode(value)
+        derived[name] = value
         return self(derived, name, fmt)
 
     def record(self) -> list[dict[str, Any]]:
