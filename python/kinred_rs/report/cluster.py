@@ -265,8 +265,7 @@ class Cluster(Study[ClusterRows]):
     name = "cluster"
     title = "Clustering codecs (§2.5, §5.3–5.4)"
 
-    def requirements(self) -> None:
-        require_cluster()
+    requires = (require_cluster,)
 
     def run(self, ctx: Context) -> ClusterRows:
         foam_tap = ctx.dataset("foam_tap")

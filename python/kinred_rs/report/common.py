@@ -7,7 +7,7 @@ import dataclasses
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Generic, Optional, Sequence, TypeVar
+from typing import Any, Callable, Generic, Optional, Sequence, TypeVar
 
 import numpy as np
 
@@ -166,10 +166,13 @@ class Study(Generic[Rows]):
     title: str = ""
     #: the study whose section this one's is part of (it runs only with that one)
     part_of: Optional[str] = None
+    #: what the study needs beyond numpy and matplotlib: each raises ConfigError when missing
+    requires: tuple[Callable[[], None], ...] = ()
 
     def requirements(self) -> None:
-        """Raises ConfigError naming what the study needs beyond numpy and matplotlib and is
-        missing."""
+        """Raises ConfigError naming what the study needs and is missing."""
+        for require in self.requires:
+            require()
 
     def run(self, ctx: Context) -> Rows:
         raise NotImplementedError

@@ -245,8 +245,7 @@ class DRT(Study[DrtRows]):
     name = "drt"
     title = "Dimensionality-reduction codecs (§2.4, chapter 4)"
 
-    def requirements(self) -> None:
-        require_umap()
+    requires = (require_umap,)
 
     def run(self, ctx: Context) -> DrtRows:
         keep: dict[tuple[str, str, str], Arrays] = {}

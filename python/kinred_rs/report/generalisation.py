@@ -51,10 +51,7 @@ class Generalisation(Study[GeneralisationRows]):
     name = "generalisation"
     title = "The shipped models outside their training data"
 
-    def requirements(self) -> None:
-        require_cluster()
-        require_lightgbm()
-        require_torch()
+    requires = (require_cluster, require_lightgbm, require_torch)
 
     def run(self, ctx: Context) -> GeneralisationRows:
         from ..generalisation import generalisation_rows, training_demo

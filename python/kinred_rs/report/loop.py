@@ -27,6 +27,15 @@ REFRESH_MS = 20.0
 UDP_JITTER_MS = 1.0
 
 
+def require_udp() -> None:
+    """ConfigError when this machine cannot bind a UDP socket on loopback."""
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+    except OSError as e:
+        raise ConfigError(f"no UDP on loopback here ({e})") from None
+
+
 def study_codecs(train: Optional[Recording] = None) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
     """(label, OP→TOP codec, TOP→OP codec) for every codec that streams: uncoded, PD with ZOH and
     FOLP, the streaming LSTM, the shipped force autoencoder, the GBDT predictive scheme (the
@@ -243,8 +252,10 @@ def _reading(rows: Sequence[LoopRow], ctx: Context) -> list[str]:
         out.append(f"- *The streaming LSTM* sends {pct(lstm, 0, 0, 'force_rate')} of force ticks against PD's "
                    f"{pct(pd, 0, 0, 'force_rate')} for {db(lstm, 0, 0)} dB against {db(pd, 0, 0)} dB on {ds}; its "
                    f"OP→TOP decisions on velocity are PD's ({pct(lstm, 0, 0, 'position_rate')} of ticks).")
-    sae = next((c for c in codecs if c.startswith("sae")), None)
-    if sae:
+    def named(prefix: str) -> Optional[str]:
+        return next((c for c in codecs if c.startswith(prefix)), None)
+
+    if sae := named("sae"):
         out.append(f"- *The autoencoder* sends a code of {F(cfg, 'sae_code_values', 'int')} values every tick "
                    f"({F(cfg, 'sae_payload_bytes', 'int')} payload bytes instead of "
                    f"{F(cfg, 'raw_force_payload_bytes', 'int')}): {db(sae, 0, 0)} dB on {ds}, "
@@ -252,8 +263,7 @@ def _reading(rows: Sequence[LoopRow], ctx: Context) -> list[str]:
                    "tapping, where the force is mostly normal; in dragging the three components vary "
                    "independently and two values cannot hold them. Under loss the OP holds the last decoded sample "
                    f"({db(sae, 0, worst)} dB at {loss(worst)} on {ds}).")
-    gb = next((c for c in codecs if c.startswith("gbdt")), None)
-    if gb:
+    if gb := named("gbdt"):
         out.append(f"- *The GBDT predictive scheme* (eq. 2.64–2.66, with no floor, as the thesis) updates on "
                    f"{pct(gb, 0, 0, 'force_rate')} of ticks on {ds} and {pct(gb, 0, 0, 'force_rate', d=last)} on "
                    f"{last}: the model, trained on simulated marble tapping, rarely predicts the closed loop's "
@@ -261,8 +271,7 @@ def _reading(rows: Sequence[LoopRow], ctx: Context) -> list[str]:
                    f"sample, and its HPW-PSNR ({db(gb, 0, 0)} dB) is that of sending everything. Under loss the OP "
                    f"shows its own poor prediction instead ({db(gb, 0, worst)} dB at {loss(worst)} on {ds}, "
                    f"{db(gb, 0, worst, d=last)} dB on {last}). Issue 4 found the same open-loop (docs/gbdt.md).")
-    km = next((c for c in codecs if c.startswith("k-means")), None)
-    if km:
+    if km := named("k-means"):
         out.append(f"- *The k-means codec* (the two largest clusters sent, the rest held) sends "
                    f"{pct(km, 0, 0, 'force_rate')} of force ticks for {db(km, 0, 0)} dB on {ds} and "
                    f"{pct(km, 0, 0, 'force_rate', d=last)} for {db(km, 0, 0, d=last)} dB on {last}: the largest "
@@ -312,8 +321,7 @@ class Loop(Study[LoopRows]):
     name = "loop"
     title = "The closed loop: codecs under delay and loss"
 
-    def requirements(self) -> None:
-        require_cluster()  # the study includes the streaming k-means codec
+    requires = (require_cluster,)  # the study includes the streaming k-means codec
 
     def run(self, ctx: Context) -> LoopRows:
         sets = [(d.name, d.material, d.recording, simulate(d.material, d.motion, ctx.seconds, ctx.seed + 300))
@@ -346,12 +354,7 @@ class UDP(Study[dict[str, Any]]):
     name = "udp"
     part_of = "loop"
 
-    def requirements(self) -> None:
-        try:
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                s.bind(("127.0.0.1", 0))
-        except OSError as e:
-            raise ConfigError(f"no UDP on loopback here ({e})") from None
+    requires = (require_udp,)
 
     def run(self, ctx: Context) -> dict[str, Any]:
         try:

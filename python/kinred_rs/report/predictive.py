@@ -56,17 +56,9 @@ class _Span(_Named):
 
 
 @dataclass
-class _Scheme:
-    """The measures of a run with a fixed predictor (:class:`kinred_rs.predictive.PredictiveResult`)."""
+class _Felt:
+    """What the operator felt, by eq. 5.15–5.16 and HPW-PSNR (eq. 3.2–3.4)."""
 
-    predictor: str
-    alpha_f: float
-    k_command: float
-    n: int
-    updates: int
-    update_rate: float
-    command_rate: float
-    floor: float
     #: eq. 5.15–5.16 of the felt force
     predictive_rate: float
     #: eq. 5.15–5.16 of the OP's prediction alone
@@ -77,8 +69,22 @@ class _Scheme:
 
 
 @dataclass
+class _Scheme:
+    """A run with a fixed predictor (:class:`kinred_rs.predictive.PredictiveResult`)."""
+
+    predictor: str
+    alpha_f: float
+    k_command: float
+    n: int
+    updates: int
+    update_rate: float
+    command_rate: float
+    floor: float
+
+
+@dataclass
 class _Updates:
-    """The measures of a run with real model updates (:class:`kinred_rs.training.gbdt_updates.UpdateRun`)."""
+    """A run with real model updates (:class:`kinred_rs.training.gbdt_updates.UpdateRun`)."""
 
     predictor: str
     alpha_f: float
@@ -90,25 +96,22 @@ class _Updates:
     #: bytes of the models sent, as JSON and in a plain binary form
     update_bytes: int
     update_binary_bytes: int
-    predictive_rate: float
-    prediction_rate: float
-    hpw_psnr_mean: float
-    hpw_window: int
-    hpw_windows: dict[str, Any]
 
 
+# (a dataclass lists its bases' fields from the last base to the first: dataset, span, the run's
+# own measures, then what was felt, the order of the runs' summaries)
 @dataclass
-class PredictiveRow(_Scheme, _Named):
+class PredictiveRow(_Felt, _Scheme, _Named):
     """One predictor at one α_f on one dataset (Fig. 5.12)."""
 
 
 @dataclass
-class FixedRunRow(_Scheme, _Span):
+class FixedRunRow(_Felt, _Scheme, _Span):
     """A fixed predictor on the excerpt or the whole recording, beside the real-update runs."""
 
 
 @dataclass
-class RetrainRow(_Updates, _Span):
+class RetrainRow(_Felt, _Updates, _Span):
     """The GBDT retrained (Λ_n) or continued at every batch of updates (§2.6.2)."""
 
 
@@ -378,8 +381,7 @@ class Predictive(Study[PredictiveRows]):
     name = "predictive"
     title = "The GBDT force predictor against ZOH and FOLP (§2.6, §5.5)"
 
-    def requirements(self) -> None:
-        require_lightgbm()
+    requires = (require_lightgbm,)
 
     def run(self, ctx: Context) -> PredictiveRows:
         unseen = Dataset("marble_tap_unseen", "simulated", simulate("marble", "tap", ctx.seconds, ctx.seed + 100),
