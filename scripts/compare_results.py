@@ -6,8 +6,8 @@
 Walks both documents together and reports every path whose value differs: a number beyond the
 relative tolerance ``--rel`` (default 0: bit for bit), a string, a boolean, a key or a list
 length. The parts of a run that measure wall-clock time or real sockets (the UDP ends, the
-sessions' throughput, Python's version) differ from run to run by nature and are ignored by
-default; ``--ignore`` adds path prefixes (``loop.3.hpw_psnr``), ``--no-default-ignores`` drops
+sessions' throughput, the training demo's seconds, Python's version) differ from run to run by
+nature and are ignored by default; ``--ignore`` adds path prefixes (``loop.3.hpw_psnr``), ``--no-default-ignores`` drops
 the defaults. Exit status 0 when nothing differs, 1 otherwise (the differences are listed,
 the first ``--show`` of them in full).
 """
@@ -20,9 +20,10 @@ import math
 import sys
 from typing import Any, Iterator
 
-#: Paths that measure the machine, not the codecs: real UDP over loopback, wall-clock seconds,
-#: the interpreter's version.
-DEFAULT_IGNORES = ("udp", "python", "elapsed_s")
+#: Paths that measure the machine, not the codecs: real UDP over loopback, wall-clock seconds
+#: (the run's, and the training demo's per model), the interpreter's version.
+DEFAULT_IGNORES = ("udp", "python", "elapsed_s", "generalisation_demo.gbdt.train_seconds",
+                   "generalisation_demo.lstm.train_seconds", "generalisation_demo.codebook.train_seconds")
 
 
 def _number(v: Any) -> Any:
