@@ -157,10 +157,10 @@ Rows = TypeVar("Rows")
 
 class Study(Generic[Rows]):
     """One study of the report: ``name`` is its section for ``--skip`` (PD's is "pd" and always
-    runs), ``title`` its heading when skipped. :meth:`run` computes its rows (``Rows``: the study's own
-    dataclass of them), :meth:`figures` draws them, :meth:`markdown` writes its section and
-    :meth:`results` its part of ``results.json`` (rows as they are; ``None``: the study was
-    skipped, and its part holds empty values)."""
+    runs), ``title`` its heading when skipped. :meth:`run` computes its rows (``Rows``: the
+    study's own dataclass of them), :meth:`figures` draws them, :meth:`markdown` writes its
+    section and :meth:`results` its part of ``results.json`` (rows as they are; ``None``: the
+    study was skipped, and its part holds empty values)."""
 
     name: str = ""
     title: str = ""

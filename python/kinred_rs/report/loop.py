@@ -218,6 +218,9 @@ def _reading(rows: Sequence[LoopRow], ctx: Context) -> list[str]:
         r = row(raw, 0.0, p)
         return "—" if r is None else F(r, "loss", "pct")
 
+    def named(prefix: str) -> Optional[str]:
+        return next((c for c in codecs if c.startswith(prefix)), None)
+
     at_hi = [r.tracking_rms_mm for r in rows if r.dataset == ds and r.delay_ms == hi and r.loss == 0]
     sent = [r.position_rate for r in rows if r.codec == pd and r.loss == 0]
     out = ["**How to read it** (numbers from the tables above).\n",
@@ -252,9 +255,6 @@ def _reading(rows: Sequence[LoopRow], ctx: Context) -> list[str]:
         out.append(f"- *The streaming LSTM* sends {pct(lstm, 0, 0, 'force_rate')} of force ticks against PD's "
                    f"{pct(pd, 0, 0, 'force_rate')} for {db(lstm, 0, 0)} dB against {db(pd, 0, 0)} dB on {ds}; its "
                    f"OP→TOP decisions on velocity are PD's ({pct(lstm, 0, 0, 'position_rate')} of ticks).")
-    def named(prefix: str) -> Optional[str]:
-        return next((c for c in codecs if c.startswith(prefix)), None)
-
     if sae := named("sae"):
         out.append(f"- *The autoencoder* sends a code of {F(cfg, 'sae_code_values', 'int')} values every tick "
                    f"({F(cfg, 'sae_payload_bytes', 'int')} payload bytes instead of "
