@@ -220,9 +220,9 @@ def tables_markdown(pd: PdRows, ctx: Context) -> str:
     L.append("| log | samples | rate (ours) | pinned in tests | HPW-PSNR |")
     L.append("|---|---|---|---|---|")
     for name, want in LEVER_EXPECTED.items():
-        r = first(rows, dataset=name, signal="force", codec="pd", k=0.1)
-        if r:
-            L.append(f"| {name} | {r.n} | {r.rate:.4f} | {want:.3f} | {db(r.hpw_psnr_mean)} |")
+        log = first(rows, dataset=name, signal="force", codec="pd", k=0.1)
+        if log:
+            L.append(f"| {name} | {log.n} | {log.rate:.4f} | {want:.3f} | {db(log.hpw_psnr_mean)} |")
     L.append("")
     return "\n".join(L)
 
