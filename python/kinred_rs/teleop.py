@@ -6,7 +6,7 @@ Everything per tick runs in the Rust core (``kinred_core::teleop``); this module
 codecs and channels, runs the loop in simulated time (:func:`run_loop`), runs many sessions
 across cores (:func:`run_sessions`), and holds the CLI's ``kinred serve-top`` and
 ``kinred run-op`` (the two ends as processes over UDP). The report's delay/loss study is in
-:mod:`kinred_rs.experiments`, its table and figure in :mod:`kinred_rs.report`. See
+:mod:`kinred_rs.report.loop`, with its table and figure. See
 docs/teleop.md.
 """
 
