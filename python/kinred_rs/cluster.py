@@ -24,6 +24,7 @@ import numpy as np
 from . import _kinred_rs as _rs
 from . import weights
 from .arrays import matrix
+from .types import Evaluation
 
 METHODS = ("kmeans", "hierarchical")
 RECEIVERS = ("centroid", "hold", "folp")
@@ -151,6 +152,19 @@ class BlockClusterCodec:
         return _result(_rs.block_cluster_codec(x, self.labels_, self.block, self.n_sent, self.receiver,
                                                bits_per_value))
 
+    def spec(self) -> _rs.CodecSpec:
+        """This codec in the core's vocabulary (``kinred codecs``)."""
+        return _rs.CodecSpec("cluster").replace(method=self.method, clusters=self.n_clusters, sent=self.n_sent,
+                                                 block=self.block, receiver=self.receiver, seed=self.random_state)
+
+    def evaluate(self, x: Any, bits_per_value: int = 8) -> Evaluation:
+        """The codec on ``x`` (fitting first if needed) and every measure, in one core call
+        (:func:`kinred_rs._kinred_rs.evaluate`)."""
+        x = matrix(x)
+        if self.labels_ is None or len(self.labels_) != len(x):
+            self.fit(x)
+        return _rs.evaluate(self.spec(), x, labels=self.labels_, bits_per_value=bits_per_value)
+
 
 @dataclass
 class StreamingClusterCodec:
@@ -204,6 +218,11 @@ class StreamingClusterCodec:
 
     def encode(self, x: Any, bits_per_value: int = 8) -> ClusterResult:
         return _result(_rs.codebook_codec(matrix(x), self._book(), self.receiver, bits_per_value))
+
+    def evaluate(self, x: Any, bits_per_value: int = 8) -> Evaluation:
+        """The streaming codec on ``x`` and every measure, in one core call."""
+        spec = _rs.CodecSpec("cluster").replace(method=self.method, receiver=self.receiver)
+        return _rs.evaluate(spec, matrix(x), codebook=self._book(), bits_per_value=bits_per_value)
 
     def to_dict(self) -> dict[str, Any]:
         """The codebook file's document (``kind = "kinred.codebook"``, docs/weights.md)."""

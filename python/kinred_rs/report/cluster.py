@@ -10,7 +10,6 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from .. import _kinred_rs as _rs
 from .._progress import progress
 from ..cluster import require as require_cluster
 from ..recording import simulate
@@ -94,10 +93,9 @@ def _receiver_rows(codec: Any, x: np.ndarray, row: type[ClusterRow], **fields: A
     out = []
     for recv in CLUSTER_RECEIVERS:
         codec.receiver = recv
-        r = codec.encode(x)
-        hpw = _rs.hpw_psnr_mean(_rs.hpw_psnr(x, r.reconstruction))
-        out.append(row(**fields, receiver=recv, n=len(x), rate=float(np.mean(r.flags)),
-                       packet_rate=r.packets / len(x), bits=r.bits, hpw_psnr_mean=hpw))
+        e = codec.evaluate(x)
+        out.append(row(**fields, receiver=recv, n=e["n"], rate=e["rate"], packet_rate=e["packets"] / e["n"],
+                       bits=e["bits"], hpw_psnr_mean=e["hpw_mean"]))
     return out
 
 

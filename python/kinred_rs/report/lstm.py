@@ -11,9 +11,8 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from .. import _kinred_rs as _rs
 from .._progress import progress
-from ..codecs import encode, window_summary
+from ..codecs import encode
 from .common import HPW_WINDOW, Context, Dataset, Figure, Study, db, first, pct, pick, workers
 from .figures import Curve, curve, finite, rate_psnr_figure, save, transmitted_axes
 from .pd import PdRows
@@ -57,25 +56,19 @@ Key = tuple[str, str, str, float]
 
 
 def _lstm_job(d: Dataset, signal: str, mode: str, alpha: float, keep: bool) -> tuple[LstmRow, Optional[Arrays]]:
-    from ..lstm import lstm_codec, model_for
+    from ..lstm import model_for
 
     model = model_for(signal, mode, alpha)
-    x = np.ascontiguousarray(d.recording.signal(signal))
-    flags, outputs, recon = lstm_codec(x, model, "zoh")
-    pd = encode(d.recording, signal=signal, codec="pd", k=model.alpha, magnitude="reference")
+    lstm = encode(d.recording, signal=signal, codec="lstm", model=model, summary_window=HPW_WINDOW)
+    pd = encode(d.recording, signal=signal, codec="pd", k=model.alpha, magnitude="reference",
+                summary_window=HPW_WINDOW)
     pd_cur = encode(d.recording, signal=signal, codec="pd", k=model.alpha, magnitude="current")
-    hpw = _rs.hpw_psnr(x, recon)
-    windows = window_summary(x, recon, HPW_WINDOW)
-    err = np.linalg.norm(x - recon, axis=1)
-    ref = np.linalg.norm(recon, axis=1)
-    outside = (~flags) & (err > model.alpha * ref)
-    ratio = np.where(ref > 0, err / np.maximum(ref, 1e-300), np.where(err > 0, np.inf, 0.0))
-    worst = float(np.max(ratio[~flags])) if np.any(~flags) else 0.0
-    row = LstmRow(d.name, d.material, d.motion, signal, mode, model.alpha, len(x), float(np.mean(flags)),
-                  _rs.hpw_psnr_mean(hpw), windows, pd.rate, pd.hpw_psnr_mean, pd.windows(HPW_WINDOW),
-                  pd_cur.rate, pd_cur.hpw_psnr_mean, float(np.mean(flags != pd_cur.flags)), float(np.mean(outside)),
-                  worst)
-    return row, ((flags, outputs, recon, pd_cur.flags) if keep else None)
+    e = lstm.evaluation
+    row = LstmRow(d.name, d.material, d.motion, signal, mode, model.alpha, lstm.n, lstm.rate, lstm.hpw_psnr_mean,
+                  lstm.windows(HPW_WINDOW), pd.rate, pd.hpw_psnr_mean, pd.windows(HPW_WINDOW), pd_cur.rate,
+                  pd_cur.hpw_psnr_mean, float(np.mean(lstm.flags != pd_cur.flags)), float(e["misses_outside"]),
+                  float(e["misses_worst_ratio"]))
+    return row, ((lstm.flags, e["lstm_outputs"], lstm.reconstruction, pd_cur.flags) if keep else None)
 
 
 def _run_lstm_jobs(jobs: Sequence[tuple[Dataset, str, str, float]], label: str, quiet: bool,

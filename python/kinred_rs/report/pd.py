@@ -94,9 +94,8 @@ def position_rows(datasets: Sequence[Dataset], k: float = 0.1) -> list[PositionR
             continue
         for codec, recovery in (("pd", "hold"), ("pd", "velocity")):
             r = encode(rec, signal="position", codec=codec, k=k, recovery=recovery)
-            err = np.sqrt(np.mean(np.sum((r.reference - r.reconstruction) ** 2, axis=1)))
-            rows.append(PositionRow(d.name, r.codec, k, r.rate, r.bits, 1e3 * float(err), 1e3 * float(
-                np.max(np.linalg.norm(r.reference - r.reconstruction, axis=1)))))
+            rows.append(PositionRow(d.name, r.codec, k, r.rate, r.bits, 1e3 * r.evaluation["tracking_rms"],
+                                    1e3 * r.evaluation["tracking_max"]))
     return rows
 
 
