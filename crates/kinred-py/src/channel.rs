@@ -5,6 +5,8 @@ use kinred_core::channel::{ChannelConfig, ChannelStats, Loss};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::dicts::py_dict;
+
 /// A channel as the Python layer describes it (see kinred_rs.teleop.Channel).
 #[derive(FromPyObject)]
 #[pyo3(from_item_all)]
@@ -50,10 +52,11 @@ impl ChannelArgs {
 }
 
 pub(crate) fn channel_dict<'py>(py: Python<'py>, s: &ChannelStats) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("sent", s.sent)?;
-    d.set_item("lost", s.lost)?;
-    d.set_item("duplicated", s.duplicated)?;
-    d.set_item("delivered", s.delivered)?;
+    let d = py_dict!(py, {
+        "sent" => s.sent,
+        "lost" => s.lost,
+        "duplicated" => s.duplicated,
+        "delivered" => s.delivered,
+    });
     Ok(d)
 }

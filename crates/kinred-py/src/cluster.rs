@@ -13,6 +13,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::arrays::{matrix, sample_into, to_matrix, MAX_DOF};
+use crate::dicts::py_dict;
 use crate::errors::{InputError, IntoPy};
 
 /// A validated codebook: K centroids of D values and which clusters' samples are sent.
@@ -190,11 +191,12 @@ type RunOut<'py> =
     (Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<u32>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyDict>);
 
 fn run_out<'py>(py: Python<'py>, run: ClusterRun, n: usize, d: usize, bits_per_value: u32) -> PyResult<RunOut<'py>> {
-    let info = PyDict::new(py);
-    info.set_item("bits", cluster::bits(&run, d, bits_per_value))?;
-    info.set_item("index_bits", run.index_bits)?;
-    info.set_item("centroids_sent", run.centroids_sent)?;
-    info.set_item("packets", run.transmitted() + run.index_packets)?;
+    let info = py_dict!(py, {
+        "bits" => cluster::bits(&run, d, bits_per_value),
+        "index_bits" => run.index_bits,
+        "centroids_sent" => run.centroids_sent,
+        "packets" => run.transmitted() + run.index_packets,
+    });
     Ok((
         PyArray1::from_vec(py, run.flags),
         PyArray1::from_vec(py, run.clusters),

@@ -10,6 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::arrays::{matrix, sample_into, to_matrix, MAX_DOF};
+use crate::dicts::py_dict;
 use crate::errors::IntoPy;
 
 fn config(
@@ -126,13 +127,14 @@ impl DeadbandEncoder {
 }
 
 fn config_dict<'py>(py: Python<'py>, c: &DeadbandConfig) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("k", c.k)?;
-    d.set_item("dof", c.dof)?;
-    d.set_item("magnitude", c.magnitude.name())?;
-    d.set_item("comparison", c.comparison.name())?;
-    d.set_item("floor", c.floor)?;
-    d.set_item("predictor", c.predictor.name())?;
+    let d = py_dict!(py, {
+        "k" => c.k,
+        "dof" => c.dof,
+        "magnitude" => c.magnitude.name(),
+        "comparison" => c.comparison.name(),
+        "floor" => c.floor,
+        "predictor" => c.predictor.name(),
+    });
     Ok(d)
 }
 

@@ -10,6 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::arrays::{matrix, sample_into, to_matrix, MAX_DOF};
+use crate::dicts::py_dict;
 use crate::errors::{InputError, IntoPy};
 
 fn run_matrix<'py>(
@@ -125,9 +126,10 @@ impl Autoencoder {
 type DrtOut<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyDict>);
 
 fn drt_out<'py>(py: Python<'py>, run: DrtRun, n: usize, d: usize, dim: usize) -> PyResult<DrtOut<'py>> {
-    let info = PyDict::new(py);
-    info.set_item("bits_eq_4_11", run.bits_eq_4_11)?;
-    info.set_item("bits_quantized", run.bits_quantized)?;
+    let info = py_dict!(py, {
+        "bits_eq_4_11" => run.bits_eq_4_11,
+        "bits_quantized" => run.bits_quantized,
+    });
     Ok((to_matrix(py, run.embedding, n, d)?, to_matrix(py, run.reconstruction, n, dim)?, info))
 }
 

@@ -13,6 +13,7 @@ use pyo3::types::{PyDict, PyString};
 
 use crate::arrays::{matrix, to_matrix};
 use crate::cluster::Codebook;
+use crate::dicts::py_dict;
 use crate::drt::{Autoencoder, Mlp};
 use crate::errors::{ConfigError, IntoPy};
 use crate::gbdt::TreeEnsemble;
@@ -131,48 +132,51 @@ pub fn codec_catalogue(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
 
 /// The summary of [`WindowSummary`] as Python sees it (`means` as an array).
 pub fn window_dict<'py>(py: Python<'py>, w: WindowSummary) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("window", w.window)?;
-    d.set_item("windows", w.means.len())?;
-    d.set_item("median", w.median)?;
-    d.set_item("mean_finite", w.mean_finite)?;
-    d.set_item("perfect", w.perfect)?;
-    d.set_item("flat", w.flat)?;
-    d.set_item("means", PyArray1::from_vec(py, w.means))?;
+    let d = py_dict!(py, {
+        "window" => w.window,
+        "windows" => w.means.len(),
+        "median" => w.median,
+        "mean_finite" => w.mean_finite,
+        "perfect" => w.perfect,
+        "flat" => w.flat,
+        "means" => PyArray1::from_vec(py, w.means),
+    });
     Ok(d)
 }
 
 fn evaluation_dict(py: Python<'_>, e: Evaluation) -> PyResult<Bound<'_, PyDict>> {
     let (n, dof) = (e.n, e.dof);
-    let d = PyDict::new(py);
-    d.set_item("spec", CodecSpec { inner: e.spec })?;
-    d.set_item("n", n)?;
-    d.set_item("dof", dof)?;
-    d.set_item("flags", PyArray1::from_vec(py, e.flags))?;
-    d.set_item("reconstruction", to_matrix(py, e.reconstruction, n, dof)?)?;
-    d.set_item("hpw", PyArray1::from_vec(py, e.hpw))?;
-    d.set_item("hpw_mean", e.hpw_mean)?;
-    d.set_item("hpw_min", e.hpw_min)?;
-    d.set_item("windows", e.windows.map(|w| window_dict(py, w)).transpose()?)?;
-    d.set_item("transmitted", e.transmitted)?;
-    d.set_item("rate", e.rate)?;
-    d.set_item("bits", e.bits)?;
-    d.set_item("values_per_packet", e.values_per_packet)?;
-    d.set_item("packets", e.packets)?;
-    d.set_item("tracking_rms", e.tracking.rms)?;
-    d.set_item("tracking_max", e.tracking.max)?;
-    d.set_item("misses_outside", e.misses.map(|m| m.outside))?;
-    d.set_item("misses_worst_ratio", e.misses.map(|m| m.worst_ratio))?;
-    d.set_item("lstm_outputs", e.lstm_outputs.map(|o| PyArray1::from_vec(py, o)))?;
-    d.set_item("alpha", e.alpha)?;
+    let d = py_dict!(py, {
+        "spec" => CodecSpec { inner: e.spec },
+        "n" => n,
+        "dof" => dof,
+        "flags" => PyArray1::from_vec(py, e.flags),
+        "reconstruction" => to_matrix(py, e.reconstruction, n, dof)?,
+        "hpw" => PyArray1::from_vec(py, e.hpw),
+        "hpw_mean" => e.hpw_mean,
+        "hpw_min" => e.hpw_min,
+        "windows" => e.windows.map(|w| window_dict(py, w)).transpose()?,
+        "transmitted" => e.transmitted,
+        "rate" => e.rate,
+        "bits" => e.bits,
+        "values_per_packet" => e.values_per_packet,
+        "packets" => e.packets,
+        "tracking_rms" => e.tracking.rms,
+        "tracking_max" => e.tracking.max,
+        "misses_outside" => e.misses.map(|m| m.outside),
+        "misses_worst_ratio" => e.misses.map(|m| m.worst_ratio),
+        "lstm_outputs" => e.lstm_outputs.map(|o| PyArray1::from_vec(py, o)),
+        "alpha" => e.alpha,
+    });
     let drt = match e.drt {
         None => None,
         Some(r) => {
-            let x = PyDict::new(py);
-            x.set_item("embedding", to_matrix(py, r.embedding, n, r.dims)?)?;
-            x.set_item("dims", r.dims)?;
-            x.set_item("bits_eq_4_11", r.bits_eq_4_11)?;
-            x.set_item("bits_quantized", r.bits_quantized)?;
+            let x = py_dict!(py, {
+                "embedding" => to_matrix(py, r.embedding, n, r.dims)?,
+                "dims" => r.dims,
+                "bits_eq_4_11" => r.bits_eq_4_11,
+                "bits_quantized" => r.bits_quantized,
+            });
             Some(x)
         }
     };
@@ -180,12 +184,13 @@ fn evaluation_dict(py: Python<'_>, e: Evaluation) -> PyResult<Bound<'_, PyDict>>
     let predictive = match e.predictive {
         None => None,
         Some(p) => {
-            let x = PyDict::new(py);
-            x.set_item("top_prediction", to_matrix(py, p.top_prediction, n, 3)?)?;
-            x.set_item("op_prediction", to_matrix(py, p.op_prediction, n, 3)?)?;
-            x.set_item("command_flags", PyArray1::from_vec(py, p.command_flags))?;
-            x.set_item("predictive_rate", p.predictive_rate)?;
-            x.set_item("prediction_rate", p.prediction_rate)?;
+            let x = py_dict!(py, {
+                "top_prediction" => to_matrix(py, p.top_prediction, n, 3)?,
+                "op_prediction" => to_matrix(py, p.op_prediction, n, 3)?,
+                "command_flags" => PyArray1::from_vec(py, p.command_flags),
+                "predictive_rate" => p.predictive_rate,
+                "prediction_rate" => p.prediction_rate,
+            });
             Some(x)
         }
     };

@@ -5,6 +5,7 @@ mod arrays;
 mod channel;
 mod cluster;
 mod deadband;
+mod dicts;
 mod drt;
 mod errors;
 mod evaluate;

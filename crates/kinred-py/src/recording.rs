@@ -10,6 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use crate::arrays::{matrix, to_matrix, vector};
+use crate::dicts::py_dict;
 use crate::errors::{ConfigError, IntoPy};
 
 fn track_out<'py>(py: Python<'py>, t: Option<Track>) -> PyResult<Bound<'py, PyAny>> {
@@ -23,13 +24,14 @@ fn track_out<'py>(py: Python<'py>, t: Option<Track>) -> PyResult<Bound<'py, PyAn
 }
 
 fn recording_out<'py>(py: Python<'py>, r: Recording) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("time", PyArray1::from_vec(py, r.time))?;
-    d.set_item("force", track_out(py, r.force)?)?;
-    d.set_item("velocity", track_out(py, r.velocity)?)?;
-    d.set_item("position", track_out(py, r.position)?)?;
-    d.set_item("velocity_derived", r.velocity_derived)?;
-    d.set_item("header", PyList::new(py, r.header)?)?;
+    let d = py_dict!(py, {
+        "time" => PyArray1::from_vec(py, r.time),
+        "force" => track_out(py, r.force)?,
+        "velocity" => track_out(py, r.velocity)?,
+        "position" => track_out(py, r.position)?,
+        "velocity_derived" => r.velocity_derived,
+        "header" => PyList::new(py, r.header)?,
+    });
     Ok(d)
 }
 

@@ -9,43 +9,47 @@ use pyo3::types::PyDict;
 use super::{hand_of, receiver_dict, refresh_ticks, CodecArgs};
 use crate::arrays::{matrix, to_matrix};
 use crate::channel::{channel_dict, ChannelArgs};
+use crate::dicts::py_dict;
 use crate::errors::IntoPy;
 
 fn run_dict<'py>(py: Python<'py>, run: LoopRun, lag: usize) -> PyResult<Bound<'py, PyDict>> {
     let m = run.metrics(lag).py_err()?;
     let s = run.stats;
     let n = s.ticks;
-    let d = PyDict::new(py);
-    d.set_item("master", to_matrix(py, run.master, n, 3)?)?;
-    d.set_item("command", to_matrix(py, run.command, n, 3)?)?;
-    d.set_item("probe", to_matrix(py, run.probe, n, 3)?)?;
-    d.set_item("force", to_matrix(py, run.force, n, 3)?)?;
-    d.set_item("felt", to_matrix(py, run.felt, n, 3)?)?;
-    d.set_item("position_flags", PyArray1::from_vec(py, run.position_flags))?;
-    d.set_item("force_flags", PyArray1::from_vec(py, run.force_flags))?;
+    let d = py_dict!(py, {
+        "master" => to_matrix(py, run.master, n, 3)?,
+        "command" => to_matrix(py, run.command, n, 3)?,
+        "probe" => to_matrix(py, run.probe, n, 3)?,
+        "force" => to_matrix(py, run.force, n, 3)?,
+        "felt" => to_matrix(py, run.felt, n, 3)?,
+        "position_flags" => PyArray1::from_vec(py, run.position_flags),
+        "force_flags" => PyArray1::from_vec(py, run.force_flags),
+    });
     let decoded: Vec<i64> = run.force_decoded.iter().map(|t| t.map_or(-1, |t| t as i64)).collect();
     d.set_item("force_decoded_us", PyArray1::from_vec(py, decoded))?;
-    let st = PyDict::new(py);
-    st.set_item("ticks", n)?;
-    st.set_item("position_sent", s.position_sent)?;
-    st.set_item("force_sent", s.force_sent)?;
-    st.set_item("position_received", receiver_dict(py, &s.position_received)?)?;
-    st.set_item("force_received", receiver_dict(py, &s.force_received)?)?;
-    st.set_item("forward", channel_dict(py, &s.forward)?)?;
-    st.set_item("backward", channel_dict(py, &s.backward)?)?;
-    st.set_item("position_latency_ms", s.position_latency_ms)?;
-    st.set_item("force_latency_ms", s.force_latency_ms)?;
-    st.set_item("first_command", s.first_command)?;
+    let st = py_dict!(py, {
+        "ticks" => n,
+        "position_sent" => s.position_sent,
+        "force_sent" => s.force_sent,
+        "position_received" => receiver_dict(py, &s.position_received)?,
+        "force_received" => receiver_dict(py, &s.force_received)?,
+        "forward" => channel_dict(py, &s.forward)?,
+        "backward" => channel_dict(py, &s.backward)?,
+        "position_latency_ms" => s.position_latency_ms,
+        "force_latency_ms" => s.force_latency_ms,
+        "first_command" => s.first_command,
+    });
     d.set_item("stats", st)?;
-    let mt = PyDict::new(py);
-    mt.set_item("position_rate", m.position_rate)?;
-    mt.set_item("force_rate", m.force_rate)?;
-    mt.set_item("hpw_psnr", m.hpw_psnr)?;
-    mt.set_item("hpw_psnr_aligned", m.hpw_psnr_aligned)?;
-    mt.set_item("lag_ticks", lag)?;
-    mt.set_item("tracking_rms_mm", m.tracking_rms_mm)?;
-    mt.set_item("tracking_max_mm", m.tracking_max_mm)?;
-    mt.set_item("finite", m.finite)?;
+    let mt = py_dict!(py, {
+        "position_rate" => m.position_rate,
+        "force_rate" => m.force_rate,
+        "hpw_psnr" => m.hpw_psnr,
+        "hpw_psnr_aligned" => m.hpw_psnr_aligned,
+        "lag_ticks" => lag,
+        "tracking_rms_mm" => m.tracking_rms_mm,
+        "tracking_max_mm" => m.tracking_max_mm,
+        "finite" => m.finite,
+    });
     d.set_item("metrics", mt)?;
     Ok(d)
 }

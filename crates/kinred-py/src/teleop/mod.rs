@@ -12,6 +12,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::cluster::Codebook;
+use crate::dicts::py_dict;
 use crate::drt::Autoencoder;
 use crate::errors::{ConfigError, IntoPy};
 use crate::evaluate::{parts_of, CodecSpec, ForceModels};
@@ -72,11 +73,12 @@ pub(crate) fn hand_of(hand: &str, stiffness: Option<f64>) -> PyResult<Hand> {
 }
 
 pub(crate) fn receiver_dict<'py>(py: Python<'py>, s: &ReceiverStats) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("accepted", s.accepted)?;
-    d.set_item("stale", s.stale)?;
-    d.set_item("duplicate", s.duplicate)?;
-    d.set_item("malformed", s.malformed)?;
-    d.set_item("gaps", s.gaps)?;
+    let d = py_dict!(py, {
+        "accepted" => s.accepted,
+        "stale" => s.stale,
+        "duplicate" => s.duplicate,
+        "malformed" => s.malformed,
+        "gaps" => s.gaps,
+    });
     Ok(d)
 }

@@ -8,6 +8,7 @@ use pyo3::types::PyDict;
 
 use super::{config_err, CodecArgs};
 use crate::arrays::matrix;
+use crate::dicts::py_dict;
 use crate::errors::IntoPy;
 
 /// Many sessions of a coded 3-DoF force stream on `threads` threads: {"codec": pd|lstm, "k",
@@ -33,17 +34,18 @@ pub fn run_sessions<'py>(
         _ => return Err(config_err("codec", "sessions run pd or lstm")),
     };
     let r = py.detach(|| core_sessions(&c, s, sessions, ticks, threads, stride)).py_err()?;
-    let out = PyDict::new(py);
-    out.set_item("sessions", r.sessions)?;
-    out.set_item("ticks", r.ticks)?;
-    out.set_item("threads", r.threads)?;
-    out.set_item("stride", stride)?;
-    out.set_item("seconds", r.seconds)?;
-    out.set_item("session_ticks_per_second", r.session_ticks_per_second)?;
-    out.set_item("sessions_per_core", r.sessions_per_core)?;
-    out.set_item("packets", r.packets)?;
-    out.set_item("accepted", r.accepted)?;
-    out.set_item("compact", r.compact)?;
-    out.set_item("checksum", r.checksum)?;
+    let out = py_dict!(py, {
+        "sessions" => r.sessions,
+        "ticks" => r.ticks,
+        "threads" => r.threads,
+        "stride" => stride,
+        "seconds" => r.seconds,
+        "session_ticks_per_second" => r.session_ticks_per_second,
+        "sessions_per_core" => r.sessions_per_core,
+        "packets" => r.packets,
+        "accepted" => r.accepted,
+        "compact" => r.compact,
+        "checksum" => r.checksum,
+    });
     Ok(out)
 }

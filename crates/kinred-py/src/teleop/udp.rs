@@ -14,6 +14,7 @@ use pyo3::types::PyDict;
 use super::{config_err, hand_of, receiver_dict, refresh_ticks, CodecArgs};
 use crate::arrays::matrix;
 use crate::channel::{channel_dict, ChannelArgs};
+use crate::dicts::py_dict;
 use crate::errors::IntoPy;
 
 /// A bound UDP socket for one end of the loop (the port is known before the run starts).
@@ -47,16 +48,17 @@ impl UdpEnd {
 }
 
 fn end_dict<'py>(py: Python<'py>, r: &EndReport) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("ticks", r.ticks)?;
-    d.set_item("sent", r.sent)?;
-    d.set_item("channel", channel_dict(py, &r.channel)?)?;
-    d.set_item("datagrams_out", r.datagrams_out)?;
-    d.set_item("send_errors", r.send_errors)?;
-    d.set_item("received", receiver_dict(py, &r.received)?)?;
-    d.set_item("foreign", r.foreign)?;
-    d.set_item("peer_ended", r.peer_ended)?;
-    d.set_item("peer_sent", r.peer_sent)?;
+    let d = py_dict!(py, {
+        "ticks" => r.ticks,
+        "sent" => r.sent,
+        "channel" => channel_dict(py, &r.channel)?,
+        "datagrams_out" => r.datagrams_out,
+        "send_errors" => r.send_errors,
+        "received" => receiver_dict(py, &r.received)?,
+        "foreign" => r.foreign,
+        "peer_ended" => r.peer_ended,
+        "peer_sent" => r.peer_sent,
+    });
     let l = PyDict::new(py);
     for (k, v) in ["mean", "median", "p99", "max"].iter().zip(r.latency_ms) {
         l.set_item(*k, v)?;
