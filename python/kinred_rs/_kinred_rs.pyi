@@ -6,7 +6,7 @@ from typing import Any, Optional, Sequence, Union, final
 import numpy as np
 import numpy.typing as npt
 
-from .types import CodecInfo, Evaluation, StreamCodec, Windows
+from .types import Channel, CodecInfo, EndReport, Evaluation, LoopRun, Sessions, StreamCodec, Windows
 
 __all__ = [
     "Autoencoder",
@@ -448,14 +448,14 @@ def motions() -> list[str]: ...
 # ---------------------------------------------------------------- the closed loop (core teleop)
 
 def teleop_loop(position: _Matrix, velocity: _Matrix, *, material: str, position_codec: StreamCodec,
-                force_codec: StreamCodec, forward: dict[str, Any], backward: dict[str, Any],
+                force_codec: StreamCodec, forward: Channel, backward: Channel,
                 hand: str = "track", hand_stiffness: Optional[float] = None, drift_m: float = ...,
                 refresh_ms: Optional[float] = None, rate_hz: float = 1000.0,
-                uncoded: bool = False) -> dict[str, Any]:
+                uncoded: bool = False) -> LoopRun:
     """The closed bilateral loop in simulated time (see kinred_rs.teleop.run_loop)."""
 
 def run_sessions(codec: StreamCodec, signal: _Matrix, sessions: int, ticks: int,
-                 threads: int = 1, stride: int = 3) -> dict[str, Any]:
+                 threads: int = 1, stride: int = 3) -> Sessions:
     """Many coded 3-DoF force sessions across threads; the sessions one core sustains at 1 kHz."""
 
 def write_packet(codec: str, sequence: int, timestamp_us: int, values: Sequence[float], *, dof: int = 3,
@@ -502,14 +502,14 @@ class UdpEnd:
     def address(self) -> str: ...
 
 def serve_top(end: UdpEnd, *, material: str, position_codec: StreamCodec, force_codec: StreamCodec,
-              channel: dict[str, Any], rate_hz: float = 1000.0, linger_s: float = 10.0,
-              max_seconds: float = 3600.0, refresh_ms: Optional[float] = None) -> dict[str, Any]:
+              channel: Channel, rate_hz: float = 1000.0, linger_s: float = 10.0,
+              max_seconds: float = 3600.0, refresh_ms: Optional[float] = None) -> EndReport:
     """The teleoperator end over UDP (blocks; the GIL is released)."""
 
 def run_op(end: UdpEnd, peer: str, position: _Matrix, velocity: _Matrix, *, position_codec: StreamCodec,
-           force_codec: StreamCodec, channel: dict[str, Any], hand: str = "track",
+           force_codec: StreamCodec, channel: Channel, hand: str = "track",
            hand_stiffness: Optional[float] = None, drift_m: float = ..., rate_hz: float = 1000.0,
-           linger_s: float = 2.0, refresh_ms: Optional[float] = None) -> dict[str, Any]:
+           linger_s: float = 2.0, refresh_ms: Optional[float] = None) -> EndReport:
     """The operator end over UDP (blocks; the GIL is released)."""
 
 _SpecLike = Union["CodecSpec", str, dict[str, Any]]

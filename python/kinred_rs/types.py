@@ -98,3 +98,106 @@ class CodecInfo(TypedDict):
     packet_id: int
     params: list[ParamInfo]
     aliases: list[AliasInfo]
+
+
+class Channel(TypedDict, total=False):
+    """One direction of the channel emulator (:class:`kinred_rs.teleop.Channel`)."""
+
+    delay_ms: float
+    jitter_ms: float
+    loss: float
+    gilbert: Optional[tuple[float, float, float, float]]
+    reorder: float
+    reorder_gap_ms: float
+    duplicate: float
+    bandwidth_bps: Optional[float]
+    seed: int
+
+
+class ReceiverStats(TypedDict):
+    accepted: int
+    stale: int
+    duplicate: int
+    malformed: int
+    gaps: int
+
+
+class ChannelStats(TypedDict):
+    sent: int
+    lost: int
+    duplicated: int
+    delivered: int
+
+
+class LoopStats(TypedDict):
+    ticks: int
+    position_sent: int
+    force_sent: int
+    position_received: ReceiverStats
+    force_received: ReceiverStats
+    forward: ChannelStats
+    backward: ChannelStats
+    position_latency_ms: float
+    force_latency_ms: float
+    first_command: Optional[int]
+
+
+class LoopMetrics(TypedDict):
+    position_rate: float
+    force_rate: float
+    hpw_psnr: float
+    hpw_psnr_aligned: float
+    lag_ticks: int
+    tracking_rms_mm: float
+    tracking_max_mm: float
+    finite: bool
+
+
+class LoopRun(TypedDict):
+    """The closed loop's run (:func:`kinred_rs.teleop.run_loop`): per-tick (N, 3) arrays, the
+    packet flags, when each force sample was decoded (µs, −1: never), stats and metrics."""
+
+    master: npt.NDArray[np.float64]
+    command: npt.NDArray[np.float64]
+    probe: npt.NDArray[np.float64]
+    force: npt.NDArray[np.float64]
+    felt: npt.NDArray[np.float64]
+    position_flags: npt.NDArray[np.bool_]
+    force_flags: npt.NDArray[np.bool_]
+    force_decoded_us: npt.NDArray[np.int64]
+    stats: LoopStats
+    metrics: LoopMetrics
+
+
+class Sessions(TypedDict):
+    """Many sessions' throughput (:func:`kinred_rs.teleop.run_sessions`)."""
+
+    sessions: int
+    ticks: int
+    threads: int
+    stride: int
+    seconds: float
+    session_ticks_per_second: float
+    sessions_per_core: float
+    packets: int
+    accepted: int
+    compact: bool
+    checksum: float
+
+
+class EndReport(TypedDict):
+    """What one UDP end did (``kinred serve-top`` / ``kinred run-op``)."""
+
+    ticks: int
+    sent: int
+    channel: ChannelStats
+    datagrams_out: int
+    send_errors: int
+    received: ReceiverStats
+    foreign: int
+    peer_ended: bool
+    peer_sent: Optional[int]
+    latency_ms: dict[str, float]
+    overruns: int
+    max_late_ms: float
+    seconds: float
