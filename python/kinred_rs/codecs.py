@@ -278,9 +278,6 @@ def encode(
     elif spec.name in ("pca", "sae", "umap"):
         spec, x, opts, extra = _drt_fit(spec, x, signal, opts, model)
     models = parts(spec, signal, model=model, codebook=codebook) if spec.name in ("lstm", "sae") else {}
-    if spec.name == "lstm" and models["model"].input_size != x.shape[1]:
-        raise _rs.ConfigError(f"the model takes {models['model'].input_size}-DoF samples, the {signal} signal "
-                              f"has {x.shape[1]}")
     e = _rs.evaluate(spec, x, **opts, **models)
     if spec.name in ("pca", "sae", "umap"):
         extra.update(dims=e["drt"]["dims"], bits_eq_4_11=e["drt"]["bits_eq_4_11"],

@@ -245,9 +245,8 @@ fn run_codec(spec: &CodecSpec, signal: &Signal<'_>, parts: &Parts, n: usize, bit
         CodecSpec::Pd(s) if s.recovery == Recovery::Velocity => {
             let v = signal.velocity.ok_or_else(|| missing("recovery", "recovery=velocity needs the velocity"))?;
             let r = run_position_velocity(&s.deadband(dof), x, v, signal.ts)?;
-            let mut run = Run::flags(r.flags, r.reconstruction, 2 * dof);
-            run.values_per_packet = 2 * dof;
-            run
+            // position and velocity travel together: 2·dof values a packet
+            Run::flags(r.flags, r.reconstruction, 2 * dof)
         }
         CodecSpec::Pd(s) => {
             let r = run_deadband(&s.deadband(dof), x)?;
