@@ -19,8 +19,15 @@ use kinred_core::teleop::sessions::{run_sessions, SessionCodec};
 use kinred_core::teleop::{run_loop, LoopConfig, StreamCodec};
 
 fn bench(c: &mut Criterion) {
-    let header =
-        Header { codec: CodecId::Pd, dof: 3, with_velocity: false, end: false, sequence: 7, timestamp_us: 7000 };
+    let header = Header {
+        codec: CodecId::Pd,
+        dof: 3,
+        with_velocity: false,
+        end: false,
+        sequence: 7,
+        timestamp_us: 7000,
+        energy: None,
+    };
     let values = [0.25, -1.5, 3.0];
     let mut g = c.benchmark_group("packet_encode");
     g.throughput(Throughput::Elements(1));

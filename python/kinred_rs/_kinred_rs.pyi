@@ -459,8 +459,8 @@ def run_sessions(codec: StreamCodec, signal: _Matrix, sessions: int, ticks: int,
     """Many coded 3-DoF force sessions across threads; the sessions one core sustains at 1 kHz."""
 
 def write_packet(codec: str, sequence: int, timestamp_us: int, values: Sequence[float], *, dof: int = 3,
-                 with_velocity: bool = False, end: bool = False) -> bytes:
-    """One packet's bytes (docs/packet.md)."""
+                 with_velocity: bool = False, end: bool = False, energy: Optional[float] = None) -> bytes:
+    """One packet's bytes (docs/packet.md); ``energy`` (J) makes it a version-2 packet."""
 
 @final
 class PacketHeader:
@@ -478,6 +478,8 @@ class PacketHeader:
     def sequence(self) -> int: ...
     @property
     def timestamp_us(self) -> int: ...
+    @property
+    def energy(self) -> Optional[float]: ...
 
 def read_packet(data: bytes) -> tuple[PacketHeader, tuple[float, ...]]:
     """Parse one datagram: (header, values); a malformed one raises PacketError naming the field."""

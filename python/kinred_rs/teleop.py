@@ -47,6 +47,31 @@ class Channel:
         return asdict(self)
 
 
+@dataclass
+class Tdpa:
+    """Settings of the time-domain passivity approach (kinred_core::teleop::tdpa, docs/teleop.md):
+    the OP controller's largest damping (N·s/m), the input-energy growth that sends a packet for
+    the energy alone (J), and the TOP's drift compensation gain (1/s, 0: off). None keeps the
+    core's default (100 N·s/m, 0.1 mJ, 5 /s)."""
+
+    max_damping: Optional[float] = None
+    energy_step_j: Optional[float] = None
+    drift_gain: Optional[float] = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+PASSIVITY = ("none", "tdpa")
+
+
+def _passivity(passivity: Optional[str], tdpa: Optional[Tdpa]) -> tuple[str, Optional[dict[str, Any]]]:
+    name = passivity or "none"
+    if tdpa is not None and name != "tdpa":
+        raise _rs.ConfigError(f"invalid passivity: TDPA settings given with passivity={name!r}")
+    return name, tdpa.to_dict() if tdpa is not None else None
+
+
 def codec(name: SpecLike, k: Optional[float] = None, *, signal: str = "force",
           model: Optional[_rs.LstmModel] = None, codebook: Optional[_rs.Codebook] = None,
           floor: Optional[float] = None, autoencoder: Optional[_rs.Autoencoder] = None, force_model: Any = None,
@@ -77,21 +102,26 @@ def _track(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
 def run_loop(track: Recording, material: str, *, position_codec: Optional[dict[str, Any]] = None,
              force_codec: Optional[dict[str, Any]] = None, forward: Optional[Channel] = None,
              backward: Optional[Channel] = None, hand: str = "track", hand_stiffness: Optional[float] = None,
-             drift_m: float = math.inf, refresh_ms: Optional[float] = None, uncoded: bool = False) -> dict[str, Any]:
+             drift_m: float = math.inf, refresh_ms: Optional[float] = None, uncoded: bool = False,
+             passivity: Optional[str] = None, tdpa: Optional[Tdpa] = None) -> dict[str, Any]:
     """The closed loop over ``track``'s position/velocity against ``material``, in simulated
     time. Returns per-tick arrays (master, command, probe, force, felt; flags), ``stats``
-    (packets, receivers, channels, latency) and ``metrics`` (packet rates, HPW-PSNR of the felt
-    force against the TOP's, tracking error). Codecs default to raw (every tick), channels to
-    transparent; ``refresh_ms`` makes both streams send at least that often (for lossy links;
-    the thesis has no refresh); ``uncoded=True`` is the reference loop with no codec, packet or
-    channel."""
+    (packets, receivers, channels, latency), ``energy`` (the passivity observers' books per
+    tick) and ``metrics`` (packet rates, HPW-PSNR of the felt force against the TOP's, tracking
+    error, the channel's generated energy, oscillation, drift). Codecs default to raw (every
+    tick), channels to transparent; ``hand`` is ``track`` (a position source), ``impedance``
+    or ``light`` (a light grip); ``refresh_ms`` makes both streams send at least that often
+    (for lossy links; the thesis has no refresh); ``passivity="tdpa"`` runs the time-domain
+    passivity approach on both sides (settings in ``tdpa``); ``uncoded=True`` is the reference
+    loop with no codec, packet or channel."""
     x, v = _track(track)
     fwd = forward or Channel()
     bwd = backward or Channel(seed=fwd.seed + 1)
+    name, settings = _passivity(passivity, tdpa)
     return _rs.teleop_loop(x, v, material=material, position_codec=position_codec or codec("raw"),
                            force_codec=force_codec or codec("raw"), forward=fwd.to_dict(), backward=bwd.to_dict(),
                            hand=hand, hand_stiffness=hand_stiffness, drift_m=drift_m, refresh_ms=refresh_ms,
-                           uncoded=uncoded)
+                           uncoded=uncoded, passivity=name, tdpa=settings)
 
 
 def run_sessions(name: SpecLike, signal: np.ndarray, sessions: int, ticks: int, threads: int = 1,

@@ -120,6 +120,7 @@ class ReceiverStats(TypedDict):
     duplicate: int
     malformed: int
     gaps: int
+    mismatch: Optional[str]
 
 
 class ChannelStats(TypedDict):

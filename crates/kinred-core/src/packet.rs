@@ -3,19 +3,24 @@
 //! never panics and never lets a lost, reordered, duplicated, truncated or random datagram into
 //! a decoder's state.
 //!
-//! Layout, version 1 (all integers little-endian):
+//! Layout (all integers little-endian). Version 2 adds the energy field (issue 15: the
+//! cumulative input energy of the sender's port, for the time-domain passivity approach); a
+//! packet without it is written as version 1, byte for byte what a version-1 end writes and reads.
 //!
 //! | bytes | field |
 //! | --- | --- |
 //! | 0–1 | magic `b"KR"` |
-//! | 2 | version (1) |
+//! | 2 | version: 1, or 2 when the energy flag is set |
 //! | 3 | codec id ([`CodecId`]) |
 //! | 4 | DoF, 1 … [`MAX_DOF`] |
-//! | 5 | flags: bit 0 = the payload carries velocity after position (2·DoF values); bit 1 = the stream's last packet; other bits 0 |
+//! | 5 | flags: bit 0 = the payload carries velocity after position (2·DoF values); bit 1 = the stream's last packet; bit 2 (version 2 only) = an energy field follows the payload; other bits 0 |
 //! | 6–9 | sequence number (u32, wraps; compared in serial-number arithmetic, RFC 1982) |
 //! | 10–17 | timestamp, µs on the sender's stream clock (u64): from 0 in the simulator, since the Unix epoch over UDP |
 //! | 18 … | payload: DoF (or 2·DoF) f64 values, all finite |
+//! | next 8 | (bit 2 only) energy: the sender's cumulative input energy, J, f64, finite and ≥ 0 |
 //! | last 4 | CRC-32 (IEEE) of everything before it |
+//!
+//! An old (version-1) end refuses a version-2 packet by its version; a new end reads both.
 //!
 //! The CRC makes a random datagram pass with probability 2⁻³², on top of the magic, the
 //! version, the exact length the header implies and the finite payload.
@@ -23,8 +28,11 @@
 use crate::samples::{check_dof, MAX_DOF};
 use crate::{Error, Result};
 
-/// The packet format's version.
-pub const PACKET_VERSION: u8 = 1;
+/// The packet format's version: packets with the energy field are written as this version,
+/// packets without it as [`PACKET_VERSION_PLAIN`].
+pub const PACKET_VERSION: u8 = 2;
+/// The version of a packet without the energy field (the format of issue 7, unchanged).
+pub const PACKET_VERSION_PLAIN: u8 = 1;
 const MAGIC: [u8; 2] = *b"KR";
 /// Bytes before the payload.
 pub const HEADER_BYTES: usize = 18;
@@ -33,9 +41,10 @@ pub const TRAILER_BYTES: usize = 4;
 /// The most values a payload holds (position and velocity of MAX_DOF axes).
 pub const MAX_VALUES: usize = 2 * MAX_DOF;
 /// The longest packet.
-pub const MAX_PACKET_BYTES: usize = HEADER_BYTES + 8 * MAX_VALUES + TRAILER_BYTES;
+pub const MAX_PACKET_BYTES: usize = HEADER_BYTES + 8 * (MAX_VALUES + 1) + TRAILER_BYTES;
 const FLAG_VELOCITY: u8 = 1;
 const FLAG_END: u8 = 2;
+const FLAG_ENERGY: u8 = 4;
 
 /// Which codec produced a packet (the receiver checks it is the one it decodes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -90,8 +99,8 @@ impl std::str::FromStr for CodecId {
     }
 }
 
-/// A packet's header fields.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// A packet's header fields (and its energy field).
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Header {
     pub codec: CodecId,
     pub dof: u8,
@@ -101,6 +110,8 @@ pub struct Header {
     pub end: bool,
     pub sequence: u32,
     pub timestamp_us: u64,
+    /// The sender's cumulative input energy, J (version 2; None: a version-1 packet).
+    pub energy: Option<f64>,
 }
 
 impl Header {
@@ -125,14 +136,22 @@ pub fn write_packet(header: &Header, values: &[f64], out: &mut Vec<u8>) -> Resul
     if let Some(i) = values.iter().position(|v| !v.is_finite()) {
         return Err(bad("payload", format!("value {i} is not finite")));
     }
+    if let Some(e) = header.energy {
+        if !(e.is_finite() && e >= 0.0) {
+            return Err(bad("energy", format!("must be finite and >= 0 J, got {e}")));
+        }
+    }
     // The CRC is computed from the body's 8-byte words built in registers: read back from the
     // buffer, each word would span several smaller stores, and every load would wait for them
     // (a failed store-to-load forward costs more than the CRC itself).
     let seq = header.sequence as u64;
-    let flags = if header.with_velocity { FLAG_VELOCITY } else { 0 } | if header.end { FLAG_END } else { 0 };
+    let flags = if header.with_velocity { FLAG_VELOCITY } else { 0 }
+        | if header.end { FLAG_END } else { 0 }
+        | if header.energy.is_some() { FLAG_ENERGY } else { 0 };
+    let version = if header.energy.is_some() { PACKET_VERSION } else { PACKET_VERSION_PLAIN };
     let w0 = MAGIC[0] as u64
         | (MAGIC[1] as u64) << 8
-        | (PACKET_VERSION as u64) << 16
+        | (version as u64) << 16
         | (header.codec as u64) << 24
         | (header.dof as u64) << 32
         | (flags as u64) << 40
@@ -142,7 +161,7 @@ pub fn write_packet(header: &Header, values: &[f64], out: &mut Vec<u8>) -> Resul
     c = crc_word(c, w0);
     c = crc_word(c, w1);
     let mut prev = header.timestamp_us;
-    for v in values {
+    for v in values.iter().chain(header.energy.as_ref()) {
         let bits = v.to_bits();
         c = crc_word(c, prev >> 48 | bits << 16);
         prev = bits;
@@ -151,7 +170,7 @@ pub fn write_packet(header: &Header, values: &[f64], out: &mut Vec<u8>) -> Resul
     out.extend_from_slice(&w0.to_le_bytes());
     out.extend_from_slice(&w1.to_le_bytes());
     out.extend_from_slice(&((header.timestamp_us >> 48) as u16).to_le_bytes());
-    for v in values {
+    for v in values.iter().chain(header.energy.as_ref()) {
         out.extend_from_slice(&v.to_le_bytes());
     }
     out.extend_from_slice(&crc.to_le_bytes());
@@ -168,8 +187,12 @@ pub fn read_packet(bytes: &[u8], values: &mut [f64; MAX_VALUES]) -> Result<Heade
     if bytes[0..2] != MAGIC {
         return Err(bad("magic", "not a kinred packet"));
     }
-    if bytes[2] != PACKET_VERSION {
-        return Err(bad("version", format!("{} (this reader knows {PACKET_VERSION})", bytes[2])));
+    let version = bytes[2];
+    if version != PACKET_VERSION && version != PACKET_VERSION_PLAIN {
+        return Err(bad(
+            "version",
+            format!("{version} (this reader knows {PACKET_VERSION_PLAIN} and {PACKET_VERSION}: the sender runs another kinred)"),
+        ));
     }
     let codec = CodecId::from_u8(bytes[3]).ok_or_else(|| bad("codec", format!("unknown codec id {}", bytes[3])))?;
     let dof = bytes[4];
@@ -177,9 +200,15 @@ pub fn read_packet(bytes: &[u8], values: &mut [f64; MAX_VALUES]) -> Result<Heade
         return Err(bad("dof", format!("{dof} is outside 1..={MAX_DOF}")));
     }
     let flags = bytes[5];
-    if flags & !(FLAG_VELOCITY | FLAG_END) != 0 {
-        return Err(bad("flags", format!("unknown flag bits {flags:#04x}")));
+    let known =
+        if version == PACKET_VERSION { FLAG_VELOCITY | FLAG_END | FLAG_ENERGY } else { FLAG_VELOCITY | FLAG_END };
+    if flags & !known != 0 {
+        return Err(bad("flags", format!("unknown flag bits {flags:#04x} in a version-{version} packet")));
     }
+    if version == PACKET_VERSION && flags & FLAG_ENERGY == 0 {
+        return Err(bad("flags", "a version-2 packet without its energy field"));
+    }
+    let with_energy = flags & FLAG_ENERGY != 0;
     let header = Header {
         codec,
         dof,
@@ -187,9 +216,11 @@ pub fn read_packet(bytes: &[u8], values: &mut [f64; MAX_VALUES]) -> Result<Heade
         end: flags & FLAG_END != 0,
         sequence: u32::from_le_bytes([bytes[6], bytes[7], bytes[8], bytes[9]]),
         timestamp_us: u64::from_le_bytes(bytes[10..18].try_into().expect("8 bytes")),
+        energy: None,
     };
+    let mut header = header;
     let n = header.values();
-    let want = HEADER_BYTES + 8 * n + TRAILER_BYTES;
+    let want = HEADER_BYTES + 8 * (n + with_energy as usize) + TRAILER_BYTES;
     if bytes.len() != want {
         return Err(bad("length", format!("{} bytes, the header implies {want}", bytes.len())));
     }
@@ -198,12 +229,21 @@ pub fn read_packet(bytes: &[u8], values: &mut [f64; MAX_VALUES]) -> Result<Heade
     if crc32(body) != crc {
         return Err(bad("crc", "checksum mismatch (corrupted)"));
     }
-    for (i, (dst, chunk)) in values.iter_mut().zip(body[HEADER_BYTES..].chunks_exact(8)).enumerate() {
+    for (i, (dst, chunk)) in values.iter_mut().zip(body[HEADER_BYTES..HEADER_BYTES + 8 * n].chunks_exact(8)).enumerate()
+    {
         let v = f64::from_le_bytes(chunk.try_into().expect("8 bytes"));
         if !v.is_finite() {
             return Err(bad("payload", format!("value {i} is not finite")));
         }
         *dst = v;
+    }
+    if with_energy {
+        let at = HEADER_BYTES + 8 * n;
+        let e = f64::from_le_bytes(body[at..at + 8].try_into().expect("8 bytes"));
+        if !(e.is_finite() && e >= 0.0) {
+            return Err(bad("energy", format!("must be finite and >= 0 J, got {e}")));
+        }
+        header.energy = Some(e);
     }
     Ok(header)
 }
@@ -223,6 +263,10 @@ pub struct ReceiverStats {
     pub malformed: u64,
     /// Sequence numbers skipped between accepted packets (lost, or arriving too late).
     pub gaps: u64,
+    /// Why the last well-formed packet of another stream was refused (another codec, DoF,
+    /// velocity layout, energy field or packet version), for an end to say what the peer runs
+    /// differently; None when there was none.
+    pub mismatch: Option<&'static str>,
 }
 
 /// The receiving end of a stream: accepts only well-formed packets of its codec and DoF that are
@@ -232,6 +276,7 @@ pub struct ReceiverStats {
 pub struct PacketReceiver {
     codec: CodecId,
     dof: u8,
+    with_energy: Option<bool>,
     window: SequenceWindow,
     values: [f64; MAX_VALUES],
     stats: ReceiverStats,
@@ -243,10 +288,17 @@ impl PacketReceiver {
         Ok(PacketReceiver {
             codec,
             dof: dof as u8,
+            with_energy: None,
             window: SequenceWindow::default(),
             values: [0.0; MAX_VALUES],
             stats: ReceiverStats::default(),
         })
+    }
+
+    /// This stream's packets must (true) or must not (false) carry the energy field.
+    pub fn with_energy(mut self, energy: bool) -> Self {
+        self.with_energy = Some(energy);
+        self
     }
 
     pub fn stats(&self) -> ReceiverStats {
@@ -271,7 +323,7 @@ impl PacketReceiver {
     }
 
     fn accept_checked(&mut self, bytes: &[u8], with_velocity: Option<bool>) -> Option<(Header, &[f64])> {
-        let stream = Stream { codec: self.codec, dof: self.dof, with_velocity };
+        let stream = Stream { codec: self.codec, dof: self.dof, with_velocity, with_energy: self.with_energy };
         let header = stream.accept(bytes, &mut self.window, &mut self.stats, &mut self.values)?;
         Some((header, &self.values[..header.values()]))
     }
@@ -339,6 +391,8 @@ pub struct Stream {
     pub codec: CodecId,
     pub dof: u8,
     pub with_velocity: Option<bool>,
+    /// Whether its packets carry the energy field (None: either).
+    pub with_energy: Option<bool>,
 }
 
 impl Stream {
@@ -354,14 +408,20 @@ impl Stream {
         values: &mut [f64; MAX_VALUES],
     ) -> Option<Header> {
         let header = match read_packet(bytes, values) {
-            Ok(h)
-                if h.codec == self.codec
-                    && h.dof == self.dof
-                    && self.with_velocity.is_none_or(|w| w == h.with_velocity) =>
-            {
-                h
+            Ok(h) => match self.mismatch(&h) {
+                None => h,
+                Some(why) => {
+                    stats.malformed += 1;
+                    stats.mismatch = Some(why);
+                    return None;
+                }
+            },
+            Err(Error::Packet { field, .. }) if field == "version" => {
+                stats.malformed += 1;
+                stats.mismatch = Some("another packet version (the peer runs another kinred)");
+                return None;
             }
-            _ => {
+            Err(_) => {
                 stats.malformed += 1;
                 return None;
             }
@@ -373,8 +433,28 @@ impl Stream {
         Some(header)
     }
 
-    /// Appends the stream's next packet to `out`: `values` with sequence number `*sequence`,
-    /// which then advances (wrapping).
+    /// Why a well-formed packet is not this stream's (None: it is).
+    #[inline]
+    fn mismatch(&self, h: &Header) -> Option<&'static str> {
+        if h.codec != self.codec {
+            Some("another codec")
+        } else if h.dof != self.dof {
+            Some("another number of values (DoF)")
+        } else if self.with_velocity.is_some_and(|w| w != h.with_velocity) {
+            Some("another stream (velocity layout)")
+        } else if self.with_energy.is_some_and(|e| e != h.energy.is_some()) {
+            Some(if h.energy.is_some() {
+                "its packets carry energy (passivity tdpa), this end runs without passivity"
+            } else {
+                "its packets carry no energy (no passivity), this end runs passivity tdpa"
+            })
+        } else {
+            None
+        }
+    }
+
+    /// Appends the stream's next packet to `out`: `values` (and the energy field, when given)
+    /// with sequence number `*sequence`, which then advances (wrapping).
     #[inline]
     pub fn write_next(
         &self,
@@ -382,6 +462,7 @@ impl Stream {
         timestamp_us: u64,
         end: bool,
         values: &[f64],
+        energy: Option<f64>,
         out: &mut Vec<u8>,
     ) -> Result<()> {
         let header = Header {
@@ -391,6 +472,7 @@ impl Stream {
             end,
             sequence: *sequence,
             timestamp_us,
+            energy,
         };
         write_packet(&header, values, out)?;
         *sequence = sequence.wrapping_add(1);
@@ -481,6 +563,7 @@ mod tests {
             end: false,
             sequence: seq,
             timestamp_us: 1_000 * seq as u64,
+            energy: None,
         }
     }
 
@@ -524,8 +607,11 @@ mod tests {
         b[0] = b'X';
         assert_eq!(field(&b), "magic");
         let mut b = buf.clone();
-        b[2] = 2;
+        b[2] = 3;
         assert_eq!(field(&b), "version");
+        let mut b = buf.clone();
+        b[2] = 2; // a version-2 packet must carry its energy field
+        assert_eq!(field(&b), "flags");
         let mut b = buf.clone();
         b[3] = 99;
         assert_eq!(field(&b), "codec");
@@ -540,6 +626,60 @@ mod tests {
         assert_eq!(field(&b), "crc");
         assert!(write_packet(&header(1), &[1.0, f64::NAN, 0.0], &mut Vec::new()).is_err());
         assert!(write_packet(&header(1), &[1.0], &mut Vec::new()).is_err());
+    }
+
+    #[test]
+    fn the_energy_field_is_version_2_and_a_plain_packet_is_version_1_unchanged() {
+        // Without energy: version 1, the issue-7 layout (golden bytes of the header).
+        let mut plain = Vec::new();
+        write_packet(&header(7), &[1.0, -2.5, 3.25], &mut plain).unwrap();
+        assert_eq!(&plain[..6], &[b'K', b'R', 1, 1, 3, 0]);
+        // With energy: version 2, flag bit 2, 8 more bytes before the CRC.
+        let mut rich = Vec::new();
+        let h = Header { energy: Some(0.125), ..header(7) };
+        write_packet(&h, &[1.0, -2.5, 3.25], &mut rich).unwrap();
+        assert_eq!(rich.len(), plain.len() + 8);
+        assert_eq!(&rich[..6], &[b'K', b'R', 2, 1, 3, 4]);
+        assert_eq!(&rich[..rich.len() - 12], &{
+            let mut p = plain[..plain.len() - 4].to_vec();
+            p[2] = 2;
+            p[5] = 4;
+            p
+        });
+        assert_eq!(f64::from_le_bytes(rich[rich.len() - 12..rich.len() - 4].try_into().unwrap()), 0.125);
+        assert_eq!(crc32(&rich[..rich.len() - 4]).to_le_bytes(), rich[rich.len() - 4..]);
+        let mut v = [0.0; MAX_VALUES];
+        assert_eq!(read_packet(&rich, &mut v).unwrap(), h);
+        // What a version-1 reader refuses, a version-2 packet's, we refuse too where it is ours:
+        // the energy bit in a version-1 packet, a version-2 packet without it, a bad energy.
+        let field = |b: &[u8]| match read_packet(b, &mut [0.0; MAX_VALUES]) {
+            Err(Error::Packet { field, .. }) => field,
+            other => panic!("{other:?}"),
+        };
+        let recrc = |mut b: Vec<u8>| {
+            let n = b.len() - 4;
+            let c = crc32(&b[..n]);
+            b[n..].copy_from_slice(&c.to_le_bytes());
+            b
+        };
+        let mut b = rich.clone();
+        b[2] = 1;
+        assert_eq!(field(&recrc(b)), "flags");
+        for bad in [-1.0, f64::NAN, f64::INFINITY] {
+            let n = rich.len() - 12;
+            let mut b = rich.clone();
+            b[n..n + 8].copy_from_slice(&f64::to_le_bytes(bad));
+            assert_eq!(field(&recrc(b)), "energy");
+            assert!(write_packet(&Header { energy: Some(bad), ..h }, &[0.0; 3], &mut Vec::new()).is_err());
+        }
+        // A receiver told what to expect names the mismatch.
+        let mut r = PacketReceiver::new(CodecId::Pd, 3).unwrap().with_energy(false);
+        assert!(r.accept(&rich).is_none());
+        assert!(r.stats().mismatch.unwrap().contains("carry energy"));
+        let mut r = PacketReceiver::new(CodecId::Pd, 3).unwrap().with_energy(true);
+        assert!(r.accept(&plain).is_none());
+        assert!(r.stats().mismatch.unwrap().contains("carry no energy"));
+        assert_eq!(r.accept(&rich).map(|(h, _)| h.energy), Some(Some(0.125)));
     }
 
     #[test]
@@ -605,7 +745,17 @@ mod tests {
         assert!(r.accept(&other).is_none());
         assert_eq!(got.iter().map(|g| g.0).collect::<Vec<_>>(), [u32::MAX - 1, u32::MAX, 0, 3, 4]); // wraps
                                                                                                     // 2 arrives late (stale), then again (a copy: duplicate), 1 late (stale)
-        assert_eq!(r.stats(), ReceiverStats { accepted: 5, stale: 2, duplicate: 2, malformed: 2, gaps: 2 });
+        assert_eq!(
+            r.stats(),
+            ReceiverStats {
+                accepted: 5,
+                stale: 2,
+                duplicate: 2,
+                malformed: 2,
+                gaps: 2,
+                mismatch: Some("another number of values (DoF)")
+            }
+        );
         assert_eq!(r.last_sequence(), Some(4));
     }
 

@@ -9,7 +9,7 @@ use crate::teleop::receiver_dict;
 
 /// One packet's bytes (docs/packet.md).
 #[pyfunction]
-#[pyo3(signature = (codec, sequence, timestamp_us, values, *, dof=3, with_velocity=false, end=false))]
+#[pyo3(signature = (codec, sequence, timestamp_us, values, *, dof=3, with_velocity=false, end=false, energy=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn write_packet<'py>(
     py: Python<'py>,
@@ -20,8 +20,9 @@ pub fn write_packet<'py>(
     dof: u8,
     with_velocity: bool,
     end: bool,
+    energy: Option<f64>,
 ) -> PyResult<Bound<'py, PyBytes>> {
-    let h = Header { codec: codec.parse().py_err()?, dof, with_velocity, end, sequence, timestamp_us };
+    let h = Header { codec: codec.parse().py_err()?, dof, with_velocity, end, sequence, timestamp_us, energy };
     let mut out = Vec::new();
     packet::write_packet(&h, &values, &mut out).py_err()?;
     Ok(PyBytes::new(py, &out))
@@ -37,19 +38,22 @@ pub struct PacketHeader {
     end: bool,
     sequence: u32,
     timestamp_us: u64,
+    /// The sender's cumulative input energy, J (a version-2 packet), or None.
+    energy: Option<f64>,
 }
 
 #[pymethods]
 impl PacketHeader {
     fn __repr__(&self) -> String {
         format!(
-            "PacketHeader(codec={:?}, dof={}, with_velocity={}, end={}, sequence={}, timestamp_us={})",
+            "PacketHeader(codec={:?}, dof={}, with_velocity={}, end={}, sequence={}, timestamp_us={}, energy={})",
             self.codec,
             self.dof,
             if self.with_velocity { "True" } else { "False" },
             if self.end { "True" } else { "False" },
             self.sequence,
-            self.timestamp_us
+            self.timestamp_us,
+            self.energy.map_or("None".to_string(), |e| format!("{e:?}"))
         )
     }
 }
@@ -62,6 +66,7 @@ fn header_of(h: &Header) -> PacketHeader {
         end: h.end,
         sequence: h.sequence,
         timestamp_us: h.timestamp_us,
+        energy: h.energy,
     }
 }
 

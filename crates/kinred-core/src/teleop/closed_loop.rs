@@ -11,7 +11,7 @@
 
 use crate::channel::{Channel, ChannelConfig, ChannelStats};
 use crate::metrics::hpw_psnr::{hpw_psnr, hpw_psnr_mean, HpwParams};
-use crate::metrics::tracking_error;
+use crate::metrics::{contact_onsets, highpass_rms, tracking_error};
 use crate::packet::ReceiverStats;
 use crate::samples::check_samples;
 use crate::sim::MaterialParams;
@@ -19,6 +19,7 @@ use crate::{Error, Result};
 
 use super::sides::{Hand, Master, OperatorSide, Plant, Slave, TeleoperatorSide};
 use super::stream::{StreamCodec, DOF};
+use super::tdpa::Passivity;
 
 /// Everything a closed-loop run needs besides the operator's track.
 #[derive(Debug, Clone)]
@@ -39,6 +40,8 @@ pub struct LoopConfig {
     pub refresh_ticks: Option<u32>,
     /// Loop rate, Hz (the thesis's 1 kHz).
     pub rate_hz: f64,
+    /// The time-domain passivity approach on both sides ([`super::tdpa`]), or none.
+    pub passivity: Passivity,
 }
 
 impl LoopConfig {
@@ -55,6 +58,7 @@ impl LoopConfig {
             drift_m: f64::INFINITY,
             refresh_ticks: None,
             rate_hz: 1000.0,
+            passivity: Passivity::Off,
         }
     }
 
@@ -85,7 +89,64 @@ pub struct LoopRun {
     pub force_flags: Vec<bool>,
     /// Timestamp (µs) of the force packet the OP decoded at this tick.
     pub force_decoded: Vec<Option<u64>>,
+    /// The passivity observers' books per tick (empty for [`run_uncoded`]).
+    pub energy: EnergyLog,
     pub stats: LoopStats,
+}
+
+/// Per tick, what the two passivity observers booked and what their controllers did (J, N,
+/// m; [`super::tdpa`]). The observers run with or without TDPA; only with it do the
+/// controllers act.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct EnergyLog {
+    /// The force decoder's output at the OP before its controller (N × 3), N.
+    pub decoded_force: Vec<f64>,
+    /// The OP's books: input, output, the controller's share, the TOP's input as last received.
+    pub op_input: Vec<f64>,
+    pub op_output: Vec<f64>,
+    pub op_dissipated: Vec<f64>,
+    pub op_peer: Vec<f64>,
+    /// The input energy the OP kept to cover its own deficit (not reported to the TOP).
+    pub op_kept: Vec<f64>,
+    /// The TOP's books, likewise.
+    pub top_input: Vec<f64>,
+    pub top_output: Vec<f64>,
+    pub top_dissipated: Vec<f64>,
+    pub top_peer: Vec<f64>,
+    /// The OP's damping, N·s/m, and the TOP's admittance gain, m/N (0 when not acting).
+    pub alpha: Vec<f64>,
+    pub gain: Vec<f64>,
+    /// The TOP reference's offset from the command (the drift, N × 3), m.
+    pub drift: Vec<f64>,
+}
+
+impl EnergyLog {
+    fn with_capacity(n: usize) -> Self {
+        let v = || Vec::with_capacity(n);
+        EnergyLog {
+            decoded_force: Vec::with_capacity(3 * n),
+            op_input: v(),
+            op_output: v(),
+            op_dissipated: v(),
+            op_peer: v(),
+            op_kept: v(),
+            top_input: v(),
+            top_output: v(),
+            top_dissipated: v(),
+            top_peer: v(),
+            alpha: v(),
+            gain: v(),
+            drift: Vec::with_capacity(3 * n),
+        }
+    }
+
+    /// The two-port's energy after each tick: what entered minus what left, at both ports
+    /// (≥ 0: passive so far).
+    pub fn two_port(&self) -> Vec<f64> {
+        (0..self.op_input.len())
+            .map(|i| self.op_input[i] - self.op_output[i] + self.top_input[i] - self.top_output[i])
+            .collect()
+    }
 }
 
 /// Packet and channel counts of a run.
@@ -105,6 +166,8 @@ pub struct LoopStats {
     pub force_latency_ms: f64,
     /// The tick at which the TOP decoded its first command (the probe waits until then).
     pub first_command: Option<usize>,
+    /// The loop's rate, Hz.
+    pub rate_hz: f64,
 }
 
 /// The numbers the report shows for a run.
@@ -125,6 +188,25 @@ pub struct LoopMetrics {
     pub tracking_max_mm: f64,
     /// Every output value is finite.
     pub finite: bool,
+    /// The energy the channel generated: the two-port's net output at the end, J (> 0: it was
+    /// active), and the deepest it went below 0 at any tick (0 if never).
+    pub channel_energy_j: f64,
+    pub peak_generated_j: f64,
+    /// Work done on the operator's hand by the force displayed, J (Σ f̃·Δx_master).
+    pub hand_work_j: f64,
+    /// Work the probe did on the material, J (Σ −F·Δx_probe with F the measured force).
+    pub material_work_j: f64,
+    /// What the two passivity controllers dissipated, J (0 without TDPA).
+    pub dissipated_j: f64,
+    /// Ticks at which a controller acted, fraction.
+    pub controller_duty: f64,
+    /// The TOP reference's offset from the command at the end and at most, mm.
+    pub drift_final_mm: f64,
+    pub drift_max_mm: f64,
+    /// RMS of the displayed force's content above 15 Hz, N (see [`crate::metrics::oscillation`]).
+    pub oscillation_n: f64,
+    /// Contact onsets of the probe (a tick in contact after one in free air).
+    pub contacts: usize,
 }
 
 fn track_rows(position: &[f64], velocity: &[f64]) -> Result<usize> {
@@ -156,13 +238,28 @@ fn mean_ms(sum_us: u64, count: u64) -> f64 {
 pub fn run_loop(cfg: &LoopConfig, position: &[f64], velocity: &[f64]) -> Result<LoopRun> {
     let n = track_rows(position, velocity)?;
     let ts = cfg.ts()?;
-    let mut op =
-        OperatorSide::new(&cfg.position_codec, &cfg.force_codec, cfg.hand, cfg.drift_m, cfg.refresh_ticks, ts)?;
-    let mut top =
-        TeleoperatorSide::new(&cfg.position_codec, &cfg.force_codec, cfg.slave, cfg.material, cfg.refresh_ticks, ts)?;
+    let mut op = OperatorSide::new(
+        &cfg.position_codec,
+        &cfg.force_codec,
+        cfg.hand,
+        cfg.drift_m,
+        cfg.refresh_ticks,
+        cfg.passivity,
+        ts,
+    )?;
+    let mut top = TeleoperatorSide::new(
+        &cfg.position_codec,
+        &cfg.force_codec,
+        cfg.slave,
+        cfg.material,
+        cfg.refresh_ticks,
+        cfg.passivity,
+        ts,
+    )?;
     let mut forward = Channel::new(cfg.forward)?;
     let mut backward = Channel::new(cfg.backward)?;
     let mut run = LoopRun::with_capacity(n);
+    run.energy = EnergyLog::with_capacity(n);
     let (mut packet, mut arrived) = (Vec::with_capacity(64), Vec::new());
     let (mut pos_age, mut pos_count, mut force_age, mut force_count) = (0u64, 0u64, 0u64, 0u64);
     let tick_us = 1e6 * ts;
@@ -204,6 +301,21 @@ pub fn run_loop(cfg: &LoopConfig, position: &[f64], velocity: &[f64]) -> Result<
         run.position_flags.push(o.sent);
         run.force_flags.push(t.sent);
         run.force_decoded.push(o.decoded);
+        let e = &mut run.energy;
+        e.decoded_force.extend(o.decoded_force);
+        let (a, b) = (o.passivity.books, t.passivity.books);
+        e.op_input.push(a.input);
+        e.op_output.push(a.output);
+        e.op_dissipated.push(a.dissipated);
+        e.op_peer.push(a.peer_input);
+        e.op_kept.push(a.kept);
+        e.top_input.push(b.input);
+        e.top_output.push(b.output);
+        e.top_dissipated.push(b.dissipated);
+        e.top_peer.push(b.peer_input);
+        e.alpha.push(o.passivity.alpha);
+        e.gain.push(t.passivity.gain);
+        e.drift.extend(t.passivity.offset);
     }
     run.stats = LoopStats {
         ticks: n,
@@ -216,6 +328,7 @@ pub fn run_loop(cfg: &LoopConfig, position: &[f64], velocity: &[f64]) -> Result<
         position_latency_ms: mean_ms(pos_age, pos_count),
         force_latency_ms: mean_ms(force_age, force_count),
         first_command,
+        rate_hz: cfg.rate_hz,
     };
     Ok(run)
 }
@@ -250,6 +363,7 @@ pub fn run_uncoded(cfg: &LoopConfig, position: &[f64], velocity: &[f64]) -> Resu
         position_sent: n as u64,
         force_sent: n as u64,
         first_command: Some(0),
+        rate_hz: cfg.rate_hz,
         ..LoopStats::default()
     };
     Ok(run)
@@ -266,6 +380,7 @@ impl LoopRun {
             position_flags: Vec::with_capacity(n),
             force_flags: Vec::with_capacity(n),
             force_decoded: Vec::with_capacity(n),
+            energy: EnergyLog::default(),
             stats: LoopStats::default(),
         }
     }
@@ -292,6 +407,36 @@ impl LoopRun {
         };
         let first = self.stats.first_command.unwrap_or(n);
         let tracking = tracking_error(&self.master, &self.probe, DOF, first)?;
+        let work = |f: &[f64], x: &[f64], shift: usize| -> f64 {
+            // Σ_i f_{i−shift}·(x_i − x_{i−1}) over the rows
+            (1..n)
+                .filter(|&i| i >= shift)
+                .map(|i| (0..DOF).map(|a| f[3 * (i - shift) + a] * (x[3 * i + a] - x[3 * (i - 1) + a])).sum::<f64>())
+                .sum()
+        };
+        let hand_work_j = work(&self.felt, &self.master, 0);
+        let material_work_j = -work(&self.force, &self.probe, 1);
+        let e = &self.energy;
+        let logged = e.op_input.len() == n && n > 0;
+        let (channel_energy_j, peak_generated_j, dissipated_j, controller_duty, drift_final_mm, drift_max_mm) =
+            if logged {
+                let two_port = e.two_port();
+                let deepest = two_port.iter().fold(0.0f64, |m, &v| m.min(v));
+                let acted = e.alpha.iter().zip(&e.gain).filter(|(a, g)| **a > 0.0 || **g > 0.0).count();
+                let norm = |i: usize| (0..DOF).map(|a| e.drift[3 * i + a].powi(2)).sum::<f64>().sqrt();
+                (
+                    -two_port[n - 1],
+                    -deepest,
+                    e.op_dissipated[n - 1] + e.top_dissipated[n - 1],
+                    acted as f64 / n as f64,
+                    1e3 * norm(n - 1),
+                    1e3 * (0..n).map(norm).fold(0.0, f64::max),
+                )
+            } else {
+                (f64::NAN, f64::NAN, f64::NAN, f64::NAN, f64::NAN, f64::NAN)
+            };
+        let oscillation_n =
+            if finite { highpass_rms(&self.felt, DOF, OSCILLATION_CUTOFF_HZ, 1.0 / self.ts())? } else { f64::NAN };
         Ok(LoopMetrics {
             position_rate: self.stats.position_sent as f64 / n as f64,
             force_rate: self.stats.force_sent as f64 / n as f64,
@@ -300,9 +445,27 @@ impl LoopRun {
             tracking_rms_mm: 1e3 * tracking.rms,
             tracking_max_mm: 1e3 * tracking.max,
             finite,
+            channel_energy_j,
+            peak_generated_j,
+            hand_work_j,
+            material_work_j,
+            dissipated_j,
+            controller_duty,
+            drift_final_mm,
+            drift_max_mm,
+            oscillation_n,
+            contacts: contact_onsets(&self.force, DOF)?,
         })
     }
+
+    /// The tick, s (from the stats' rate).
+    fn ts(&self) -> f64 {
+        1.0 / self.stats.rate_hz
+    }
 }
+
+/// The cutoff of [`LoopMetrics::oscillation_n`], Hz.
+pub const OSCILLATION_CUTOFF_HZ: f64 = 15.0;
 
 /// The felt force's lag behind the TOP's in ticks when nothing is lost: one tick (the OP runs
 /// first) plus the backward channel's constant delay.
@@ -335,11 +498,18 @@ mod tests {
     }
 
     fn assert_same_physics(a: &LoopRun, b: &LoopRun) {
-        assert_eq!(bits(&a.master), bits(&b.master), "master");
-        assert_eq!(bits(&a.command), bits(&b.command), "command");
-        assert_eq!(bits(&a.probe), bits(&b.probe), "probe");
-        assert_eq!(bits(&a.force), bits(&b.force), "force");
-        assert_eq!(bits(&a.felt), bits(&b.felt), "felt");
+        for (what, x, y) in [
+            ("master", &a.master, &b.master),
+            ("command", &a.command, &b.command),
+            ("probe", &a.probe, &b.probe),
+            ("force", &a.force, &b.force),
+            ("felt", &a.felt, &b.felt),
+        ] {
+            if let Some(i) = bits(x).iter().zip(bits(y)).position(|(p, q)| *p != q) {
+                panic!("{what} differs first at value {i}: {} against {}", x[i], y[i]);
+            }
+            assert_eq!(x.len(), y.len(), "{what}");
+        }
     }
 
     #[test]
@@ -399,10 +569,19 @@ mod tests {
         let (x, v) = track(Material::Ceramic, Motion::Drag, 4.0, 2);
         let k = 0.1;
         let codec = pd(k, PredictorKind::Zoh);
-        let mut op = OperatorSide::new(&codec, &StreamCodec::Raw, Hand::Track, f64::INFINITY, None, 1e-3).unwrap();
-        let mut top =
-            TeleoperatorSide::new(&codec, &StreamCodec::Raw, Slave::default(), Material::Ceramic.params(), None, 1e-3)
+        let mut op =
+            OperatorSide::new(&codec, &StreamCodec::Raw, Hand::Track, f64::INFINITY, None, Passivity::Off, 1e-3)
                 .unwrap();
+        let mut top = TeleoperatorSide::new(
+            &codec,
+            &StreamCodec::Raw,
+            Slave::default(),
+            Material::Ceramic.params(),
+            None,
+            Passivity::Off,
+            1e-3,
+        )
+        .unwrap();
         let mut buf = Vec::new();
         for i in 0..x.len() / 3 {
             buf.clear();
@@ -482,7 +661,10 @@ mod tests {
     fn garbage_datagrams_are_counted_and_change_nothing() {
         let (x, v) = track(Material::Foam, Motion::Tap, 2.0, 0);
         let codec = pd(0.1, PredictorKind::Zoh);
-        let make = || OperatorSide::new(&codec, &codec, Hand::DEFAULT_IMPEDANCE, f64::INFINITY, None, 1e-3).unwrap();
+        let make = || {
+            OperatorSide::new(&codec, &codec, Hand::DEFAULT_IMPEDANCE, f64::INFINITY, None, Passivity::Off, 1e-3)
+                .unwrap()
+        };
         let (mut clean, mut noisy) = (make(), make());
         let mut state: u64 = 7;
         let mut junk = |len: usize| -> Vec<u8> {
@@ -637,6 +819,138 @@ mod tests {
         assert_eq!(&run.felt[3..], &open.felt[..3 * (n - 1)]);
         assert_eq!(run.force_flags, open.updates);
         assert!(run.stats.force_sent > 0 && (run.stats.force_sent as usize) < n);
+    }
+
+    /// The force codecs the loop runs, each with its position codec.
+    fn every_codec() -> Vec<(&'static str, StreamCodec, StreamCodec)> {
+        use crate::gbdt::ForceModel;
+        use crate::nn::mlp::Autoencoder;
+        let ae = Arc::new(Autoencoder::load(crate::shipped_model("sae_force.json")).unwrap());
+        let models = Arc::new(ForceModel::load(crate::shipped_model("gbdt_force.json")).unwrap().models);
+        let zoh = pd(0.1, PredictorKind::Zoh);
+        vec![
+            ("raw", StreamCodec::Raw, StreamCodec::Raw),
+            ("pd-zoh", zoh.clone(), zoh.clone()),
+            ("pd-folp", zoh.clone(), pd(0.1, PredictorKind::Folp)),
+            (
+                "lstm",
+                zoh.clone(),
+                StreamCodec::Lstm { model: model("lstm_force_streaming.json"), receiver: PredictorKind::Zoh },
+            ),
+            ("sae", zoh.clone(), StreamCodec::Autoencoder(ae)),
+            ("gbdt", zoh, StreamCodec::Predictive { models, alpha: 0.1, floor: 0.05 }),
+        ]
+    }
+
+    #[test]
+    fn tdpa_over_a_transparent_raw_channel_never_acts_and_changes_nothing() {
+        // Every tick sent, no delay: what enters at one port leaves at the other on the same
+        // tick, bit for bit, so the controllers never act. (Under PD the energy rides on the
+        // codec's packets, and between them the books are stale even without delay: there TDPA
+        // may act; docs/teleop.md.)
+        for (material, motion) in [(Material::Marble, Motion::Tap), (Material::Foam, Motion::Drag)] {
+            let (x, v) = track(material, motion, 6.0, 3);
+            for hand in [Hand::Track, Hand::DEFAULT_IMPEDANCE, Hand::LIGHT_GRIP] {
+                let base = LoopConfig { hand, ..LoopConfig::new(material.params()) };
+                let off = run_loop(&base, &x, &v).unwrap();
+                let on = run_loop(&LoopConfig { passivity: Passivity::tdpa(), ..base.clone() }, &x, &v).unwrap();
+                assert_same_physics(&on, &off);
+                assert_same_physics(&on, &run_uncoded(&base, &x, &v).unwrap());
+                let e = &on.energy;
+                assert!(e.alpha.iter().chain(&e.gain).all(|&g| g == 0.0), "a controller acted");
+                assert!(e.op_input == e.top_output && e.op_output == e.top_input);
+                assert!(e.op_input.last().unwrap() + e.op_output.last().unwrap() > 1e-4, "energy flowed");
+            }
+        }
+    }
+
+    #[test]
+    fn tdpa_keeps_a_delayed_lossy_loop_passive_for_every_codec() {
+        let (x, v) = track(Material::Marble, Motion::Tap, 10.0, 5);
+        let bad = |seed| ChannelConfig {
+            delay_ms: 100.0,
+            jitter_ms: 2.0,
+            loss: Loss::Bernoulli(0.1),
+            reorder: 0.1,
+            reorder_gap_ms: 4.0,
+            duplicate: 0.1,
+            bandwidth_bps: None,
+            seed,
+        };
+        for (name, position_codec, force_codec) in every_codec() {
+            let cfg = LoopConfig {
+                position_codec,
+                force_codec,
+                forward: bad(1),
+                backward: bad(2),
+                hand: Hand::LIGHT_GRIP,
+                ..LoopConfig::new(Material::Marble.params())
+            };
+            let off = run_loop(&cfg, &x, &v).unwrap();
+            let on = run_loop(&LoopConfig { passivity: Passivity::tdpa(), ..cfg }, &x, &v).unwrap();
+            let (m_off, m_on) = (off.metrics(1).unwrap(), on.metrics(1).unwrap());
+            assert!(m_off.channel_energy_j > 0.01, "{name}: without TDPA the channel is active: {m_off:?}");
+            let e = &on.energy;
+            let deepest = e.two_port().iter().fold(0.0f64, |m, &v| m.min(v));
+            assert!(deepest >= -2e-3, "{name}: the two-port went to {deepest} J");
+            eprintln!("{name}: deepest {deepest:.2e} J, without TDPA {:.3} J generated", m_off.channel_energy_j);
+            assert!(m_on.channel_energy_j <= 2e-3 && m_on.finite, "{name}: {m_on:?}");
+            for i in 0..e.top_input.len() {
+                // the TOP's controller is exact: W_s ≥ 0 at every tick; Ê never decreases
+                assert!(e.top_peer[i] - e.top_output[i] >= -1e-12, "{name}: tick {i}");
+                if i > 0 {
+                    assert!(e.top_peer[i] >= e.top_peer[i - 1] && e.op_peer[i] >= e.op_peer[i - 1], "{name}: {i}");
+                }
+                // what the OP reported never exceeds what entered there
+                assert!(e.top_peer[i] <= e.op_input[i] - e.op_kept[i] + 1e-15, "{name}: {i}");
+            }
+            // the probe stops bouncing (the felt force may still buzz: the OP's controller
+            // switches the force on and off, docs/teleop.md)
+            assert!(m_on.contacts < m_off.contacts, "{name}: {m_off:?}\n{m_on:?}");
+        }
+    }
+
+    #[test]
+    fn ends_that_disagree_on_passivity_refuse_each_others_packets_and_say_why() {
+        let codec = pd(0.1, PredictorKind::Zoh);
+        let mut op =
+            OperatorSide::new(&codec, &codec, Hand::Track, f64::INFINITY, None, Passivity::tdpa(), 1e-3).unwrap();
+        let mut top = TeleoperatorSide::new(
+            &codec,
+            &codec,
+            Slave::default(),
+            Material::Marble.params(),
+            None,
+            Passivity::Off,
+            1e-3,
+        )
+        .unwrap();
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        let o = op.tick(0, [0.0, 0.0, 0.01], [0.0, 0.0, -0.1], false, &mut a);
+        assert!(o.sent);
+        assert_eq!(top.receive(&a), None);
+        let s = top.position_stats();
+        assert_eq!(s.malformed, 1);
+        assert!(s.mismatch.unwrap().contains("passivity tdpa"), "{s:?}");
+        // and the other way round
+        let mut top_on = TeleoperatorSide::new(
+            &codec,
+            &codec,
+            Slave::default(),
+            Material::Marble.params(),
+            None,
+            Passivity::tdpa(),
+            1e-3,
+        )
+        .unwrap();
+        assert!(top_on.receive(&a).is_some());
+        let t = top_on.tick(0, false, &mut b);
+        assert!(t.sent);
+        let mut op_off =
+            OperatorSide::new(&codec, &codec, Hand::Track, f64::INFINITY, None, Passivity::Off, 1e-3).unwrap();
+        assert_eq!(op_off.receive(&b), None);
+        assert!(op_off.force_stats().mismatch.unwrap().contains("without passivity"));
+        assert!(op.receive(&b).is_some());
     }
 
     #[test]

@@ -8,14 +8,17 @@
 //! - [`sides`]: the OP and the TOP, one tick at a time;
 //! - [`closed_loop`]: both in simulated time through the channel emulator ([`crate::channel`]);
 //! - [`udp`]: both as two processes exchanging real datagrams at 1 kHz;
+//! - [`tdpa`]: the time-domain passivity observers and controllers of the two sides;
 //! - [`sessions`]: many independent streams in one process, across cores.
 
 pub mod closed_loop;
 pub mod sessions;
 pub mod sides;
 pub mod stream;
+pub mod tdpa;
 pub mod udp;
 
 pub use closed_loop::{nominal_lag, run_loop, run_uncoded, LoopConfig, LoopMetrics, LoopRun, LoopStats};
 pub use sides::{Hand, OperatorSide, Slave, TeleoperatorSide};
 pub use stream::{StreamCodec, DOF};
+pub use tdpa::{Passivity, TdpaConfig};

@@ -103,7 +103,7 @@ fn run_compact_block(
     let mut values = [0.0; MAX_VALUES];
     let mut stats = ReceiverStats::default();
     let mut totals = BlockTotals::default();
-    let stream = Stream { codec: CodecId::Pd, dof: DOF as u8, with_velocity: Some(false) };
+    let stream = Stream { codec: CodecId::Pd, dof: DOF as u8, with_velocity: Some(false), with_energy: Some(false) };
     for _ in 0..ticks {
         let mut sum = 0.0;
         for ((h, c), cursor) in hot.iter_mut().zip(cold.iter_mut()).zip(cursors.iter_mut()) {
@@ -112,7 +112,9 @@ fn run_compact_block(
             let x = [signal[i], signal[i + 1], signal[i + 2]];
             if kernel.step(&mut h.encoder, &x) {
                 buf.clear();
-                stream.write_next(&mut c.sequence, 0, false, &x, &mut buf).expect("finite 3-DoF samples make packets");
+                stream
+                    .write_next(&mut c.sequence, 0, false, &x, None, &mut buf)
+                    .expect("finite 3-DoF samples make packets");
                 totals.packets += 1;
                 if stream.accept(&buf, &mut c.window, &mut stats, &mut values).is_some() {
                     h.out = [values[0], values[1], values[2]];
@@ -154,7 +156,7 @@ impl Session {
         if send {
             buf.clear();
             self.stream
-                .write_next(&mut self.sequence, 0, false, sample, buf)
+                .write_next(&mut self.sequence, 0, false, sample, None, buf)
                 .expect("finite 3-DoF samples make packets");
             received = self.receiver.accept(buf).map(|(_, v)| [v[0], v[1], v[2]]);
             self.accepted += received.is_some() as u64;
@@ -239,7 +241,7 @@ pub fn run_sessions(
                 SessionCodec::Pd(cfg) => Encoder::Pd(Box::new(DeadbandEncoder::new(*cfg)?)),
                 SessionCodec::Lstm(model) => Encoder::Lstm(Box::new(LstmEncoder::new(model.clone()))),
             },
-            stream: Stream { codec: id, dof: DOF as u8, with_velocity: Some(false) },
+            stream: Stream { codec: id, dof: DOF as u8, with_velocity: Some(false), with_energy: Some(false) },
             sequence: 0,
             receiver: PacketReceiver::new(id, DOF)?,
             decoder: DeadbandDecoder::new(predictor, DOF)?,

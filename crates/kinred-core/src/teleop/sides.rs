@@ -21,6 +21,7 @@ use crate::sim::MaterialParams;
 use crate::{Error, Result};
 
 use super::stream::{ForceReceiver, ForceSender, PositionReceiver, PositionSender, StreamCodec, DOF};
+use super::tdpa::{OpPassivity, OperatorPassivity, Passivity, TeleoperatorPassivity, TopPassivity};
 
 /// How the operator's hand moves the master.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,6 +36,9 @@ impl Hand {
     /// A hand of 0.3 kg held at 1000 N/m with 20 N·s/m (within the ranges reported for a
     /// relaxed-to-firm grip on a stylus; a choice, see docs/teleop.md).
     pub const DEFAULT_IMPEDANCE: Hand = Hand::Impedance { mass: 0.3, stiffness: 1000.0, damping: 20.0 };
+    /// A light grip: 0.2 kg held at 200 N/m with 2 N·s/m, the soft, lightly damped end of the
+    /// published ranges (docs/teleop.md), under which a delayed stiff contact goes unstable.
+    pub const LIGHT_GRIP: Hand = Hand::Impedance { mass: 0.2, stiffness: 200.0, damping: 2.0 };
 }
 
 /// The teleoperator's probe and its position controller.
@@ -197,8 +201,13 @@ impl Plant {
 /// What the OP did in one tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OpTick {
-    /// Force displayed to the operator (the force decoder's output), N.
+    /// Force displayed to the operator (the force decoder's output, through the passivity
+    /// controller when TDPA is on), N.
     pub felt: [f64; DOF],
+    /// The force decoder's output before the controller, N.
+    pub decoded_force: [f64; DOF],
+    /// The observer's books and the controller's damping after this tick.
+    pub passivity: OpPassivity,
     /// The master's measured position, m, and velocity, m/s.
     pub position: [f64; DOF],
     pub velocity: [f64; DOF],
@@ -214,32 +223,40 @@ pub struct OperatorSide {
     master: Master,
     sender: PositionSender,
     receiver: ForceReceiver,
+    passivity: OperatorPassivity,
     last: ([f64; DOF], [f64; DOF]),
 }
 
 impl OperatorSide {
     /// `refresh`: the position stream sends at least every that many ticks (None: only when
-    /// its codec says).
+    /// its codec says). `passivity`: the TDPA observer and controller of this end
+    /// ([`super::tdpa`]); both ends must agree.
     pub fn new(
         position: &StreamCodec,
         force: &StreamCodec,
         hand: Hand,
         drift_m: f64,
         refresh: Option<u32>,
+        passivity: Passivity,
         ts: f64,
     ) -> Result<Self> {
         hand.validate()?;
         Ok(OperatorSide {
             master: Master::new(hand, ts),
             sender: PositionSender::new(position, drift_m, refresh, ts)?,
-            receiver: ForceReceiver::new(force)?,
+            receiver: ForceReceiver::new(force, passivity.is_on())?,
+            passivity: OperatorPassivity::new(passivity, ts)?,
             last: ([0.0; DOF], [0.0; DOF]),
         })
     }
 
     /// A datagram from the TOP; returns its timestamp when it is accepted.
     pub fn receive(&mut self, bytes: &[u8]) -> Option<u64> {
-        self.receiver.receive(bytes)
+        let t = self.receiver.receive(bytes)?;
+        if let Some(e) = self.receiver.peer_energy() {
+            self.passivity.receive(e);
+        }
+        Some(t)
     }
 
     /// One tick: decode the force, move the master along the track (finite values), code its
@@ -254,15 +271,24 @@ impl OperatorSide {
     ) -> OpTick {
         // The predictive scheme predicts from the master's state as the operator feels it: the
         // last measured one (this tick's is measured after the force is displayed).
-        let (felt, decoded) = self.receiver.tick((&self.last.0, &self.last.1));
+        let (decoded_force, decoded) = self.receiver.tick((&self.last.0, &self.last.1));
+        let felt = self.passivity.display(decoded_force, &self.last.1);
         let (position, velocity) = self.master.tick(track_x, track_v, felt);
         self.last = (position, velocity);
-        let sent = self.sender.push(now_us, &position, &velocity, end, out);
-        OpTick { felt, position, velocity, sent, decoded }
+        let passivity = self.passivity.book(&decoded_force, &felt, &position);
+        let sent = self.sender.push(now_us, &position, &velocity, end, self.passivity.report(), out);
+        if sent {
+            self.passivity.sent();
+        }
+        OpTick { felt, decoded_force, passivity, position, velocity, sent, decoded }
     }
 
     pub fn position_sent(&self) -> u32 {
         self.sender.sent()
+    }
+    /// The passivity observer's books.
+    pub fn books(&self) -> super::tdpa::Books {
+        self.passivity.books()
     }
     /// The TOP's last packet has arrived.
     pub fn ended(&self) -> bool {
@@ -280,9 +306,12 @@ impl OperatorSide {
 /// What the TOP did in one tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TopTick {
-    /// The command after eq. 2.7, m and m/s.
+    /// The reference the controller tracked: the command after eq. 2.7, moved by the passivity
+    /// controller when TDPA is on, m and m/s.
     pub command: [f64; DOF],
     pub command_velocity: [f64; DOF],
+    /// The observer's books, the controller's gain and the reference's drift after this tick.
+    pub passivity: TopPassivity,
     /// The probe's position, m, and the measured force, N.
     pub probe: [f64; DOF],
     pub force: [f64; DOF],
@@ -298,32 +327,42 @@ pub struct TeleoperatorSide {
     receiver: PositionReceiver,
     plant: Plant,
     sender: ForceSender,
+    passivity: TeleoperatorPassivity,
+    /// The force measured last tick (the one the passivity books pair with this tick's step).
+    force: [f64; DOF],
     commanded: bool,
 }
 
 impl TeleoperatorSide {
     /// `refresh`: the force stream sends at least every that many ticks (None: only when its
-    /// codec says).
+    /// codec says). `passivity`: as for [`OperatorSide::new`].
     pub fn new(
         position: &StreamCodec,
         force: &StreamCodec,
         slave: Slave,
         material: MaterialParams,
         refresh: Option<u32>,
+        passivity: Passivity,
         ts: f64,
     ) -> Result<Self> {
         slave.validate()?;
         Ok(TeleoperatorSide {
-            receiver: PositionReceiver::new(position, ts)?,
+            receiver: PositionReceiver::new(position, ts, passivity.is_on())?,
             plant: Plant::new(slave, material, ts),
             sender: ForceSender::new(force, refresh)?,
+            passivity: TeleoperatorPassivity::new(passivity, ts)?,
+            force: [0.0; DOF],
             commanded: false,
         })
     }
 
     /// A datagram from the OP; returns its timestamp when it is accepted.
     pub fn receive(&mut self, bytes: &[u8]) -> Option<u64> {
-        self.receiver.receive(bytes)
+        let t = self.receiver.receive(bytes)?;
+        if let Some(e) = self.receiver.peer_energy() {
+            self.passivity.receive(e);
+        }
+        Some(t)
     }
 
     /// The OP's last packet has arrived.
@@ -334,15 +373,29 @@ impl TeleoperatorSide {
     /// One tick: recover the command, move the probe, measure and code the force; a packet, if
     /// any, is appended to `out`. `end` sends the stream's last packet.
     pub fn tick(&mut self, now_us: u64, end: bool, out: &mut Vec<u8>) -> TopTick {
-        let (command, command_velocity, decoded) = self.receiver.tick();
+        let (recovered, recovered_velocity, decoded) = self.receiver.tick();
         self.commanded |= decoded.is_some();
+        let (command, command_velocity, passivity) = if self.commanded {
+            self.passivity.reference(&recovered, &recovered_velocity, &self.force)
+        } else {
+            (recovered, recovered_velocity, TopPassivity::default())
+        };
         let (probe, force) = self.plant.tick(command, command_velocity, self.commanded);
-        let sent = (self.commanded || end) && self.sender.push(now_us, &force, (&command, &command_velocity), end, out);
-        TopTick { command, command_velocity, probe, force, sent, decoded }
+        self.force = force;
+        let sent = (self.commanded || end)
+            && self.sender.push(now_us, &force, (&recovered, &recovered_velocity), end, self.passivity.report(), out);
+        if sent {
+            self.passivity.sent();
+        }
+        TopTick { command, command_velocity, passivity, probe, force, sent, decoded }
     }
 
     pub fn force_sent(&self) -> u32 {
         self.sender.sent()
+    }
+    /// The passivity observer's books.
+    pub fn books(&self) -> super::tdpa::Books {
+        self.passivity.books()
     }
     pub fn position_stats(&self) -> crate::packet::ReceiverStats {
         self.receiver.stats()

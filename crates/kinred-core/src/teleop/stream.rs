@@ -320,15 +320,17 @@ impl ForceSender {
     /// One tick (`force` finite, 3 values; `command` the TOP's recovered position and velocity,
     /// which the predictive scheme predicts from): appends a packet to `out` and returns true
     /// when the codec sends this sample. `end` sends it regardless, as the stream's last packet.
+    /// `energy`: the energy field of the packet (TDPA) and whether it must go for it alone.
     pub fn push(
         &mut self,
         timestamp_us: u64,
         force: &[f64; DOF],
         command: (&[f64; DOF], &[f64; DOF]),
         end: bool,
+        energy: (Option<f64>, bool),
         out: &mut Vec<u8>,
     ) -> bool {
-        let due = self.refresh.due() || end;
+        let due = self.refresh.due() || end || energy.1;
         let fired = match &self.coding {
             ForceCoding::Predictive { models, alpha, floor } => {
                 let p = predict(models, &features(command.0, command.1));
@@ -348,9 +350,10 @@ impl ForceSender {
             }
             _ => force,
         };
-        let stream = Stream { codec: self.codec, dof: payload.len() as u8, with_velocity: Some(false) };
+        let stream =
+            Stream { codec: self.codec, dof: payload.len() as u8, with_velocity: Some(false), with_energy: None };
         stream
-            .write_next(&mut self.sequence, timestamp_us, end, payload, out)
+            .write_next(&mut self.sequence, timestamp_us, end, payload, energy.0, out)
             .expect("a finite sample or code makes a packet");
         true
     }
@@ -365,13 +368,17 @@ pub struct ForceReceiver {
     coding: ForceCoding,
     pending: Option<([f64; MAX_DOF], u64)>,
     ended: bool,
+    peer_energy: Option<f64>,
 }
 
 impl ForceReceiver {
-    pub fn new(codec: &StreamCodec) -> Result<Self> {
+    /// `energy`: the stream's packets carry the energy field (TDPA at both ends); a packet that
+    /// does not match is refused as malformed, its reason in the stats' `mismatch`.
+    pub fn new(codec: &StreamCodec, energy: bool) -> Result<Self> {
         codec.check_force_only("force codec")?;
         Ok(ForceReceiver {
-            packets: PacketReceiver::new(codec.id(), codec.force_values())?,
+            packets: PacketReceiver::new(codec.id(), codec.force_values())?.with_energy(energy),
+            peer_energy: None,
             decoder: DeadbandDecoder::new(codec.receiver(), DOF)?,
             coding: ForceCoding::of(codec),
             pending: None,
@@ -388,7 +395,13 @@ impl ForceReceiver {
         p[..v.len()].copy_from_slice(v);
         self.pending = Some((p, h.timestamp_us));
         self.ended |= h.end;
+        self.peer_energy = h.energy.or(self.peer_energy);
         Some(h.timestamp_us)
+    }
+
+    /// The energy field of the newest accepted packet (the sender's cumulative input energy).
+    pub fn peer_energy(&self) -> Option<f64> {
+        self.peer_energy
     }
 
     /// The sender's last packet has been accepted.
@@ -489,17 +502,19 @@ impl PositionSender {
 
     /// One tick with the measured position and velocity (finite): appends a packet to `out` and
     /// returns true when it is sent. `end` marks the stream's last packet.
+    /// `energy`: the energy field of the packet (TDPA) and whether it must go for it alone.
     pub fn push(
         &mut self,
         timestamp_us: u64,
         position: &[f64; DOF],
         velocity: &[f64; DOF],
         end: bool,
+        energy: (Option<f64>, bool),
         out: &mut Vec<u8>,
     ) -> bool {
         // The trigger runs every tick (its state advances); the mirror steps as the receiver does
         // when nothing arrives, and is re-synced below when a packet goes.
-        let due = self.refresh.due() || end;
+        let due = self.refresh.due() || end || energy.1;
         let fired = self.trigger.push(velocity, due);
         let (x, _) = self.mirror.decode_unchecked(None);
         let drifted = self.drift_m.is_finite() && {
@@ -514,9 +529,9 @@ impl PositionSender {
         self.mirror.decode_unchecked(Some((position, velocity)));
         self.payload[..DOF].copy_from_slice(position);
         self.payload[DOF..].copy_from_slice(velocity);
-        let stream = Stream { codec: self.codec, dof: DOF as u8, with_velocity: Some(true) };
+        let stream = Stream { codec: self.codec, dof: DOF as u8, with_velocity: Some(true), with_energy: None };
         stream
-            .write_next(&mut self.sequence, timestamp_us, end, &self.payload, out)
+            .write_next(&mut self.sequence, timestamp_us, end, &self.payload, energy.0, out)
             .expect("a finite sample makes a packet");
         true
     }
@@ -529,13 +544,16 @@ pub struct PositionReceiver {
     recovery: PositionRecovery,
     pending: Option<([f64; 2 * DOF], u64)>,
     ended: bool,
+    peer_energy: Option<f64>,
 }
 
 impl PositionReceiver {
-    pub fn new(codec: &StreamCodec, ts: f64) -> Result<Self> {
+    /// `energy`: as for [`ForceReceiver::new`].
+    pub fn new(codec: &StreamCodec, ts: f64, energy: bool) -> Result<Self> {
         check_position(codec)?;
         Ok(PositionReceiver {
-            packets: PacketReceiver::new(codec.id(), DOF)?,
+            packets: PacketReceiver::new(codec.id(), DOF)?.with_energy(energy),
+            peer_energy: None,
             recovery: PositionRecovery::new(DOF, ts)?,
             pending: None,
             ended: false,
@@ -550,7 +568,13 @@ impl PositionReceiver {
         p.copy_from_slice(v);
         self.pending = Some((p, h.timestamp_us));
         self.ended |= h.end;
+        self.peer_energy = h.energy.or(self.peer_energy);
         Some(h.timestamp_us)
+    }
+
+    /// The energy field of the newest accepted packet (the sender's cumulative input energy).
+    pub fn peer_energy(&self) -> Option<f64> {
+        self.peer_energy
     }
 
     /// The sender's last packet has been accepted.

@@ -30,6 +30,7 @@ use crate::{Error, Result};
 
 use super::sides::{Hand, OperatorSide, Slave, TeleoperatorSide};
 use super::stream::{StreamCodec, DOF};
+use super::tdpa::{Books, Passivity};
 
 /// What one end did, printed by the CLI on exit.
 #[derive(Debug, Clone, PartialEq)]
@@ -58,6 +59,9 @@ pub struct EndReport {
     pub max_late_ms: f64,
     /// Wall time of the run, s.
     pub seconds: f64,
+    /// This end's passivity observer at the end (its port's input and output energy, what its
+    /// controller dissipated, the peer's input energy as last received), J.
+    pub energy: Books,
 }
 
 /// Settings common to both ends.
@@ -72,6 +76,9 @@ pub struct EndConfig {
     pub linger: Duration,
     /// This end's stream sends at least every that many ticks (None: only when its codec says).
     pub refresh_ticks: Option<u32>,
+    /// The time-domain passivity approach at this end; both ends must agree (a packet with or
+    /// without the energy field that this end does not expect is refused, and said so).
+    pub passivity: Passivity,
 }
 
 fn wall_us() -> u64 {
@@ -232,7 +239,14 @@ impl Wire {
         }
     }
 
-    fn report(self, ticks: u64, sent: u64, received: ReceiverStats, peer_sent: Option<u64>) -> EndReport {
+    fn report(
+        self,
+        ticks: u64,
+        sent: u64,
+        received: ReceiverStats,
+        peer_sent: Option<u64>,
+        energy: Books,
+    ) -> EndReport {
         EndReport {
             ticks,
             sent,
@@ -247,6 +261,7 @@ impl Wire {
             overruns: self.overruns,
             max_late_ms: self.max_late_us as f64 / 1e3,
             seconds: self.clock.start.elapsed().as_secs_f64(),
+            energy,
         }
     }
 }
@@ -267,15 +282,28 @@ pub fn serve_top(
     max_seconds: f64,
 ) -> Result<EndReport> {
     let ts = 1.0 / cfg.rate_hz;
-    let mut top = TeleoperatorSide::new(&cfg.position_codec, &cfg.force_codec, slave, material, cfg.refresh_ticks, ts)?;
+    let mut top = TeleoperatorSide::new(
+        &cfg.position_codec,
+        &cfg.force_codec,
+        slave,
+        material,
+        cfg.refresh_ticks,
+        cfg.passivity,
+        ts,
+    )?;
     // Wait for the first packet the receiver accepts; its sender is the operator.
     let clock = Clock::new();
     let mut first = vec![0u8; 2048];
     let started = Instant::now();
     let (from, stamp) = loop {
         let left = cfg.linger.saturating_sub(started.elapsed());
-        let timeout =
-            || Error::config("peer", format!("no packet from an operator within {:.1} s", cfg.linger.as_secs_f64()));
+        let timeout = || {
+            let why = match top.position_stats().mismatch {
+                Some(m) => format!(" (its packets were refused: {m})"),
+                None => String::new(),
+            };
+            Error::config("peer", format!("no packet from an operator within {:.1} s{why}", cfg.linger.as_secs_f64()))
+        };
         if left.is_zero() {
             return Err(timeout());
         }
@@ -319,7 +347,7 @@ pub fn serve_top(
             ));
         }
     }
-    Ok(wire.report(i, top.force_sent() as u64, top.position_stats(), top.peer_sent()))
+    Ok(wire.report(i, top.force_sent() as u64, top.position_stats(), top.peer_sent(), top.books()))
 }
 
 /// The operator: follows the track (`position`, `velocity`: row-major N × 3, finite) at the
@@ -339,7 +367,8 @@ pub fn run_op(
         return Err(Error::Shape("position and velocity must have the same number (> 0) of rows".into()));
     }
     let ts = 1.0 / cfg.rate_hz;
-    let mut op = OperatorSide::new(&cfg.position_codec, &cfg.force_codec, hand, drift_m, cfg.refresh_ticks, ts)?;
+    let mut op =
+        OperatorSide::new(&cfg.position_codec, &cfg.force_codec, hand, drift_m, cfg.refresh_ticks, cfg.passivity, ts)?;
     let mut wire = Wire::new(socket, Some(peer), cfg.channel, cfg.rate_hz)?;
     let mut packet = Vec::with_capacity(MAX_PACKET_BYTES);
     let row = |v: &[f64], i: usize| [v[3 * i], v[3 * i + 1], v[3 * i + 2]];
@@ -361,7 +390,7 @@ pub fn run_op(
         std::thread::sleep(Duration::from_micros(500));
         wire.drain(|d| op.receive(d))?;
     }
-    Ok(wire.report(n as u64 + 1, op.position_sent() as u64, op.force_stats(), op.peer_sent()))
+    Ok(wire.report(n as u64 + 1, op.position_sent() as u64, op.force_stats(), op.peer_sent(), op.books()))
 }
 
 #[cfg(test)]
@@ -391,6 +420,7 @@ mod tests {
             rate_hz: 1000.0,
             linger: Duration::from_secs(5),
             refresh_ticks: None,
+            passivity: Passivity::Off,
         };
         let top_socket = bind("127.0.0.1:0").unwrap();
         let addr = top_socket.local_addr().unwrap();

@@ -6,7 +6,7 @@ use numpy::{PyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use super::{hand_of, receiver_dict, refresh_ticks, CodecArgs};
+use super::{hand_of, passivity_of, receiver_dict, refresh_ticks, CodecArgs, TdpaArgs};
 use crate::arrays::{matrix, to_matrix};
 use crate::channel::{channel_dict, ChannelArgs};
 use crate::dicts::py_dict;
@@ -27,6 +27,27 @@ fn run_dict<'py>(py: Python<'py>, run: LoopRun, lag: usize) -> PyResult<Bound<'p
     });
     let decoded: Vec<i64> = run.force_decoded.iter().map(|t| t.map_or(-1, |t| t as i64)).collect();
     d.set_item("force_decoded_us", PyArray1::from_vec(py, decoded))?;
+    let e = run.energy;
+    if e.op_input.len() == n {
+        let two_port = e.two_port();
+        let log = py_dict!(py, {
+            "decoded_force" => to_matrix(py, e.decoded_force, n, 3)?,
+            "op_input" => PyArray1::from_vec(py, e.op_input),
+            "op_output" => PyArray1::from_vec(py, e.op_output),
+            "op_dissipated" => PyArray1::from_vec(py, e.op_dissipated),
+            "op_peer" => PyArray1::from_vec(py, e.op_peer),
+            "op_kept" => PyArray1::from_vec(py, e.op_kept),
+            "top_input" => PyArray1::from_vec(py, e.top_input),
+            "top_output" => PyArray1::from_vec(py, e.top_output),
+            "top_dissipated" => PyArray1::from_vec(py, e.top_dissipated),
+            "top_peer" => PyArray1::from_vec(py, e.top_peer),
+            "alpha" => PyArray1::from_vec(py, e.alpha),
+            "gain" => PyArray1::from_vec(py, e.gain),
+            "drift" => to_matrix(py, e.drift, n, 3)?,
+            "two_port" => PyArray1::from_vec(py, two_port),
+        });
+        d.set_item("energy", log)?;
+    }
     let st = py_dict!(py, {
         "ticks" => n,
         "position_sent" => s.position_sent,
@@ -49,6 +70,16 @@ fn run_dict<'py>(py: Python<'py>, run: LoopRun, lag: usize) -> PyResult<Bound<'p
         "tracking_rms_mm" => m.tracking_rms_mm,
         "tracking_max_mm" => m.tracking_max_mm,
         "finite" => m.finite,
+        "channel_energy_j" => m.channel_energy_j,
+        "peak_generated_j" => m.peak_generated_j,
+        "hand_work_j" => m.hand_work_j,
+        "material_work_j" => m.material_work_j,
+        "dissipated_j" => m.dissipated_j,
+        "controller_duty" => m.controller_duty,
+        "drift_final_mm" => m.drift_final_mm,
+        "drift_max_mm" => m.drift_max_mm,
+        "oscillation_n" => m.oscillation_n,
+        "contacts" => m.contacts,
     });
     d.set_item("metrics", mt)?;
     Ok(d)
@@ -58,7 +89,8 @@ fn run_dict<'py>(py: Python<'py>, run: LoopRun, lag: usize) -> PyResult<Bound<'p
 /// simulated time; `uncoded=True` runs the reference loop with no codec, packet or channel.
 #[pyfunction]
 #[pyo3(signature = (position, velocity, *, material, position_codec, force_codec, forward, backward,
-    hand="track", hand_stiffness=None, drift_m=f64::INFINITY, refresh_ms=None, rate_hz=1000.0, uncoded=false))]
+    hand="track", hand_stiffness=None, drift_m=f64::INFINITY, refresh_ms=None, rate_hz=1000.0, uncoded=false,
+    passivity="none", tdpa=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn teleop_loop<'py>(
     py: Python<'py>,
@@ -75,6 +107,8 @@ pub fn teleop_loop<'py>(
     refresh_ms: Option<f64>,
     rate_hz: f64,
     uncoded: bool,
+    passivity: &str,
+    tdpa: Option<TdpaArgs>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (x, _, dx) = matrix(&position, "position")?;
     let (v, _, dv) = matrix(&velocity, "velocity")?;
@@ -93,6 +127,7 @@ pub fn teleop_loop<'py>(
         drift_m,
         refresh_ticks: refresh_ticks(refresh_ms, rate_hz)?,
         rate_hz,
+        passivity: passivity_of(passivity, tdpa)?,
     };
     let lag = core::nominal_lag(&cfg);
     let run =

@@ -7,7 +7,8 @@ pub mod sessions;
 pub mod udp;
 
 use kinred_core::packet::ReceiverStats;
-use kinred_core::teleop::{Hand, StreamCodec};
+use kinred_core::teleop::tdpa::Books;
+use kinred_core::teleop::{Hand, Passivity, StreamCodec, TdpaConfig};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -61,15 +62,51 @@ pub(crate) fn refresh_ticks(refresh_ms: Option<f64>, rate_hz: f64) -> PyResult<O
 }
 
 pub(crate) fn hand_of(hand: &str, stiffness: Option<f64>) -> PyResult<Hand> {
-    match (hand, stiffness) {
-        ("track", _) => Ok(Hand::Track),
-        ("impedance", None) => Ok(Hand::DEFAULT_IMPEDANCE),
-        ("impedance", Some(k)) => match Hand::DEFAULT_IMPEDANCE {
-            Hand::Impedance { mass, damping, .. } => Ok(Hand::Impedance { mass, stiffness: k, damping }),
-            Hand::Track => unreachable!(),
-        },
-        _ => Err(config_err("hand", format!("unknown hand {hand:?} (expected track or impedance)"))),
+    let preset = match hand {
+        "track" => return Ok(Hand::Track),
+        "impedance" => Hand::DEFAULT_IMPEDANCE,
+        "light" => Hand::LIGHT_GRIP,
+        _ => return Err(config_err("hand", format!("unknown hand {hand:?} (expected track, impedance or light)"))),
+    };
+    match (preset, stiffness) {
+        (Hand::Impedance { mass, damping, .. }, Some(k)) => Ok(Hand::Impedance { mass, stiffness: k, damping }),
+        (preset, _) => Ok(preset),
     }
+}
+
+/// The TDPA settings as Python hands them over (`kinred_rs.teleop.Tdpa.to_dict()`: every key
+/// present, None for the default; docs/teleop.md).
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+pub struct TdpaArgs {
+    max_damping: Option<f64>,
+    energy_step_j: Option<f64>,
+    drift_gain: Option<f64>,
+}
+
+/// "none" or "tdpa", with its settings.
+pub(crate) fn passivity_of(name: &str, tdpa: Option<TdpaArgs>) -> PyResult<Passivity> {
+    let p: Passivity = name.parse().py_err()?;
+    let p = match (p, tdpa) {
+        (Passivity::Tdpa(d), Some(a)) => Passivity::Tdpa(TdpaConfig {
+            max_damping: a.max_damping.unwrap_or(d.max_damping),
+            energy_step_j: a.energy_step_j.unwrap_or(d.energy_step_j),
+            drift_gain: a.drift_gain.unwrap_or(d.drift_gain),
+        }),
+        (p, _) => p,
+    };
+    p.validate().py_err()?;
+    Ok(p)
+}
+
+pub(crate) fn books_dict<'py>(py: Python<'py>, b: &Books) -> PyResult<Bound<'py, PyDict>> {
+    let d = py_dict!(py, {
+        "input_j" => b.input,
+        "output_j" => b.output,
+        "dissipated_j" => b.dissipated,
+        "peer_input_j" => b.peer_input,
+    });
+    Ok(d)
 }
 
 pub(crate) fn receiver_dict<'py>(py: Python<'py>, s: &ReceiverStats) -> PyResult<Bound<'py, PyDict>> {
@@ -79,6 +116,7 @@ pub(crate) fn receiver_dict<'py>(py: Python<'py>, s: &ReceiverStats) -> PyResult
         "duplicate" => s.duplicate,
         "malformed" => s.malformed,
         "gaps" => s.gaps,
+        "mismatch" => s.mismatch,
     });
     Ok(d)
 }

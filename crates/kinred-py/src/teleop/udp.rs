@@ -11,7 +11,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use super::{config_err, hand_of, receiver_dict, refresh_ticks, CodecArgs};
+use super::{books_dict, config_err, hand_of, passivity_of, receiver_dict, refresh_ticks, CodecArgs, TdpaArgs};
 use crate::arrays::matrix;
 use crate::channel::{channel_dict, ChannelArgs};
 use crate::dicts::py_dict;
@@ -67,6 +67,7 @@ fn end_dict<'py>(py: Python<'py>, r: &EndReport) -> PyResult<Bound<'py, PyDict>>
     d.set_item("overruns", r.overruns)?;
     d.set_item("max_late_ms", r.max_late_ms)?;
     d.set_item("seconds", r.seconds)?;
+    d.set_item("energy", books_dict(py, &r.energy)?)?;
     Ok(d)
 }
 
@@ -77,6 +78,8 @@ fn end_config(
     rate_hz: f64,
     linger_s: f64,
     refresh_ms: Option<f64>,
+    passivity: &str,
+    tdpa: Option<TdpaArgs>,
 ) -> PyResult<EndConfig> {
     if !(linger_s.is_finite() && linger_s > 0.0) {
         return Err(config_err("linger", format!("must be finite and > 0 s, got {linger_s}")));
@@ -88,13 +91,14 @@ fn end_config(
         rate_hz,
         linger: Duration::from_secs_f64(linger_s),
         refresh_ticks: refresh_ticks(refresh_ms, rate_hz)?,
+        passivity: passivity_of(passivity, tdpa)?,
     })
 }
 
 /// The teleoperator end on `end`'s socket: waits up to `linger_s` for the operator, runs until
 /// its end packet (at most `max_seconds`), returns what it did. The GIL is released.
 #[pyfunction]
-#[pyo3(signature = (end, *, material, position_codec, force_codec, channel, rate_hz=1000.0, linger_s=10.0, max_seconds=3600.0, refresh_ms=None))]
+#[pyo3(signature = (end, *, material, position_codec, force_codec, channel, rate_hz=1000.0, linger_s=10.0, max_seconds=3600.0, refresh_ms=None, passivity="none", tdpa=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn serve_top<'py>(
     py: Python<'py>,
@@ -107,9 +111,11 @@ pub fn serve_top<'py>(
     linger_s: f64,
     max_seconds: f64,
     refresh_ms: Option<f64>,
+    passivity: &str,
+    tdpa: Option<TdpaArgs>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let material: Material = material.parse().py_err()?;
-    let cfg = end_config(&position_codec, &force_codec, &channel, rate_hz, linger_s, refresh_ms)?;
+    let cfg = end_config(&position_codec, &force_codec, &channel, rate_hz, linger_s, refresh_ms, passivity, tdpa)?;
     let socket = end.borrow_mut().take()?; // the borrow ends here: the run holds only the socket
     let r = py.detach(|| udp::serve_top(socket, &cfg, Slave::default(), material.params(), max_seconds)).py_err()?;
     end_dict(py, &r)
@@ -119,7 +125,8 @@ pub fn serve_top<'py>(
 /// track at `rate_hz` in real time. The GIL is released.
 #[pyfunction]
 #[pyo3(signature = (end, peer, position, velocity, *, position_codec, force_codec, channel, hand="track",
-    hand_stiffness=None, drift_m=f64::INFINITY, rate_hz=1000.0, linger_s=2.0, refresh_ms=None))]
+    hand_stiffness=None, drift_m=f64::INFINITY, rate_hz=1000.0, linger_s=2.0, refresh_ms=None, passivity="none",
+    tdpa=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn run_op<'py>(
     py: Python<'py>,
@@ -136,6 +143,8 @@ pub fn run_op<'py>(
     rate_hz: f64,
     linger_s: f64,
     refresh_ms: Option<f64>,
+    passivity: &str,
+    tdpa: Option<TdpaArgs>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let peer: SocketAddr = peer.parse().map_err(|e| config_err("peer", format!("{peer:?}: {e}")))?;
     let (x, _, dx) = matrix(&position, "position")?;
@@ -143,7 +152,7 @@ pub fn run_op<'py>(
     if dx != 3 || dv != 3 {
         return Err(crate::errors::InputError::new_err("position and velocity must be (N, 3) arrays"));
     }
-    let cfg = end_config(&position_codec, &force_codec, &channel, rate_hz, linger_s, refresh_ms)?;
+    let cfg = end_config(&position_codec, &force_codec, &channel, rate_hz, linger_s, refresh_ms, passivity, tdpa)?;
     let hand = hand_of(hand, hand_stiffness)?;
     let socket = end.borrow_mut().take()?;
     let r = py.detach(|| udp::run_op(socket, peer, &cfg, hand, drift_m, x, v)).py_err()?;
