@@ -451,7 +451,8 @@ def teleop_loop(position: _Matrix, velocity: _Matrix, *, material: str, position
                 force_codec: StreamCodec, forward: Channel, backward: Channel,
                 hand: str = "track", hand_stiffness: Optional[float] = None, drift_m: float = ...,
                 refresh_ms: Optional[float] = None, rate_hz: float = 1000.0,
-                uncoded: bool = False) -> LoopRun:
+                uncoded: bool = False, passivity: str = "none",
+                tdpa: Optional[dict[str, Optional[float]]] = None) -> LoopRun:
     """The closed bilateral loop in simulated time (see kinred_rs.teleop.run_loop)."""
 
 def run_sessions(codec: StreamCodec, signal: _Matrix, sessions: int, ticks: int,
@@ -505,13 +506,15 @@ class UdpEnd:
 
 def serve_top(end: UdpEnd, *, material: str, position_codec: StreamCodec, force_codec: StreamCodec,
               channel: Channel, rate_hz: float = 1000.0, linger_s: float = 10.0,
-              max_seconds: float = 3600.0, refresh_ms: Optional[float] = None) -> EndReport:
+              max_seconds: float = 3600.0, refresh_ms: Optional[float] = None, passivity: str = "none",
+              tdpa: Optional[dict[str, Optional[float]]] = None) -> EndReport:
     """The teleoperator end over UDP (blocks; the GIL is released)."""
 
 def run_op(end: UdpEnd, peer: str, position: _Matrix, velocity: _Matrix, *, position_codec: StreamCodec,
            force_codec: StreamCodec, channel: Channel, hand: str = "track",
            hand_stiffness: Optional[float] = None, drift_m: float = ..., rate_hz: float = 1000.0,
-           linger_s: float = 2.0, refresh_ms: Optional[float] = None) -> EndReport:
+           linger_s: float = 2.0, refresh_ms: Optional[float] = None, passivity: str = "none",
+           tdpa: Optional[dict[str, Optional[float]]] = None) -> EndReport:
     """The operator end over UDP (blocks; the GIL is released)."""
 
 _SpecLike = Union["CodecSpec", str, dict[str, Any]]

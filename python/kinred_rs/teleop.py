@@ -170,6 +170,8 @@ def _codec_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--alpha", type=float, default=None, help="--force-codec gbdt: the force JND alpha_f (default 0.1)")
     g.add_argument("--refresh-ms", type=float,
                    help="send at least this often whatever the codec says (for lossy links; default: never)")
+    g.add_argument("--passivity", choices=list(PASSIVITY), default="none",
+                   help="tdpa: the time-domain passivity approach on this end (both ends must agree; docs/teleop.md)")
 
 
 def _channel_of(a: argparse.Namespace) -> Channel:
@@ -203,6 +205,9 @@ def _summary(role: str, r: dict[str, Any]) -> str:
         lost = r["peer_sent"] - rx["accepted"] - rx["stale"]
         lines.append(f"  from the peer: sent {r['peer_sent']} = received {rx['accepted'] + rx['stale']} "
                      f"+ lost {lost}")
+    e = r["energy"]
+    lines.append(f"  energy mJ (passivity {r['passivity']}): in {1e3 * e['input_j']:.3f}, out {1e3 * e['output_j']:.3f}, "
+                 f"dissipated {1e3 * e['dissipated_j']:.3f}; the peer reported {1e3 * e['peer_input_j']:.3f} in")
     return "\n".join(lines)
 
 
@@ -212,7 +217,8 @@ def cmd_serve_top(a: argparse.Namespace) -> int:
     print(f"kinred serve-top: listening on {end.address}", flush=True)
     r = _rs.serve_top(end, material=a.material, position_codec=pc, force_codec=fc,
                       channel=_channel_of(a).to_dict(), linger_s=a.wait, max_seconds=a.max_seconds,
-                      refresh_ms=a.refresh_ms)
+                      refresh_ms=a.refresh_ms, passivity=a.passivity)
+    r["passivity"] = a.passivity
     print(jsonio.dumps(r) if a.json else _summary("serve-top", r), flush=True)
     return 0
 
@@ -226,11 +232,14 @@ def cmd_run_op(a: argparse.Namespace) -> int:
         x, v = np.ascontiguousarray(x[:n]), np.ascontiguousarray(v[:n])
     end = _rs.UdpEnd(f"{a.host}:0")
     r = _rs.run_op(end, a.connect, x, v, position_codec=pc, force_codec=fc, channel=_channel_of(a).to_dict(),
-                   hand=a.hand, linger_s=a.wait, refresh_ms=a.refresh_ms)
+                   hand=a.hand, linger_s=a.wait, refresh_ms=a.refresh_ms, passivity=a.passivity)
+    r["passivity"] = a.passivity
     if r["received"]["accepted"] == 0:
         # a live teleoperator sends at least its first force sample and its end packet
+        why = r["received"]["mismatch"]
         raise _rs.ConfigError(f"invalid peer: no packet from the teleoperator at {a.connect} "
-                              f"({r['sent']} sent, {r['received']['malformed']} malformed received)")
+                              f"({r['sent']} sent, {r['received']['malformed']} malformed received"
+                              + (f"; its packets were refused: {why})" if why else ")"))
     print(jsonio.dumps(r) if a.json else _summary("run-op", r), flush=True)
     return 0
 
@@ -260,7 +269,8 @@ def add_commands(sub: Any) -> None:
     o.add_argument("--motion", choices=list(MOTIONS), default="tap")
     o.add_argument("--seconds", type=float, help="track length (default 5 s simulated, or the whole --input)")
     o.add_argument("--seed", type=int, default=0)
-    o.add_argument("--hand", choices=["track", "impedance"], default="track")
+    o.add_argument("--hand", choices=["track", "impedance", "light"], default="track",
+                   help="the operator's hand: a position source, an arm impedance, or a light grip (docs/teleop.md)")
     o.add_argument("--wait", type=float, default=2.0, help="seconds to wait for the TOP's end packet")
     o.add_argument("--json", action="store_true")
     _codec_args(o)

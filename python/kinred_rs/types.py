@@ -152,6 +152,47 @@ class LoopMetrics(TypedDict):
     tracking_rms_mm: float
     tracking_max_mm: float
     finite: bool
+    channel_energy_j: float
+    peak_generated_j: float
+    hand_work_j: float
+    material_work_j: float
+    dissipated_j: float
+    controller_duty: float
+    drift_final_mm: float
+    drift_max_mm: float
+    oscillation_n: float
+    contacts: int
+
+
+class EnergyLog(TypedDict):
+    """The passivity observers' books per tick (J; docs/teleop.md): each side's input, output,
+    its controller's share and the peer's input as last received; the OP's kept energy; the
+    controllers' gains; the TOP reference's drift (N, 3); the two-port's energy; the force
+    decoded before the OP's controller (N, 3)."""
+
+    decoded_force: npt.NDArray[np.float64]
+    op_input: npt.NDArray[np.float64]
+    op_output: npt.NDArray[np.float64]
+    op_dissipated: npt.NDArray[np.float64]
+    op_peer: npt.NDArray[np.float64]
+    op_kept: npt.NDArray[np.float64]
+    top_input: npt.NDArray[np.float64]
+    top_output: npt.NDArray[np.float64]
+    top_dissipated: npt.NDArray[np.float64]
+    top_peer: npt.NDArray[np.float64]
+    alpha: npt.NDArray[np.float64]
+    gain: npt.NDArray[np.float64]
+    drift: npt.NDArray[np.float64]
+    two_port: npt.NDArray[np.float64]
+
+
+class Books(TypedDict):
+    """One end's passivity observer at the end of a UDP run, J."""
+
+    input_j: float
+    output_j: float
+    dissipated_j: float
+    peer_input_j: float
 
 
 class LoopRun(TypedDict):
@@ -166,6 +207,7 @@ class LoopRun(TypedDict):
     position_flags: npt.NDArray[np.bool_]
     force_flags: npt.NDArray[np.bool_]
     force_decoded_us: npt.NDArray[np.int64]
+    energy: EnergyLog
     stats: LoopStats
     metrics: LoopMetrics
 
@@ -202,3 +244,4 @@ class EndReport(TypedDict):
     overruns: int
     max_late_ms: float
     seconds: float
+    energy: Books

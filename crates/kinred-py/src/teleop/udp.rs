@@ -71,6 +71,7 @@ fn end_dict<'py>(py: Python<'py>, r: &EndReport) -> PyResult<Bound<'py, PyDict>>
     Ok(d)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn end_config(
     position_codec: &CodecArgs<'_>,
     force_codec: &CodecArgs<'_>,
