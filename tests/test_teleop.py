@@ -191,7 +191,8 @@ def test_the_receiver_drops_and_counts(rng):
     for _ in range(1000):
         assert r.accept(rng.integers(0, 256, rng.integers(0, 80), dtype=np.uint8).tobytes()) is None
     assert r.accept(kr.write_packet("lstm", 9, 0, np.zeros(3))) is None  # another stream's codec
-    assert r.stats == {"accepted": 3, "stale": 2, "duplicate": 1, "malformed": 1001, "gaps": 3}
+    assert r.stats == {"accepted": 3, "stale": 2, "duplicate": 1, "malformed": 1001, "gaps": 3,
+                       "mismatch": "another codec"}
 
 
 # ---------------------------------------------------------------- many sessions
