@@ -16,7 +16,8 @@ use kinred_core::deadband::DeadbandConfig;
 use kinred_core::packet::{read_packet, write_packet, CodecId, Header, MAX_VALUES};
 use kinred_core::sim::{simulate, Material, Motion, SimConfig};
 use kinred_core::teleop::sessions::{run_sessions, SessionCodec};
-use kinred_core::teleop::{run_loop, LoopConfig, StreamCodec};
+use kinred_core::teleop::tdpa::{OperatorPassivity, TeleoperatorPassivity};
+use kinred_core::teleop::{run_loop, Hand, LoopConfig, Passivity, StreamCodec};
 
 fn bench(c: &mut Criterion) {
     let header = Header {
@@ -54,6 +55,70 @@ fn bench(c: &mut Criterion) {
     g.throughput(Throughput::Elements((rec.position.len() / 3) as u64));
     g.bench_function("pd_zoh_60s", |b| {
         b.iter(|| run_loop(&cfg, &rec.position, &rec.velocity).unwrap().stats.force_sent)
+    });
+    g.finish();
+
+    // The same loop with TDPA on both sides, with a light grip under 100 ms each way (the
+    // controllers at work), and its ticks without TDPA.
+    let delayed = |seed| kinred_core::channel::ChannelConfig {
+        delay_ms: 100.0,
+        seed,
+        ..kinred_core::channel::ChannelConfig::transparent()
+    };
+    let light = LoopConfig { hand: Hand::LIGHT_GRIP, forward: delayed(1), backward: delayed(2), ..cfg.clone() };
+    let tdpa = LoopConfig { passivity: Passivity::tdpa(), ..light.clone() };
+    let mut g = c.benchmark_group("closed_loop_light_100ms");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements((rec.position.len() / 3) as u64));
+    g.bench_function("pd_zoh_60s", |b| {
+        b.iter(|| run_loop(&light, &rec.position, &rec.velocity).unwrap().stats.force_sent)
+    });
+    g.bench_function("pd_zoh_tdpa_60s", |b| {
+        b.iter(|| run_loop(&tdpa, &rec.position, &rec.velocity).unwrap().stats.force_sent)
+    });
+    g.finish();
+
+    // Observer + controller alone, per tick, on the signals of that TDPA run: the OP's
+    // (display, book, report) and the TOP's (reference, report), replayed with the peer's
+    // energy as it arrived.
+    let run = run_loop(&tdpa, &rec.position, &rec.velocity).unwrap();
+    let n = run.stats.ticks;
+    let row = |v: &[f64], i: usize| [v[3 * i], v[3 * i + 1], v[3 * i + 2]];
+    let e = &run.energy;
+    let mut g = c.benchmark_group("tdpa_tick");
+    g.throughput(Throughput::Elements(n as u64));
+    g.bench_function("op_60k", |b| {
+        b.iter(|| {
+            let mut op = OperatorPassivity::new(Passivity::tdpa(), 1e-3).unwrap();
+            let mut v = [0.0; 3];
+            let mut acc = 0.0;
+            for i in 0..n {
+                op.receive(e.op_peer[i]);
+                let f = op.display(row(&e.decoded_force, i), &v);
+                let x = row(&run.master, i);
+                let p = op.book(&row(&e.decoded_force, i), &f, black_box(&x));
+                if i > 0 {
+                    v = [0, 1, 2].map(|a| (x[a] - run.master[3 * (i - 1) + a]) * 1e3);
+                }
+                acc += p.alpha.min(1e9) + op.report().0.unwrap_or(0.0);
+            }
+            acc
+        })
+    });
+    g.bench_function("top_60k", |b| {
+        b.iter(|| {
+            let mut top = TeleoperatorPassivity::new(Passivity::tdpa(), 1e-3).unwrap();
+            let mut acc = 0.0;
+            let mut force = [0.0; 3];
+            for i in 0..n {
+                top.receive(e.top_peer[i]);
+                let xd = [0, 1, 2].map(|a| run.command[3 * i + a] - e.drift[3 * i + a]);
+                let (x, _, p) = top.reference(black_box(&xd), &[0.0; 3], &force);
+                force = row(&run.force, i);
+                acc += x[2] + p.gain + top.report().0.unwrap_or(0.0);
+            }
+            acc
+        })
     });
     g.finish();
 
