@@ -3,8 +3,9 @@ the simulated datasets and the shipped real lever logs, with the thesis's claims
 Writes ``report.md``, ``results.json``, ``prose.json``, ``figures/*.png`` and ``data/*.txt``.
 
 One module per study (:mod:`.pd`, :mod:`.lstm`, :mod:`.predictive`, :mod:`.cluster`,
-:mod:`.drt`, :mod:`.loop`, :mod:`.generalisation`), each a :class:`~.common.Study` that computes
-its rows, draws its figures, writes its section and its part of ``results.json``;
+:mod:`.drt`, :mod:`.loop`, :mod:`.passivity`, :mod:`.generalisation`), each a
+:class:`~.common.Study` that computes its rows, draws its figures, writes its section and its
+part of ``results.json``;
 :func:`reproduce` checks what every study needs, runs them, then writes the report."""
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from .figures import DB_CAP
 from .generalisation import Generalisation
 from .loop import REFRESH_MS, UDP, Loop
 from .lstm import LSTM
+from .passivity import Passivity
 from .pd import CONTACT_N, K_SWEEP, PD, position_markdown
 from .predictive import Predictive
 
@@ -34,15 +36,16 @@ __all__ = ["SECTIONS", "STUDIES", "check_sections", "reproduce"]
 
 PD_STUDY = PD()
 #: The studies, in the order they run.
-STUDIES: tuple[Study[Any], ...] = (PD_STUDY, Predictive(), LSTM(), Cluster(), DRT(), Loop(), UDP(), Generalisation())
+STUDIES: tuple[Study[Any], ...] = (PD_STUDY, Predictive(), LSTM(), Cluster(), DRT(), Loop(), UDP(), Passivity(),
+                                   Generalisation())
 _BY_NAME = {s.name: s for s in STUDIES}
 #: The report's sections that can be left out with ``--skip`` (the PD study always runs), in the
 #: order their requirements are checked.
-SECTIONS = ("lstm", "predictive", "cluster", "drt", "loop", "udp", "generalisation")
+SECTIONS = ("lstm", "predictive", "cluster", "drt", "loop", "udp", "passivity", "generalisation")
 #: The sections of report.md between the claims and the position rows, in order.
-_SECTION_ORDER = ("lstm", "pd", "predictive", "cluster", "drt", "loop", "udp", "generalisation")
+_SECTION_ORDER = ("lstm", "pd", "predictive", "cluster", "drt", "loop", "udp", "passivity", "generalisation")
 #: The figures' order in report.md (the lever logs' come last, after these).
-_FIGURE_ORDER = ("loop", "pd", "lstm", "cluster", "drt", "predictive")
+_FIGURE_ORDER = ("loop", "passivity", "pd", "lstm", "cluster", "drt", "predictive")
 
 
 def check_sections(skip: Sequence[str] = ()) -> None:

@@ -36,8 +36,9 @@ impl Hand {
     /// A hand of 0.3 kg held at 1000 N/m with 20 N·s/m (within the ranges reported for a
     /// relaxed-to-firm grip on a stylus; a choice, see docs/teleop.md).
     pub const DEFAULT_IMPEDANCE: Hand = Hand::Impedance { mass: 0.3, stiffness: 1000.0, damping: 20.0 };
-    /// A light grip: 0.2 kg held at 200 N/m with 2 N·s/m, the soft, lightly damped end of the
-    /// published ranges (docs/teleop.md), under which a delayed stiff contact goes unstable.
+    /// A light grip: 0.2 kg held at 200 N/m with 2 N·s/m, our choice at the soft, lightly damped
+    /// end of identified arm models (docs/teleop.md), under which a delayed stiff contact goes
+    /// unstable.
     pub const LIGHT_GRIP: Hand = Hand::Impedance { mass: 0.2, stiffness: 200.0, damping: 2.0 };
 }
 
