@@ -9,6 +9,7 @@ fuzz_target!(|data: &[u8]| {
     let mut values = [0.0; MAX_VALUES];
     if let Ok(h) = read_packet(data, &mut values) {
         assert!(values[..h.values()].iter().all(|v| v.is_finite()));
+        assert!(h.energy.is_none_or(|e| e.is_finite() && e >= 0.0));
     }
     let mut r = PacketReceiver::new(CodecId::Pd, 3).expect("receiver");
     for chunk in data.chunks(32) {

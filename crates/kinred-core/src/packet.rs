@@ -773,6 +773,8 @@ mod tests {
         };
         let mut valid = Vec::new();
         write_packet(&Header { with_velocity: true, ..header(5) }, &[0.5; 6], &mut valid).unwrap();
+        let mut rich = Vec::new(); // with the energy field (version 2)
+        write_packet(&Header { with_velocity: true, energy: Some(0.25), ..header(5) }, &[0.5; 6], &mut rich).unwrap();
         let mut r = PacketReceiver::new(CodecId::Pd, 3).unwrap();
         let mut buf = [0u8; MAX_PACKET_BYTES + 8];
         let mut accepted = 0u64;
@@ -786,7 +788,9 @@ mod tests {
                     chunk.copy_from_slice(&w[..chunk.len()]);
                 }
             } else {
-                // a valid packet with a few bytes flipped or cut short
+                // a valid packet (every other one with the energy field) with a few bytes flipped
+                // or cut short
+                let valid = if i % 4 == 1 { &valid } else { &rich };
                 let n = valid.len().min(len.max(1));
                 buf[..n].copy_from_slice(&valid[..n]);
                 let flips = 1 + (x >> 40) % 3;
@@ -795,10 +799,12 @@ mod tests {
                     buf[at] ^= 1 << ((x >> (20 + f)) % 8);
                 }
             }
-            let n = if i % 2 == 0 { len } else { valid.len().min(len.max(1)) };
+            let full = if i % 4 == 1 { valid.len() } else { rich.len() };
+            let n = if i % 2 == 0 { len } else { full.min(len.max(1)) };
             if let Some((h, v)) = r.accept(&buf[..n]) {
                 accepted += 1;
                 assert!(v.len() == h.values() && v.iter().all(|x| x.is_finite()));
+                assert!(h.energy.is_none_or(|e| e.is_finite() && e >= 0.0));
             }
         }
         let s = r.stats();
