@@ -9,12 +9,11 @@ import json
 
 import numpy as np
 import pytest
+from test_teleop import _serve, kinred
 
 import kinred_rs as kr
 from kinred_rs import teleop as T
 from kinred_rs.recording import simulate
-
-from test_teleop import _serve, kinred
 
 TS = 1e-3
 

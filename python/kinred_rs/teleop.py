@@ -206,8 +206,8 @@ def _summary(role: str, r: dict[str, Any]) -> str:
         lines.append(f"  from the peer: sent {r['peer_sent']} = received {rx['accepted'] + rx['stale']} "
                      f"+ lost {lost}")
     e = r["energy"]
-    lines.append(f"  energy mJ (passivity {r['passivity']}): in {1e3 * e['input_j']:.3f}, out {1e3 * e['output_j']:.3f}, "
-                 f"dissipated {1e3 * e['dissipated_j']:.3f}; the peer reported {1e3 * e['peer_input_j']:.3f} in")
+    lines.append(f"  energy mJ (passivity {r['passivity']}): in {1e3 * e['input_j']:.3f}, "
+                 f"out {1e3 * e['output_j']:.3f}, dissipated {1e3 * e['dissipated_j']:.3f}; the peer reported {1e3 * e['peer_input_j']:.3f} in")
     return "\n".join(lines)
 
 
