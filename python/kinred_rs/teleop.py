@@ -207,7 +207,8 @@ def _summary(role: str, r: dict[str, Any]) -> str:
                      f"+ lost {lost}")
     e = r["energy"]
     lines.append(f"  energy mJ (passivity {r['passivity']}): in {1e3 * e['input_j']:.3f}, "
-                 f"out {1e3 * e['output_j']:.3f}, dissipated {1e3 * e['dissipated_j']:.3f}; the peer reported {1e3 * e['peer_input_j']:.3f} in")
+                 f"out {1e3 * e['output_j']:.3f}, dissipated {1e3 * e['dissipated_j']:.3f}; "
+                 f"the peer reported {1e3 * e['peer_input_j']:.3f} in")
     return "\n".join(lines)
 
 
