@@ -179,3 +179,19 @@ def test_the_summary_prints_the_energy_figures():
     assert top.returncode == 0, err
     assert "energy mJ (passivity tdpa): in" in op.stdout, op.stdout
     assert json.loads(out.strip().splitlines()[-1])["energy"]["input_j"] >= 0.0
+
+
+@pytest.mark.parametrize("material", ["marble", "ceramic"])
+def test_the_light_grip_goes_unstable_under_delay_and_tdpa_holds_it(material):
+    track = simulate(material, "tap", 10.0, 0)
+    still = T.run_loop(track, material, hand="light")["metrics"]
+    for delay in (50.0, 200.0):
+        ch = dict(forward=T.Channel(delay_ms=delay), backward=T.Channel(delay_ms=delay, seed=1), hand="light")
+        off = T.run_loop(track, material, **ch)["metrics"]
+        on = T.run_loop(track, material, passivity="tdpa", **ch)["metrics"]
+        # without TDPA: joules made by the channel, a buzzing force, a hand thrown about
+        assert off["channel_energy_j"] > 1.0 and off["oscillation_n"] > 5 * still["oscillation_n"], off
+        assert off["tracking_rms_mm"] > 10.0, off
+        # with it: passive, quiet, the hand on its track within millimetres
+        assert on["channel_energy_j"] < 1e-3 and on["peak_generated_j"] < 1e-3, on
+        assert on["oscillation_n"] < 0.3 * off["oscillation_n"] and on["tracking_rms_mm"] < 10.0, on
