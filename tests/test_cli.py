@@ -83,9 +83,11 @@ SECTIONS = ["Our numbers beside the thesis's claims (k = 0.1)", "The LSTM transm
             "Tapping against dragging (§3.6), PD + ZOH at k = 0.1", "Every dataset at k = 0.1",
             "Real lever logs: PD at k = 0.1 on F_e_Nm", "The GBDT force predictor against ZOH and FOLP (§2.6, §5.5)",
             "Clustering codecs (§2.5, §5.3–5.4), foam tapping", "Dimensionality-reduction codecs (§2.4, chapter 4)",
-            "The closed loop: codecs under delay and loss (issue 7)", "The shipped models outside their training data",
+            "The closed loop: codecs under delay and loss (issue 7)",
+            "Time-domain passivity in the closed loop (issue 15)", "The shipped models outside their training data",
             "Position: own deadband against velocity-assisted recovery (eq. 2.7), k = 0.1", "Figures"]
-FIGURES = (["loop_marble_tap", "loop_foam_drag", "sweep_lever_force", "transmitted_lever_foam_force",
+FIGURES = (["loop_marble_tap", "loop_foam_drag", "passivity_marble_tap", "passivity_delay", "sweep_lever_force",
+            "transmitted_lever_foam_force",
             "predictive_marble_tap", "predicted_zoh", "predicted_folp", "predicted_gbdt", "predicted_hpw",
             "drt_bits_foam_tap", "cluster_k_kmeans", "cluster_k_hierarchical"]
            + [f"transmitted_{d}_{s}" for d in ("foam_tap", "foam_drag") for s in ("velocity", "force")]
@@ -116,7 +118,7 @@ def test_reproduce_writes_a_report(tmp_path):
     assert prose_check.check(tmp_path / "r") == []
     assert len(_strict((tmp_path / "r" / "prose.json").read_text())) > 100
     figs = {f.stem: f for f in (tmp_path / "r" / "figures").glob("*.png")}
-    assert sorted(figs) == sorted(FIGURES) and len(FIGURES) == 32
+    assert sorted(figs) == sorted(FIGURES) and len(FIGURES) == 34
     for name, f in figs.items():
         assert f.stat().st_size > 5000 and f"](figures/{name}.png)" in text
     res = _strict((tmp_path / "r" / "results.json").read_text())
@@ -202,7 +204,7 @@ def test_reproduce_fails_loudly_without_an_extra(tmp_path, package, section):
 
 
 def test_reproduce_skip_sections(tmp_path):
-    skip = "lstm,predictive,cluster,drt,loop,udp,generalisation"
+    skip = "lstm,predictive,cluster,drt,loop,udp,passivity,generalisation"
     run("reproduce", "--out", tmp_path / "r", "--seconds", "2", "--quiet", "--skip", skip, timeout=600)
     text = (tmp_path / "r" / "report.md").read_text()
     for s in skip.split(","):

@@ -296,8 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seconds", type=float, default=60.0, help="seconds simulated per dataset (default 60)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--skip", action="append", default=[], metavar="SECTION",
-                   help="leave a section out (lstm, predictive, cluster, drt, loop, udp, generalisation; repeat "
-                        "for several); without it a section that cannot run (a missing extra) is an error")
+                   help="leave a section out (lstm, predictive, cluster, drt, loop, udp, passivity, generalisation; "
+                        "repeat for several); without it a section that cannot run (a missing extra) is an error")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_reproduce)
 
