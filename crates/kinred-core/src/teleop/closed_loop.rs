@@ -196,7 +196,8 @@ pub struct LoopMetrics {
     pub hand_work_j: f64,
     /// Work the probe did on the material, J (Σ −F·Δx_probe with F the measured force).
     pub material_work_j: f64,
-    /// What the two passivity controllers dissipated, J (0 without TDPA).
+    /// What the two passivity controllers took out, net, J (0 without TDPA; the drift
+    /// compensation, and a damper the hand reverses against within a tick, give a little back).
     pub dissipated_j: f64,
     /// Ticks at which a controller acted, fraction.
     pub controller_duty: f64,

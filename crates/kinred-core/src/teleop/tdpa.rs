@@ -16,7 +16,7 @@
 //! which the OP runs ahead (docs/teleop.md) is the terminations', not the channel's, and a
 //! zero-delay raw loop is exactly lossless.
 //!
-//! **Observer** (Ryu & Hannaford 2002 for one port; the two-port of Ryu & Preusche 2007, Artigas,
+//! **Observer** (Hannaford & Ryu 2002 for one port; the two-port of Ryu & Preusche 2007, Artigas,
 //! Ryu & Preusche 2010 and Ryu, Artigas & Preusche 2010). Each side splits its port's energy by
 //! sign into its input E_in and output E_out, sends E_in with its packets (the energy field of
 //! a version-2 packet, [`crate::packet`]), and keeps Ê_peer, the largest E_in it has received
