@@ -65,9 +65,11 @@ bench: build $(LLEAVES_VENV)/.installed ## criterion and pytest-benchmark with t
 	cd benches && $(LLEAVES_VENV)/bin/pytest -q test_bench_lleaves.py --noconftest --benchmark-only --benchmark-json=../target/pybench_lleaves.json -p no:cacheprovider -o addopts=""
 	$(BIN)/python benches/table.py target/criterion target/pybench.json target/pybench_lleaves.json
 
-wheel: env ## build an abi3 wheel and check it in a clean virtual environment
+wheel: env ## build an abi3 wheel, and one from the sdist, and check each in a clean virtual environment
 	rm -rf dist && $(BIN)/maturin build --release -q -o dist
 	bash scripts/check_wheel.sh $(PYTHON) dist
+	bash scripts/wheel_from_sdist.sh $(PYTHON) $(BIN)/maturin dist/from-sdist
+	bash scripts/check_wheel.sh $(PYTHON) dist/from-sdist
 
 clean: ## remove build outputs (not the environment)
 	cargo clean; rm -rf dist out

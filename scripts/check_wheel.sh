@@ -31,6 +31,9 @@ one_line_error() {
     test "$rc" = 2 && test "$(echo "$msg" | wc -l)" = 1 && echo "$msg" | grep -q "$want"
 }
 "$work/venv/bin/kinred" --version
+# python -m kinred_rs is the kinred command; the licence ships in the wheel
+test "$("$work/venv/bin/python" -m kinred_rs --version)" = "$("$work/venv/bin/kinred" --version)"
+ls "$work"/venv/lib/python*/site-packages/kinred_rs-*.dist-info/licenses/LICENSE >/dev/null
 "$work/venv/bin/kinred" simulate --material foam --motion tap --seconds 2 -o "$work/f.txt"
 "$work/venv/bin/kinred" evaluate "$work/f.txt" --json
 # the shipped LSTM models are in the wheel
