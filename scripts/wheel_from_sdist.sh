@@ -10,7 +10,8 @@ work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 "$maturin" sdist -o "$work/sdist" 2>&1 | tail -1
 sdist=$(ls "$work"/sdist/kinred_rs-*.tar.gz)
-tar tzf "$sdist" | grep -qx "kinred_rs-[0-9.]*/LICENSE" || { echo "the sdist has no LICENSE" >&2; exit 1; }
+tar tzf "$sdist" > "$work/contents"  # (not piped into grep -q: tar would die of SIGPIPE under pipefail)
+grep -qx "kinred_rs-[0-9.]*/LICENSE" "$work/contents" || { echo "the sdist has no LICENSE" >&2; exit 1; }
 echo "== building a wheel from $(basename "$sdist") in $work"
 "$python" -m venv "$work/venv"
 "$work/venv/bin/pip" install -q --upgrade pip
