@@ -10,6 +10,9 @@ docs/clustering.md.
   assigned to its nearest centroid (Rust) and sent iff its cluster is a sent one. Causal.
 - :func:`k_scores` and :func:`choose_k` — inertia, silhouette (SC), Calinski–Harabasz (CHI) and
   Davies–Bouldin (DBI) over a range of K, and the documented rule that picks K.
+- :func:`rate_at_quality_scorer` — a scikit-learn scorer: the lowest rate at HPW-PSNR ≥ a floor,
+  for ``GridSearchCV`` over ``n_clusters`` / ``n_sent`` (the codecs have ``get_params`` /
+  ``set_params`` and clone with ``sklearn.base.clone``: :mod:`kinred_rs.estimator`).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import numpy as np
 from . import _kinred_rs as _rs
 from . import weights
 from .arrays import matrix
+from .estimator import Params
 from .types import Evaluation
 
 METHODS = ("kmeans", "hierarchical")
@@ -122,9 +126,11 @@ def _result(out: tuple) -> ClusterResult:
 
 
 @dataclass
-class BlockClusterCodec:
+class BlockClusterCodec(Params):
     """The thesis's block codec, scikit-learn style: ``fit(x)`` clusters each block of ``x``,
-    ``encode(x)`` (fitting first if needed) runs the codec in Rust."""
+    ``encode(x)`` (fitting first if needed) runs the codec in Rust. The parameters are the
+    dataclass fields but ``labels_`` (``get_params`` / ``set_params``, ``sklearn.base.clone``);
+    ``labels_`` is what ``fit`` learns (absent before)."""
 
     method: str = "kmeans"
     n_clusters: int = 6
@@ -132,14 +138,15 @@ class BlockClusterCodec:
     block: int = DEFAULT_BLOCK
     receiver: str = "centroid"
     random_state: int = 0
-    labels_: Optional[np.ndarray] = field(default=None, repr=False)
+    labels_: Optional[np.ndarray] = field(default=None, init=False, repr=False)
 
-    def fit(self, x: Any) -> "BlockClusterCodec":
+    def fit(self, x: Any, y: Any = None) -> "BlockClusterCodec":
+        """Clusters each block of ``x`` (``y`` is ignored: scikit-learn's signature)."""
         _check(self.method, self.n_clusters, self.n_sent, self.receiver)
         self.labels_ = block_labels(matrix(x), self.method, self.n_clusters, self.block, self.random_state)
         return self
 
-    def fit_predict(self, x: Any) -> np.ndarray:
+    def fit_predict(self, x: Any, y: Any = None) -> np.ndarray:
         """Each sample's label within its block."""
         labels = self.fit(x).labels_
         assert labels is not None
@@ -167,11 +174,12 @@ class BlockClusterCodec:
 
 
 @dataclass
-class StreamingClusterCodec:
+class StreamingClusterCodec(Params):
     """A codebook fitted once (``fit`` on training data): K centroids and the ``n_sent``
     clusters with the most training samples. ``predict`` assigns samples to their nearest
     centroid (Rust); ``encode`` runs the streaming codec. For the hierarchical method the
-    centroids are the means of the clusters, and new samples go to the nearest mean."""
+    centroids are the means of the clusters, and new samples go to the nearest mean. The
+    parameters are the dataclass fields but ``codebook_``, what ``fit`` (or :meth:`load`) sets."""
 
     method: str = "kmeans"
     n_clusters: int = 6
@@ -179,9 +187,10 @@ class StreamingClusterCodec:
     receiver: str = "centroid"
     random_state: int = 0
     signal: str = ""
-    codebook_: Optional[_rs.Codebook] = field(default=None, repr=False)
+    codebook_: Optional[_rs.Codebook] = field(default=None, init=False, repr=False)
 
-    def fit(self, x: Any) -> "StreamingClusterCodec":
+    def fit(self, x: Any, y: Any = None) -> "StreamingClusterCodec":
+        """Fits the codebook on ``x`` (``y`` is ignored: scikit-learn's signature)."""
         _check(self.method, self.n_clusters, self.n_sent, self.receiver)
         require()
         x = matrix(x)
@@ -242,7 +251,60 @@ class StreamingClusterCodec:
         """A codec from a codebook file (WeightsError names the field that is wrong)."""
         b = _rs.Codebook.load(path)
         method = b.method if b.method in METHODS else "kmeans"
-        return cls(method, b.num_clusters, sum(b.sent), receiver, signal=b.signal, codebook_=b)
+        codec = cls(method, b.num_clusters, sum(b.sent), receiver, signal=b.signal)
+        codec.codebook_ = b
+        return codec
+
+
+# -- scikit-learn: a scorer for model selection ------------------------------------------
+
+
+def rate_at_quality_score(rate: float, hpw_psnr_db: float, floor_db: float) -> float:
+    """The score of a codec run with transmission rate ``rate`` (eq. 3.5, 0 … 1) and mean
+    HPW-PSNR ``hpw_psnr_db`` (dB) against the quality floor ``floor_db``; higher is better::
+
+        score = −rate                 if HPW-PSNR ≥ floor   (in [−1, 0])
+        score = −1 − d / (1 + d)      otherwise, d = floor − HPW-PSNR in dB   (in [−2, −1))
+
+    So every run that meets the floor beats every run that misses it, the lowest rate wins among
+    those that meet it, and among those that miss it the one closest to the floor ranks first.
+    HPW-PSNR = +∞ (a perfect reconstruction) meets any floor; −∞ (or NaN) gives −2, the lowest
+    score (so do shortfalls too large for d / (1 + d) to differ from 1 in floating point)."""
+    if hpw_psnr_db >= floor_db:
+        return -float(rate)
+    d = floor_db - hpw_psnr_db
+    return -2.0 if not np.isfinite(d) else -1.0 - d / (1.0 + d)
+
+
+@dataclass(frozen=True)
+class RateAtQualityScorer:
+    """A scikit-learn scorer, ``scorer(codec, x, y=None) -> float``: the codec's
+    :meth:`evaluate` on ``x`` (the test fold, in time order) scored by
+    :func:`rate_at_quality_score` with ``rate`` = ``e["rate"]`` and HPW-PSNR = ``e["hpw_mean"]``,
+    the figures the report's tables give. Pass it as ``scoring=`` to ``GridSearchCV`` or
+    ``cross_val_score``; made by :func:`rate_at_quality_scorer`.
+
+    A :class:`StreamingClusterCodec` is scored as fitted (its codebook from the training fold).
+    A :class:`BlockClusterCodec` clusters the very samples it sends, so a fresh copy with the
+    same parameters is fitted on the test fold itself; its training fold is not used."""
+
+    floor_db: float
+
+    def __call__(self, estimator: Any, x: Any, y: Any = None) -> float:
+        x = matrix(x)
+        if isinstance(estimator, BlockClusterCodec):
+            estimator = type(estimator)(**estimator.get_params(deep=False))
+        e = estimator.evaluate(x)
+        return rate_at_quality_score(e["rate"], e["hpw_mean"], self.floor_db)
+
+
+def rate_at_quality_scorer(floor_db: float) -> RateAtQualityScorer:
+    """The scorer that makes ``GridSearchCV`` pick the lowest transmission rate whose HPW-PSNR is
+    at least ``floor_db`` dB (:class:`RateAtQualityScorer`, :func:`rate_at_quality_score`); a
+    floor that is not a finite number is a ConfigError."""
+    if not np.isfinite(floor_db):
+        raise _rs.ConfigError(f"invalid floor_db: {floor_db!r} (expected a finite number of dB)")
+    return RateAtQualityScorer(float(floor_db))
 
 
 # -- choosing K ---------------------------------------------------------------------------

@@ -10,20 +10,25 @@ with torch) and orchestrates. docs/drt.md has the details.
 
 Both give a :class:`DrtResult`: the embedding, the reconstruction, and the bits by eq. 4.11
 and by a real 8-bit quantiser (``quantize=True`` also rebuilds from the quantised values).
+
+All three codec classes (with :class:`UMAPCodec`) follow scikit-learn's estimator protocol
+(:mod:`kinred_rs.estimator`): the parameters are the dataclass fields that ``__init__`` takes,
+with ``get_params`` / ``set_params`` and ``sklearn.base.clone``; what ``fit`` learns is in the
+fields ending in ``_``, which ``__init__`` does not take.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from importlib import resources
-from os import PathLike
-from typing import Any, Optional, Union
+from typing import Any, Optional
 
 import numpy as np
 
 from . import _kinred_rs as _rs
 from . import weights
 from .arrays import matrix
+from .estimator import Params
 
 #: Embedding size per signal (the thesis: position + velocity 6 → 3, force 3 → 2).
 TARGET_DIMS = {"position_velocity": 3, "force": 2, "velocity": 2, "position": 2}
@@ -39,7 +44,7 @@ class DrtResult:
 
 
 @dataclass
-class PCACodec:
+class PCACodec(Params):
     """PCA per block of ``block`` samples to ``n_components`` dimensions (scikit-learn's PCA
     fits; the projection and the inverse run in Rust). ``fit`` stores each block's mean and
     basis; ``transform`` / ``inverse_transform`` apply them; ``encode`` runs the codec."""
@@ -47,10 +52,11 @@ class PCACodec:
     n_components: int = 2
     block: int = DEFAULT_BLOCK
     quantize: bool = False
-    means_: Optional[np.ndarray] = field(default=None, repr=False)
-    bases_: Optional[np.ndarray] = field(default=None, repr=False)
+    means_: Optional[np.ndarray] = field(default=None, init=False, repr=False)
+    bases_: Optional[np.ndarray] = field(default=None, init=False, repr=False)
 
-    def fit(self, x: Any) -> "PCACodec":
+    def fit(self, x: Any, y: Any = None) -> "PCACodec":
+        """Each block's mean and basis (``y`` is ignored: scikit-learn's signature)."""
         try:
             from sklearn.decomposition import PCA
         except ImportError as e:
@@ -84,7 +90,7 @@ class PCACodec:
     def transform(self, x: Any) -> np.ndarray:
         return self.encode(x).embedding
 
-    def fit_transform(self, x: Any) -> np.ndarray:
+    def fit_transform(self, x: Any, y: Any = None) -> np.ndarray:
         return self.fit(x).encode(x).embedding
 
     def inverse_transform(self, y: Any) -> np.ndarray:
@@ -102,10 +108,11 @@ def default_sae_path(signal: str) -> Any:
 
 
 @dataclass
-class SAECodec:
+class SAECodec(Params):
     """The stacked autoencoder codec: ``autoencoder`` is a :class:`Autoencoder`, a path, or
     None for the shipped one of ``signal``. ``fit`` trains a new one (torch, the ``train``
-    extra)."""
+    extra) into ``autoencoder_``, which then takes the place of ``autoencoder`` (the parameter
+    itself is left as it was); without ``fit`` the codec runs ``autoencoder``."""
 
     signal: str = "force"
     autoencoder: Any = None
@@ -113,23 +120,29 @@ class SAECodec:
     quantize: bool = False
     epochs: int = 60
     seed: int = 0
+    autoencoder_: Optional[_rs.Autoencoder] = field(default=None, init=False, repr=False)
 
     def _model(self) -> _rs.Autoencoder:
+        if self.autoencoder_ is not None:
+            return self.autoencoder_
         a = self.autoencoder
         if isinstance(a, _rs.Autoencoder):
             return a
-        path: Union[str, PathLike[str], Any] = a if a is not None else default_sae_path(self.signal)
-        self.autoencoder = _rs.Autoencoder.load(str(path))
-        return self.autoencoder
+        path = str(a if a is not None else default_sae_path(self.signal))
+        cached = self.__dict__.get("_loaded")  # the file read once; a new path or signal reads anew
+        if cached is None or cached[0] != path:
+            cached = self.__dict__["_loaded"] = (path, _rs.Autoencoder.load(path))
+        return cached[1]
 
-    def fit(self, x: Any) -> "SAECodec":
+    def fit(self, x: Any, y: Any = None) -> "SAECodec":
+        """Trains an autoencoder on ``x`` into ``autoencoder_`` (``y`` is ignored)."""
         try:
             from .training.train_drt import train_sae
         except ImportError as e:
             raise _rs.ConfigError(f"training the autoencoder needs torch: pip install 'kinred-rs[train]' ({e})") from e
 
         doc, _ = train_sae(matrix(x), self.signal, epochs=self.epochs, seed=self.seed)
-        self.autoencoder = _rs.Autoencoder.from_json(weights.text(doc), "trained")
+        self.autoencoder_ = _rs.Autoencoder.from_json(weights.text(doc), "trained")
         return self
 
     def encode(self, x: Any) -> DrtResult:
@@ -159,7 +172,7 @@ def require_umap() -> None:
 
 
 @dataclass
-class UMAPCodec:
+class UMAPCodec(Params):
     """UMAP (umap-learn, §2.4.5: ``n_neighbors`` = 50, small ``min_dist``; initialised by PCA,
     since umap-learn's default spectral initialisation gave a different embedding in each
     process on this machine despite ``random_state``) fitted on training samples, with the dense
@@ -175,11 +188,12 @@ class UMAPCodec:
     quantize: bool = False
     recon_epochs: int = 20
     random_state: int = 0
-    umap_: Any = field(default=None, repr=False)
-    decoder_: Optional[_rs.Mlp] = field(default=None, repr=False)
-    decoder_doc_: Optional[dict[str, Any]] = field(default=None, repr=False)
+    umap_: Any = field(default=None, init=False, repr=False)
+    decoder_: Optional[_rs.Mlp] = field(default=None, init=False, repr=False)
+    decoder_doc_: Optional[dict[str, Any]] = field(default=None, init=False, repr=False)
 
-    def fit(self, x: Any) -> "UMAPCodec":
+    def fit(self, x: Any, y: Any = None) -> "UMAPCodec":
+        """UMAP and the reconstruction network on ``x`` (``y`` is ignored)."""
         import warnings
 
         require_umap()
