@@ -15,7 +15,7 @@ use std::path::Path;
 use serde::Deserialize;
 use serde_json::Value;
 
-use super::{Builder, MissingType, TreeEnsemble};
+use super::{Builder, MissingType, TreeEnsemble, LEAF};
 use crate::weights::{boolean, finite, integer, named, parse, read_text, required, string};
 use crate::{Error, Result};
 
@@ -80,6 +80,60 @@ impl TreeEnsemble {
     /// Parses and checks the text of a LightGBM JSON model dump; `path` only names it in errors.
     pub fn from_lightgbm_json(text: &str, path: &str) -> Result<(Self, LightGbmInfo)> {
         parse::<RawDump>(text, path)?.check(path)
+    }
+
+    /// A LightGBM JSON model dump of these trees with `info` (what
+    /// [`TreeEnsemble::from_lightgbm_json`] reads back to an equal ensemble with the same
+    /// predictions, bit for bit): only the fields this loader reads, each tree's splits and
+    /// leaves numbered depth-first, left before right (the order the loader stores them in).
+    pub fn to_lightgbm_json(&self, info: &LightGbmInfo) -> String {
+        let trees: Vec<Value> = self
+            .roots
+            .iter()
+            .enumerate()
+            .map(|(t, &root)| {
+                let mut counts = (0u64, 0u64);
+                let structure = self.dump_subtree(root, &mut counts);
+                serde_json::json!({"tree_index": t, "num_leaves": counts.1, "num_cat": 0, "tree_structure": structure})
+            })
+            .collect();
+        let mut doc = serde_json::json!({
+            "name": "tree",
+            "version": info.version,
+            "num_class": 1,
+            "num_tree_per_iteration": 1,
+            "max_feature_idx": self.num_features - 1,
+            "objective": info.objective,
+            "average_output": self.average,
+            "tree_info": trees,
+        });
+        if !info.feature_names.is_empty() {
+            doc["feature_names"] = info.feature_names.clone().into();
+        }
+        doc.to_string()
+    }
+
+    /// The dump of the subtree at `link`; `counts` numbers the splits and leaves seen so far.
+    fn dump_subtree(&self, link: u32, counts: &mut (u64, u64)) -> Value {
+        if link & LEAF != 0 {
+            counts.1 += 1;
+            return serde_json::json!({"leaf_index": counts.1 - 1, "leaf_value": self.leaves[(link & !LEAF) as usize]});
+        }
+        let n = self.nodes[link as usize];
+        counts.0 += 1;
+        let index = counts.0 - 1;
+        let left = self.dump_subtree(n.left, counts);
+        let right = self.dump_subtree(n.right, counts);
+        serde_json::json!({
+            "split_index": index,
+            "split_feature": n.feature,
+            "threshold": n.threshold,
+            "decision_type": "<=",
+            "default_left": n.default_left,
+            "missing_type": n.missing.name(),
+            "left_child": left,
+            "right_child": right,
+        })
     }
 }
 
@@ -374,5 +428,28 @@ mod tests {
         let mut v = dump();
         v["tree_info"][1]["num_cat"] = json!(2);
         assert_field(&v, "tree_info[1].num_cat", "categorical");
+    }
+
+    #[test]
+    fn writes_a_dump_back() {
+        let (m, info) = load(&dump()).unwrap();
+        let (back, info2) = TreeEnsemble::from_lightgbm_json(&m.to_lightgbm_json(&info), "m.json").unwrap();
+        assert_eq!((&back, &info2), (&m, &info));
+        // two models joined by `extended`, without feature names
+        let both = m.extended(&m).unwrap();
+        let bare = LightGbmInfo { feature_names: vec![], ..info };
+        let (back, info3) = TreeEnsemble::from_lightgbm_json(&both.to_lightgbm_json(&bare), "m.json").unwrap();
+        assert_eq!((&back, &info3), (&both, &bare));
+        let (m, info) = TreeEnsemble::load_lightgbm(crate::shipped_model("gbdt_force.x.json")).unwrap();
+        let (back, info2) = TreeEnsemble::from_lightgbm_json(&m.to_lightgbm_json(&info), "x.json").unwrap();
+        assert_eq!((&back, &info2), (&m, &info));
+        let xs: Vec<f64> = (0..6 * 300).map(|i| (i as f64 * 0.71).sin() * 0.05).collect();
+        let (mut pa, mut pb) = (Vec::new(), Vec::new());
+        m.predict_into(&xs, &mut pa).unwrap();
+        back.predict_into(&xs, &mut pb).unwrap();
+        assert_eq!(
+            pa.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            pb.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
     }
 }

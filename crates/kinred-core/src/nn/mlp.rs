@@ -361,6 +361,35 @@ dispatch! {
 }
 
 impl Mlp {
+    /// The network as its JSON object (no `kind`): its layers and scalers.
+    fn to_value(&self) -> Value {
+        let scaler = |s: &Scaler| serde_json::json!({"min": s.min, "max": s.max});
+        let layers: Vec<Value> = self
+            .layers
+            .iter()
+            .map(|l| {
+                let rows: Vec<&[f64]> = l.weight.chunks_exact(l.inputs).collect();
+                serde_json::json!({"weight": rows, "bias": l.bias, "activation": l.act.name()})
+            })
+            .collect();
+        let mut v = serde_json::json!({ "layers": layers });
+        for (key, s) in [("input_scaler", &self.input_scaler), ("output_scaler", &self.output_scaler)] {
+            if let Some(s) = s {
+                v[key] = scaler(s);
+            }
+        }
+        v
+    }
+
+    /// The network's `kinred.mlp` document (docs/weights.md): what [`Mlp::from_json`] reads back
+    /// to an equal network, which computes the same outputs bit for bit.
+    pub fn to_json(&self) -> String {
+        let mut v = self.to_value();
+        v["kind"] = MLP_KIND.into();
+        v["format_version"] = MLP_FORMAT_VERSION.into();
+        v.to_string()
+    }
+
     /// Reads a `kinred.mlp` file.
     pub fn load(path: impl AsRef<Path>) -> Result<Mlp> {
         let (text, shown) = read_text(path.as_ref())?;
@@ -388,6 +417,19 @@ pub struct Autoencoder {
 }
 
 impl Autoencoder {
+    /// The pair's `kinred.autoencoder` document (docs/weights.md): what
+    /// [`Autoencoder::from_json`] reads back to an equal pair (the file's informative fields
+    /// beside the two networks are not kept, so they are not written).
+    pub fn to_json(&self) -> String {
+        serde_json::json!({
+            "kind": AUTOENCODER_KIND,
+            "format_version": MLP_FORMAT_VERSION,
+            "encoder": self.encoder.to_value(),
+            "decoder": self.decoder.to_value(),
+        })
+        .to_string()
+    }
+
     /// Reads a `kinred.autoencoder` file.
     pub fn load(path: impl AsRef<Path>) -> Result<Autoencoder> {
         let (text, shown) = read_text(path.as_ref())?;
@@ -485,6 +527,29 @@ mod tests {
                 Err(Error::Weights { field: f, .. }) => assert_eq!(f, field, "{change}"),
                 other => panic!("{change}: {other:?}"),
             }
+        }
+    }
+
+    #[test]
+    fn writes_its_documents_back() {
+        let m = Mlp::from_json(NET, "n.json").unwrap();
+        assert_eq!(Mlp::from_json(&m.to_json(), "n.json").unwrap(), m);
+        let no_scalers = Mlp::from_json(&NET.replace(r#""input_scaler":{"min":[0,0],"max":[2,4]},"#, ""), "n.json");
+        let no_scalers = no_scalers.unwrap();
+        assert_eq!(Mlp::from_json(&no_scalers.to_json(), "n.json").unwrap(), no_scalers);
+        for name in ["sae_force.json", "sae_position_velocity.json"] {
+            let a = Autoencoder::load(crate::shipped_model(name)).unwrap();
+            let back = Autoencoder::from_json(&a.to_json(), name).unwrap();
+            assert_eq!(back, a);
+            let d = a.encoder.input_size();
+            let xs: Vec<f64> = (0..d * 40).map(|i| (i as f64 * 0.13).sin() * 0.04).collect();
+            let (mut ya, mut yb) = (Vec::new(), Vec::new());
+            a.encoder.forward_into(&xs, &mut ya).unwrap();
+            back.encoder.forward_into(&xs, &mut yb).unwrap();
+            assert_eq!(
+                ya.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                yb.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+            );
         }
     }
 }

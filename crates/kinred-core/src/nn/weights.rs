@@ -52,7 +52,10 @@ pub struct Labels {
     pub comparison: Comparison,
 }
 
-/// A checked LSTM transmit-flag model: the network, its scaler and how to run it.
+/// A checked LSTM transmit-flag model: the network, its scaler and how to run it. It keeps the
+/// weights as the file gave them too (the network holds them rounded, packed and with the two
+/// biases summed), so that [`LstmModel::to_json`] writes the document back. Equality compares
+/// the document (not the instruction set the kernels run with).
 #[derive(Clone)]
 pub struct LstmModel {
     net: LstmNet,
@@ -64,6 +67,21 @@ pub struct LstmModel {
     scaler_max: Vec<f64>,
     labels: Labels,
     trainer: Option<String>,
+    /// Each layer's weight_ih, weight_hh (row-major), bias_ih and bias_hh, as read.
+    layers: Vec<[Vec<f64>; 4]>,
+    head_weight: Vec<f64>,
+    head_bias: f64,
+}
+
+impl PartialEq for LstmModel {
+    fn eq(&self, o: &Self) -> bool {
+        let key = |m: &LstmModel| {
+            (m.mode, m.signal.clone(), m.timestep, m.labels, m.trainer.clone(), m.head_bias, m.input_size())
+        };
+        key(self) == key(o)
+            && (&self.scaler_min, &self.scaler_max, &self.layers, &self.head_weight)
+                == (&o.scaler_min, &o.scaler_max, &o.layers, &o.head_weight)
+    }
 }
 
 impl std::fmt::Debug for LstmModel {
@@ -135,6 +153,48 @@ impl LstmModel {
     /// The `trainer` object (versions, epochs, data fingerprint) as compact JSON, if present.
     pub fn trainer_json(&self) -> Option<&str> {
         self.trainer.as_deref()
+    }
+
+    /// The model's weights document (docs/weights.md): what [`LstmModel::from_json_str`] reads
+    /// back to an equal model, whose outputs are the same bit for bit.
+    pub fn to_json(&self) -> String {
+        let (d, h) = (self.input_size(), self.hidden_size());
+        let rows = |m: &[f64], cols: usize| m.chunks_exact(cols).map(<[f64]>::to_vec).collect::<Vec<_>>();
+        let layers: Vec<Value> = self
+            .layers
+            .iter()
+            .enumerate()
+            .map(|(l, [w_ih, w_hh, b_ih, b_hh])| {
+                serde_json::json!({
+                    "weight_ih": rows(w_ih, if l == 0 { d } else { h }),
+                    "weight_hh": rows(w_hh, h),
+                    "bias_ih": b_ih,
+                    "bias_hh": b_hh,
+                })
+            })
+            .collect();
+        let mut doc = serde_json::json!({
+            "kind": LSTM_KIND,
+            "format_version": LSTM_FORMAT_VERSION,
+            "mode": self.mode.name(),
+            "signal": self.signal,
+            "input_size": d,
+            "hidden_size": h,
+            "num_layers": self.num_layers(),
+            "timestep": self.timestep,
+            "scaler": {"min": self.scaler_min, "max": self.scaler_max},
+            "labels": {
+                "alpha": self.labels.alpha,
+                "magnitude": self.labels.magnitude.name(),
+                "comparison": self.labels.comparison.name(),
+            },
+            "layers": layers,
+            "head": {"weight": [self.head_weight], "bias": [self.head_bias]},
+        });
+        if let Some(t) = self.trainer.as_deref().and_then(|t| serde_json::from_str::<Value>(t).ok()) {
+            doc["trainer"] = t;
+        }
+        doc.to_string()
     }
 
     /// x' = (x − min) / (max − min) − 0.5 (Table 2.2). `x` and `out` have `input_size` values.
@@ -467,6 +527,9 @@ impl RawModel {
             scaler_max: hi,
             labels: Labels { alpha, magnitude, comparison },
             trainer: self.trainer.as_ref().filter(|t| !t.is_null()).map(|t| t.to_string()),
+            layers: flat,
+            head_weight: head_w,
+            head_bias: head_b,
         })
     }
 }
@@ -744,5 +807,17 @@ pub(crate) mod tests {
         assert_eq!(field_of(with(g.clone(), "/tolerance", 0.into())), "tolerance");
         assert_eq!(field_of(with(g.clone(), "/inputs", serde_json::json!([]))), "inputs");
         assert_eq!(field_of(without(g, "", "model")), "model");
+    }
+
+    #[test]
+    fn writes_its_document_back() {
+        let v = model_json(3, 5, 2, "window", 10);
+        let m = load(&v).unwrap();
+        let back = LstmModel::from_json_str(&m.to_json(), "m.json").unwrap();
+        assert_eq!(back, m);
+        let written: Value = serde_json::from_str(&m.to_json()).unwrap();
+        assert_eq!(written, v, "the same document");
+        let other = load(&with(v, "/head/bias/0", 0.5.into())).unwrap();
+        assert!(other != m);
     }
 }
