@@ -33,6 +33,7 @@ use crate::isa::{dispatch, Isa};
 use crate::names::named_enum;
 use crate::predict::{Predictor, PredictorKind};
 use crate::samples::check_samples;
+use crate::state::{StateReader, StateWriter};
 use crate::weights::{boolean, finite_list, integer, parse_document, read_text, required};
 use crate::{Error, Result};
 
@@ -40,6 +41,10 @@ use crate::{Error, Result};
 pub const CODEBOOK_KIND: &str = "kinred.codebook";
 /// The one `format_version` the loader reads.
 pub const CODEBOOK_FORMAT_VERSION: u64 = 1;
+/// The kind and version of a [`ClusterEncoder`]'s state record ([`crate::state`]).
+pub const ENCODER_STATE: (&str, u16) = ("ClusterEncoder", 1);
+/// The kind and version of a [`ClusterDecoder`]'s state record.
+pub const DECODER_STATE: (&str, u16) = ("ClusterDecoder", 1);
 /// Bounds beyond which a codebook is far more likely corrupt than meant.
 pub const MAX_CLUSTER_DIM: usize = 64;
 pub const MAX_CLUSTERS: usize = 4096;
@@ -150,6 +155,22 @@ impl Codebook {
         cb.method = text_of("method");
         cb.signal = text_of("signal");
         Ok(cb)
+    }
+
+    /// The codebook's document (docs/weights.md): what [`Codebook::from_json`] reads back to an
+    /// equal codebook (the file's optional `trainer` is not kept, so it is not written).
+    pub fn to_json(&self) -> String {
+        let rows: Vec<&[f64]> = self.centroids.chunks_exact(self.dim).collect();
+        serde_json::json!({
+            "kind": CODEBOOK_KIND,
+            "format_version": CODEBOOK_FORMAT_VERSION,
+            "method": self.method,
+            "signal": self.signal,
+            "dim": self.dim,
+            "centroids": rows,
+            "sent": self.sent,
+        })
+        .to_string()
     }
 
     pub fn dim(&self) -> usize {
@@ -291,6 +312,7 @@ fn nearest_dyn(centroids: &[f64], dim: usize, x: &[f64]) -> usize {
 #[derive(Debug, Clone)]
 pub struct ClusterEncoder {
     codebook: std::sync::Arc<Codebook>,
+    receiver: Receiver,
     first_sent: bool,
     started: bool,
 }
@@ -298,7 +320,14 @@ pub struct ClusterEncoder {
 impl ClusterEncoder {
     /// `receiver` decides whether the first sample is always sent (hold and FOLP need a start).
     pub fn new(codebook: std::sync::Arc<Codebook>, receiver: Receiver) -> Self {
-        ClusterEncoder { codebook, first_sent: receiver != Receiver::Centroid, started: false }
+        ClusterEncoder { codebook, receiver, first_sent: receiver != Receiver::Centroid, started: false }
+    }
+
+    pub fn codebook(&self) -> &std::sync::Arc<Codebook> {
+        &self.codebook
+    }
+    pub fn receiver(&self) -> Receiver {
+        self.receiver
     }
 
     /// (sent, cluster) for the next sample (at least `dim` values, finite: unchecked).
@@ -313,6 +342,39 @@ impl ClusterEncoder {
     pub fn reset(&mut self) {
         self.started = false;
     }
+
+    /// The running state as a record ([`crate::state`], [`ENCODER_STATE`]): the codebook's
+    /// shape and the receiver (checked on import), and whether the first sample has passed.
+    pub fn export_state(&self) -> Vec<u8> {
+        let mut w = StateWriter::new(ENCODER_STATE.0, ENCODER_STATE.1);
+        w.u64(self.codebook.dim as u64);
+        w.u64(self.codebook.num_clusters() as u64);
+        w.text(self.receiver.name());
+        w.bool(self.started);
+        w.finish()
+    }
+
+    /// Continues from a state [`ClusterEncoder::export_state`] wrote for an encoder of a
+    /// codebook of this shape and this receiver; another record is an [`Error::Config`] on
+    /// `state`, and this encoder is unchanged.
+    pub fn import_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let mut r = StateReader::new(bytes, ENCODER_STATE.0, &[ENCODER_STATE.1])?;
+        check_codebook_receiver(&mut r, &self.codebook, self.receiver)?;
+        let started = r.bool("started")?;
+        r.finish()?;
+        self.started = started;
+        Ok(())
+    }
+}
+
+/// The codebook's shape and the receiver a state record was written for must be these.
+fn check_codebook_receiver(r: &mut StateReader<'_>, codebook: &Codebook, receiver: Receiver) -> Result<()> {
+    let dim = r.u64("dim")?;
+    r.expect("dim", dim, codebook.dim as u64)?;
+    let k = r.u64("clusters")?;
+    r.expect("clusters", k, codebook.num_clusters() as u64)?;
+    let got: Receiver = r.text("receiver", 16)?.parse().map_err(|e| r.bad("receiver", e))?;
+    r.expect("receiver", got, receiver)
 }
 
 /// The receiving side of the streaming codec: per tick, the sample when one arrived, else what
@@ -375,6 +437,39 @@ impl ClusterDecoder {
         self.predictor.reset();
         self.out.fill(0.0);
         self.tick = 0;
+    }
+
+    pub fn codebook(&self) -> &std::sync::Arc<Codebook> {
+        &self.codebook
+    }
+    pub fn receiver(&self) -> Receiver {
+        self.receiver
+    }
+
+    /// The running state as a record ([`crate::state`], [`DECODER_STATE`]): the codebook's shape
+    /// and the receiver (checked on import), the tick and the hold / FOLP predictor's state (the
+    /// output is recomputed every tick, so it is not part of it).
+    pub fn export_state(&self) -> Vec<u8> {
+        let mut w = StateWriter::new(DECODER_STATE.0, DECODER_STATE.1);
+        w.u64(self.codebook.dim as u64);
+        w.u64(self.codebook.num_clusters() as u64);
+        w.text(self.receiver.name());
+        w.u64(self.tick);
+        self.predictor.write_state(&mut w);
+        w.finish()
+    }
+
+    /// Continues from a state [`ClusterDecoder::export_state`] wrote for a decoder of a codebook
+    /// of this shape and this receiver; another record is an [`Error::Config`] on `state`, and
+    /// this decoder is unchanged.
+    pub fn import_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let mut r = StateReader::new(bytes, DECODER_STATE.0, &[DECODER_STATE.1])?;
+        check_codebook_receiver(&mut r, &self.codebook, self.receiver)?;
+        let tick = r.u64("tick")?;
+        let predictor = self.predictor.read_state(&mut r, tick)?;
+        r.finish()?;
+        (self.predictor, self.tick) = (predictor, tick);
+        Ok(())
     }
 }
 
@@ -647,5 +742,46 @@ mod tests {
                 other => panic!("{text}: {other:?}"),
             }
         }
+    }
+
+    #[test]
+    fn a_codebook_writes_its_document_back() {
+        let cb = book().named("kmeans", "force");
+        let back = Codebook::from_json(&cb.to_json(), "c.json").unwrap();
+        assert_eq!(back, cb);
+    }
+
+    #[test]
+    fn an_imported_state_continues_as_the_exporting_encoder_and_decoder() {
+        use crate::state::assert_refused;
+        let cb = std::sync::Arc::new(book());
+        let x: Vec<f64> = (0..2 * 60).map(|i| ((i as f64) * 0.37).sin() * 12.0).collect();
+        let (head, tail) = x.split_at(2 * 25);
+        for receiver in [Receiver::Centroid, Receiver::Hold, Receiver::Folp] {
+            let mut ea = ClusterEncoder::new(cb.clone(), receiver);
+            let mut da = ClusterDecoder::new(cb.clone(), receiver);
+            let step = |e: &mut ClusterEncoder, d: &mut ClusterDecoder, r: &[f64]| -> (bool, usize, Vec<u64>) {
+                let (sent, c) = e.push_unchecked(r);
+                let out = d.decode(sent.then_some(r), Some(c)).unwrap().iter().map(|v| v.to_bits()).collect();
+                (sent, c, out)
+            };
+            for r in head.chunks(2) {
+                step(&mut ea, &mut da, r);
+            }
+            let mut eb = ClusterEncoder::new(cb.clone(), receiver);
+            let mut db = ClusterDecoder::new(cb.clone(), receiver);
+            eb.import_state(&ea.export_state()).unwrap();
+            db.import_state(&da.export_state()).unwrap();
+            for r in tail.chunks(2) {
+                assert_eq!(step(&mut ea, &mut da, r), step(&mut eb, &mut db, r), "{receiver:?}");
+            }
+        }
+        let e = ClusterEncoder::new(cb.clone(), Receiver::Hold).export_state();
+        assert_refused(ClusterEncoder::new(cb.clone(), Receiver::Centroid).import_state(&e), "receiver");
+        let other = std::sync::Arc::new(Codebook::new(2, vec![0.0, 0.0], vec![true]).unwrap());
+        assert_refused(ClusterEncoder::new(other.clone(), Receiver::Hold).import_state(&e), "clusters");
+        let d = ClusterDecoder::new(cb.clone(), Receiver::Hold).export_state();
+        assert_refused(ClusterDecoder::new(cb, Receiver::Hold).import_state(&d[..d.len() - 1]), "truncated");
+        assert_refused(ClusterDecoder::new(other, Receiver::Hold).import_state(&e), "not of a ClusterDecoder");
     }
 }

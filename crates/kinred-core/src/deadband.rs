@@ -12,7 +12,13 @@ use crate::norm::outside_deadband;
 use crate::predict::folp::folp;
 use crate::predict::{Predictor, PredictorKind};
 use crate::samples::{check_dof, check_sample, check_samples, MAX_DOF};
+use crate::state::{StateReader, StateWriter};
 use crate::{Error, Result};
+
+/// The kind and version of a [`DeadbandEncoder`]'s state record ([`crate::state`]).
+pub const ENCODER_STATE: (&str, u16) = ("DeadbandEncoder", 1);
+/// The kind and version of a [`DeadbandDecoder`]'s state record.
+pub const DECODER_STATE: (&str, u16) = ("DeadbandDecoder", 1);
 
 named_enum! {
     /// Whose magnitude scales the deadband radius.
@@ -449,6 +455,69 @@ impl DeadbandEncoder {
     pub fn reset(&mut self) {
         self.state = with_dof!(self.cfg.dof, D => State::new::<D>(&self.params, self.initial));
     }
+
+    /// The running state as a record ([`crate::state`], [`ENCODER_STATE`]): the configuration
+    /// (checked on import), the last and previous sent samples and their ticks, the deadband's
+    /// centre and cached radius, the samples sent and the ticks seen.
+    pub fn export_state(&self) -> Vec<u8> {
+        let (c, s, d) = (&self.cfg, &self.state, self.cfg.dof);
+        let mut w = StateWriter::new(ENCODER_STATE.0, ENCODER_STATE.1);
+        w.f64(c.k);
+        w.u64(d as u64);
+        w.text(c.magnitude.name());
+        w.text(c.comparison.name());
+        w.f64(c.floor);
+        w.text(c.predictor.name());
+        w.f64s(&s.last[..d]);
+        w.f64s(&s.prev[..d]);
+        w.u64(s.t_last);
+        w.u64(s.t_prev);
+        w.f64s(&s.center[..d]);
+        w.f64(s.radius);
+        w.bool(s.radius_ok);
+        w.u64(s.sent);
+        w.u64(s.tick);
+        w.finish()
+    }
+
+    /// Continues from a state [`DeadbandEncoder::export_state`] wrote for an encoder of this
+    /// configuration: the next push decides as the exporting encoder's next push would. A record
+    /// that is not such a state is an [`Error::Config`] on `state`, and this encoder is unchanged.
+    pub fn import_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let mut r = StateReader::new(bytes, ENCODER_STATE.0, &[ENCODER_STATE.1])?;
+        let k = r.f64("k")?;
+        let dof = r.u64("dof")?;
+        r.expect("dof", dof, self.cfg.dof as u64)?;
+        let d = self.cfg.dof;
+        let magnitude = r.text("magnitude", 16)?.parse::<Magnitude>().map_err(|e| r.bad("magnitude", e))?;
+        let comparison = r.text("comparison", 16)?.parse::<Comparison>().map_err(|e| r.bad("comparison", e))?;
+        let floor = r.f64("floor")?;
+        let predictor = r.text("predictor", 16)?.parse::<PredictorKind>().map_err(|e| r.bad("predictor", e))?;
+        r.expect("configuration", DeadbandConfig { k, dof: d, magnitude, comparison, floor, predictor }, self.cfg)?;
+        let mut s = self.state;
+        s.last = state_row(&mut r, "last", d)?;
+        s.prev = state_row(&mut r, "prev", d)?;
+        (s.t_last, s.t_prev) = (r.u64("t_last")?, r.u64("t_prev")?);
+        s.center = state_row(&mut r, "center", d)?;
+        s.radius = r.f64("radius")?;
+        s.radius_ok = r.bool("radius_ok")?;
+        (s.sent, s.tick) = (r.u64("sent")?, r.u64("tick")?);
+        // the sent samples' ticks are distinct, increasing and before the current one
+        let ordered = s.sent <= s.tick
+            && match s.sent {
+                0 => true,
+                1 => s.t_prev <= s.t_last && s.t_last < s.tick,
+                _ => s.t_prev < s.t_last && s.t_last < s.tick,
+            };
+        if !ordered {
+            let why =
+                format!("{} sent, at ticks {} and {}, by tick {}: out of order", s.sent, s.t_prev, s.t_last, s.tick);
+            return Err(r.bad("tick", why));
+        }
+        r.finish()?;
+        self.state = s;
+        Ok(())
+    }
 }
 
 /// The state of one 3-DoF PD + ZOH encoder in 40 bytes, for a server running many streams side
@@ -558,6 +627,13 @@ impl ZohKernel3 {
     }
 }
 
+/// `d` values of a state record's list `field`, in a fixed-size row.
+fn state_row(r: &mut StateReader<'_>, field: &str, d: usize) -> Result<[f64; MAX_DOF]> {
+    let mut a = [0.0; MAX_DOF];
+    a[..d].copy_from_slice(&r.f64s(field, d)?);
+    Ok(a)
+}
+
 /// The receiving side: one output sample per tick, whether a packet arrived or not.
 #[derive(Debug, Clone)]
 pub struct DeadbandDecoder {
@@ -611,6 +687,30 @@ impl DeadbandDecoder {
         self.predictor.reset();
         self.out.fill(0.0);
         self.tick = 0;
+    }
+
+    /// The running state as a record ([`crate::state`], [`DECODER_STATE`]): the DoF, the tick and
+    /// the predictor's state (the output is recomputed every tick, so it is not part of it).
+    pub fn export_state(&self) -> Vec<u8> {
+        let mut w = StateWriter::new(DECODER_STATE.0, DECODER_STATE.1);
+        w.u64(self.dof as u64);
+        w.u64(self.tick);
+        self.predictor.write_state(&mut w);
+        w.finish()
+    }
+
+    /// Continues from a state [`DeadbandDecoder::export_state`] wrote for a decoder of this DoF
+    /// and predictor; another record is an [`Error::Config`] on `state`, and this decoder is
+    /// unchanged.
+    pub fn import_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let mut r = StateReader::new(bytes, DECODER_STATE.0, &[DECODER_STATE.1])?;
+        let dof = r.u64("dof")?;
+        r.expect("dof", dof, self.dof as u64)?;
+        let tick = r.u64("tick")?;
+        let predictor = self.predictor.read_state(&mut r, tick)?;
+        r.finish()?;
+        (self.predictor, self.tick) = (predictor, tick);
+        Ok(())
     }
 }
 
@@ -836,5 +936,61 @@ mod tests {
                 }
             }
         }
+    }
+
+    fn wave(n: usize, d: usize) -> Vec<f64> {
+        (0..n * d).map(|i| ((i / d) as f64 * 0.05 * (1 + i % d) as f64).sin() * (1.0 + (i % d) as f64)).collect()
+    }
+
+    #[test]
+    fn an_imported_state_continues_as_the_exporting_encoder_and_decoder() {
+        use crate::state::assert_refused;
+        let x = wave(400, 3);
+        let (head, tail) = x.split_at(3 * 150);
+        for (predictor, magnitude, comparison) in [
+            (PredictorKind::Zoh, Magnitude::Reference, Comparison::Strict),
+            (PredictorKind::Folp, Magnitude::Current, Comparison::Strict),
+            (PredictorKind::Folp, Magnitude::Reference, Comparison::Tum),
+        ] {
+            let cfg = DeadbandConfig { predictor, magnitude, comparison, floor: 0.01, ..DeadbandConfig::new(0.1, 3) };
+            let (mut a, mut da) = (DeadbandEncoder::new(cfg).unwrap(), DeadbandDecoder::new(predictor, 3).unwrap());
+            for r in head.chunks(3) {
+                let sent = a.push(r).unwrap();
+                da.decode(sent.then_some(r)).unwrap();
+            }
+            let (mut b, mut db) = (DeadbandEncoder::new(cfg).unwrap(), DeadbandDecoder::new(predictor, 3).unwrap());
+            b.import_state(&a.export_state()).unwrap();
+            db.import_state(&da.export_state()).unwrap();
+            assert_eq!((b.export_state(), db.export_state()), (a.export_state(), da.export_state()));
+            for r in tail.chunks(3) {
+                let (sa, sb) = (a.push(r).unwrap(), b.push(r).unwrap());
+                assert_eq!(sa, sb);
+                let oa: Vec<u64> = da.decode(sa.then_some(r)).unwrap().iter().map(|v| v.to_bits()).collect();
+                let ob: Vec<u64> = db.decode(sb.then_some(r)).unwrap().iter().map(|v| v.to_bits()).collect();
+                assert_eq!(oa, ob);
+            }
+            assert_eq!((a.seen(), a.sent()), (b.seen(), b.sent()));
+        }
+        // a state of another configuration, kind or DoF, cut short or with its ticks out of order
+        let cfg = DeadbandConfig::new(0.1, 3);
+        let mut a = DeadbandEncoder::new(cfg).unwrap();
+        a.push(&[1.0, 2.0, 3.0]).unwrap();
+        a.push(&[2.0, 2.0, 3.0]).unwrap();
+        let st = a.export_state();
+        let mut fresh = DeadbandEncoder::new(cfg).unwrap();
+        assert_refused(DeadbandEncoder::new(DeadbandConfig::new(0.2, 3)).unwrap().import_state(&st), "configuration");
+        assert_refused(DeadbandEncoder::new(DeadbandConfig::new(0.1, 2)).unwrap().import_state(&st), "dof");
+        let dec = DeadbandDecoder::new(PredictorKind::Zoh, 3).unwrap().export_state();
+        assert_refused(fresh.import_state(&dec), "not of a DeadbandEncoder");
+        for cut in 0..st.len() {
+            assert_refused(fresh.import_state(&st[..cut]), "truncated");
+        }
+        let mut bad = st.clone();
+        let n = bad.len();
+        bad[n - 8..].copy_from_slice(&1u64.to_le_bytes());
+        assert_refused(fresh.import_state(&bad), "out of order");
+        assert_eq!(fresh.export_state(), DeadbandEncoder::new(cfg).unwrap().export_state(), "left unchanged");
+        let mut d = DeadbandDecoder::new(PredictorKind::Folp, 3).unwrap();
+        assert_refused(d.import_state(&dec), "predictor");
     }
 }

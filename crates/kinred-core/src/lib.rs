@@ -39,6 +39,7 @@ pub mod recording;
 pub mod recovery;
 pub mod samples;
 pub mod sim;
+pub mod state;
 pub mod teleop;
 pub mod weights;
 

@@ -17,7 +17,11 @@ use std::sync::Arc;
 
 use crate::nn::{LstmMode, LstmModel, LstmState, Scratch, WindowPipeline};
 use crate::samples::{check_sample, check_samples, MAX_DOF};
+use crate::state::{StateReader, StateWriter};
 use crate::Result;
+
+/// The kind and version of an [`LstmEncoder`]'s state record ([`crate::state`]).
+pub const ENCODER_STATE: (&str, u16) = ("LstmEncoder", 1);
 
 /// The sending side of the LSTM codec: one decision per 1 kHz tick.
 #[derive(Debug, Clone)]
@@ -138,6 +142,59 @@ impl LstmEncoder {
     }
     pub fn sent(&self) -> u64 {
         self.sent
+    }
+
+    /// The running state as a record ([`crate::state`], [`ENCODER_STATE`]): the model's mode and
+    /// sizes (checked on import), the ticks seen, the samples sent, the last output, then
+    /// (streaming) every layer's h and c or (window) the windows in flight.
+    pub fn export_state(&self) -> Vec<u8> {
+        let m = &self.model;
+        let mut w = StateWriter::new(ENCODER_STATE.0, ENCODER_STATE.1);
+        w.text(m.mode().name());
+        for n in [m.input_size(), m.hidden_size(), m.num_layers(), m.timestep()] {
+            w.u64(n as u64);
+        }
+        w.u64(self.seen);
+        w.u64(self.sent);
+        w.f64(self.last_output);
+        match &self.pipeline {
+            Some(p) => p.write_state(&mut w),
+            None => self.state.write_state(&mut w),
+        }
+        w.finish()
+    }
+
+    /// Continues from a state [`LstmEncoder::export_state`] wrote for an encoder of a model of
+    /// this mode and these sizes (the same model, for the same decisions): the next push
+    /// decides as the exporting encoder's next push would, bit for bit on the same CPU. Another
+    /// record is an [`Error::Config`](crate::Error::Config) on `state`, and this encoder is
+    /// unchanged.
+    pub fn import_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let m = self.model.clone();
+        let mut r = StateReader::new(bytes, ENCODER_STATE.0, &[ENCODER_STATE.1])?;
+        let mode: LstmMode = r.text("mode", 16)?.parse().map_err(|e| r.bad("mode", e))?;
+        r.expect("mode", mode, m.mode())?;
+        let sizes = [r.u64("input_size")?, r.u64("hidden_size")?, r.u64("num_layers")?, r.u64("timestep")?];
+        let want = [m.input_size(), m.hidden_size(), m.num_layers(), m.timestep()].map(|n| n as u64);
+        r.expect("sizes (input, hidden, layers, timestep)", sizes, want)?;
+        let (seen, sent, last_output) = (r.u64("seen")?, r.u64("sent")?, r.f64("last_output")?);
+        if sent > seen || (seen > 0 && sent == 0) {
+            return Err(r.bad("sent", format!("{sent} sent of {seen} seen (the first is always sent)")));
+        }
+        let (state, pipeline) = match &self.pipeline {
+            Some(p) => {
+                let p = p.read_state(&mut r)?;
+                if p.ticks() != seen {
+                    return Err(r.bad("pipeline.tick", format!("{} windows begun, {seen} ticks seen", p.ticks())));
+                }
+                (self.state.clone(), Some(p))
+            }
+            None => (self.state.read_state(&mut r)?, None),
+        };
+        r.finish()?;
+        (self.state, self.pipeline, self.seen, self.sent, self.last_output) =
+            (state, pipeline, seen, sent, last_output);
+        Ok(())
     }
 
     /// Back to a fresh encoder, keeping the allocations.
@@ -319,5 +376,52 @@ mod tests {
         send_sync::<LstmModel>();
         send_sync::<Arc<LstmModel>>();
         send::<LstmEncoder>();
+    }
+
+    #[test]
+    fn an_imported_state_continues_as_the_exporting_encoder() {
+        use crate::state::assert_refused;
+        for (mode, t) in [("streaming", 20), ("window", 7)] {
+            let m = model(3, 5, 2, mode, t);
+            let x = signal(60, 3);
+            let (head, tail) = x.split_at(3 * 23);
+            let mut a = LstmEncoder::new(m.clone());
+            let mut flags = Vec::new();
+            a.encode_into(head, &mut flags).unwrap();
+            let mut b = LstmEncoder::new(m.clone());
+            b.import_state(&a.export_state()).unwrap();
+            assert_eq!(b.export_state(), a.export_state());
+            for r in tail.chunks(3) {
+                assert_eq!(a.push(r).unwrap(), b.push(r).unwrap());
+                assert_eq!(a.last_output().to_bits(), b.last_output().to_bits(), "{mode}");
+            }
+            assert_eq!((a.seen(), a.sent()), (b.seen(), b.sent()));
+            let st = a.export_state();
+            assert_refused(LstmEncoder::new(model(3, 4, 2, mode, t)).import_state(&st), "sizes");
+            let other = if mode == "window" { "streaming" } else { "window" };
+            assert_refused(LstmEncoder::new(model(3, 5, 2, other, t)).import_state(&st), "mode");
+            let mut fresh = LstmEncoder::new(m);
+            assert_refused(fresh.import_state(&st[..st.len() - 3]), "truncated");
+            assert_eq!(fresh.seen(), 0);
+        }
+    }
+
+    #[test]
+    fn a_shipped_model_written_back_decides_the_same_bit_for_bit() {
+        for name in ["lstm_velocity_window.json", "lstm_force_streaming.json"] {
+            let m = Arc::new(LstmModel::load(crate::shipped_model(name)).unwrap());
+            let back = Arc::new(LstmModel::from_json_str(&m.to_json(), name).unwrap());
+            assert_eq!(back, m);
+            assert_eq!(back.to_json(), m.to_json());
+            let x = signal(300, m.input_size());
+            let (mut fa, mut oa, mut fb, mut ob) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            LstmEncoder::new(m).encode_outputs_into(&x, &mut fa, &mut oa).unwrap();
+            LstmEncoder::new(back).encode_outputs_into(&x, &mut fb, &mut ob).unwrap();
+            assert_eq!(fa, fb);
+            assert_eq!(
+                oa.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                ob.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+            );
+        }
     }
 }

@@ -26,7 +26,11 @@
 //! version, the exact length the header implies and the finite payload.
 
 use crate::samples::{check_dof, MAX_DOF};
+use crate::state::{StateReader, StateWriter};
 use crate::{Error, Result};
+
+/// The kind and version of a [`PacketReceiver`]'s state record ([`crate::state`]).
+pub const RECEIVER_STATE: (&str, u16) = ("PacketReceiver", 1);
 
 /// The packet format's version: packets with the energy field are written as this version,
 /// packets without it as [`PACKET_VERSION_PLAIN`].
@@ -248,6 +252,17 @@ pub fn read_packet(bytes: &[u8], values: &mut [f64; MAX_VALUES]) -> Result<Heade
     Ok(header)
 }
 
+/// Why a well-formed packet is another stream's ([`ReceiverStats::mismatch`]).
+const OTHER_VERSION: &str = "another packet version (the peer runs another kinred)";
+const OTHER_CODEC: &str = "another codec";
+const OTHER_DOF: &str = "another number of values (DoF)";
+const OTHER_LAYOUT: &str = "another stream (velocity layout)";
+const CARRIES_ENERGY: &str = "its packets carry energy (passivity tdpa), this end runs without passivity";
+const CARRIES_NO_ENERGY: &str = "its packets carry no energy (no passivity), this end runs passivity tdpa";
+/// Every reason [`ReceiverStats::mismatch`] gives (a receiver's state holds its index).
+pub const MISMATCHES: [&str; 6] =
+    [OTHER_VERSION, OTHER_CODEC, OTHER_DOF, OTHER_LAYOUT, CARRIES_ENERGY, CARRIES_NO_ENERGY];
+
 /// What a [`PacketReceiver`] did with the datagrams it was given.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ReceiverStats {
@@ -308,6 +323,79 @@ impl PacketReceiver {
     /// The sequence number of the newest accepted packet.
     pub fn last_sequence(&self) -> Option<u32> {
         self.window.newest
+    }
+
+    pub fn codec(&self) -> CodecId {
+        self.codec
+    }
+    pub fn dof(&self) -> usize {
+        self.dof as usize
+    }
+
+    /// The running state as a record ([`crate::state`], [`RECEIVER_STATE`]): the codec and DoF
+    /// (checked on import), whether packets must carry the energy field, the sequence window
+    /// and the counts of [`ReceiverStats`] (the reason of the last mismatch by its index in
+    /// [`MISMATCHES`]).
+    pub fn export_state(&self) -> Vec<u8> {
+        let mut w = StateWriter::new(RECEIVER_STATE.0, RECEIVER_STATE.1);
+        w.text(self.codec.name());
+        w.u64(self.dof as u64);
+        w.u64(match self.with_energy {
+            None => 0,
+            Some(false) => 1,
+            Some(true) => 2,
+        });
+        w.bool(self.window.newest.is_some());
+        w.u64(self.window.newest.unwrap_or(0) as u64);
+        w.u64(self.window.seen);
+        let s = &self.stats;
+        for n in [s.accepted, s.stale, s.duplicate, s.malformed, s.gaps] {
+            w.u64(n);
+        }
+        w.u64(s.mismatch.and_then(|m| MISMATCHES.iter().position(|&k| k == m)).map_or(0, |i| i as u64 + 1));
+        w.finish()
+    }
+
+    /// Continues from a state [`PacketReceiver::export_state`] wrote for a receiver of this
+    /// codec and DoF; another record is an [`Error::Config`] on `state`, and this receiver is
+    /// unchanged.
+    pub fn import_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let mut r = StateReader::new(bytes, RECEIVER_STATE.0, &[RECEIVER_STATE.1])?;
+        let codec: CodecId = r.text("codec", 16)?.parse().map_err(|e| r.bad("codec", e))?;
+        r.expect("codec", codec, self.codec)?;
+        let dof = r.u64("dof")?;
+        r.expect("dof", dof, self.dof as u64)?;
+        let with_energy = match r.u64("with_energy")? {
+            0 => None,
+            1 => Some(false),
+            2 => Some(true),
+            n => return Err(r.bad("with_energy", format!("expected 0, 1 or 2, got {n}"))),
+        };
+        let has_newest = r.bool("newest")?;
+        let newest = r.u64("newest")?;
+        let newest = match u32::try_from(newest) {
+            Ok(n) if has_newest => Some(n),
+            Ok(0) => None,
+            _ => return Err(r.bad("newest", format!("{newest} is not a sequence number"))),
+        };
+        let window = SequenceWindow { newest, seen: r.u64("seen")? };
+        let mut count = |field: &str| r.u64(field);
+        let (accepted, stale, duplicate, malformed, gaps) =
+            (count("accepted")?, count("stale")?, count("duplicate")?, count("malformed")?, count("gaps")?);
+        let m = r.u64("mismatch")?;
+        let mismatch = match m {
+            0 => None,
+            i => Some(
+                *MISMATCHES
+                    .get(i as usize - 1)
+                    .ok_or_else(|| r.bad("mismatch", format!("{i} is not one of {} reasons", MISMATCHES.len())))?,
+            ),
+        };
+        r.finish()?;
+        self.with_energy = with_energy;
+        self.window = window;
+        self.stats = ReceiverStats { accepted, stale, duplicate, malformed, gaps, mismatch };
+        Ok(())
     }
 
     /// One datagram: the header and payload when it is accepted, None when it is dropped
@@ -418,7 +506,7 @@ impl Stream {
             },
             Err(Error::Packet { field, .. }) if field == "version" => {
                 stats.malformed += 1;
-                stats.mismatch = Some("another packet version (the peer runs another kinred)");
+                stats.mismatch = Some(OTHER_VERSION);
                 return None;
             }
             Err(_) => {
@@ -437,17 +525,13 @@ impl Stream {
     #[inline]
     fn mismatch(&self, h: &Header) -> Option<&'static str> {
         if h.codec != self.codec {
-            Some("another codec")
+            Some(OTHER_CODEC)
         } else if h.dof != self.dof {
-            Some("another number of values (DoF)")
+            Some(OTHER_DOF)
         } else if self.with_velocity.is_some_and(|w| w != h.with_velocity) {
-            Some("another stream (velocity layout)")
+            Some(OTHER_LAYOUT)
         } else if self.with_energy.is_some_and(|e| e != h.energy.is_some()) {
-            Some(if h.energy.is_some() {
-                "its packets carry energy (passivity tdpa), this end runs without passivity"
-            } else {
-                "its packets carry no energy (no passivity), this end runs passivity tdpa"
-            })
+            Some(if h.energy.is_some() { CARRIES_ENERGY } else { CARRIES_NO_ENERGY })
         } else {
             None
         }
@@ -811,5 +895,41 @@ mod tests {
         assert_eq!(s.accepted, accepted);
         assert_eq!(s.accepted + s.stale + s.duplicate + s.malformed, 10_000_000);
         assert!(s.malformed > 9_000_000, "{s:?}");
+    }
+
+    #[test]
+    fn an_imported_state_continues_as_the_exporting_receiver() {
+        use crate::state::assert_refused;
+        let packet = |seq: u32| {
+            let mut out = Vec::new();
+            write_packet(&header(seq), &[0.5, -1.0, 2.0], &mut out).unwrap();
+            out
+        };
+        let mut other = Vec::new();
+        write_packet(&Header { codec: CodecId::Lstm, ..header(9) }, &[0.5, -1.0, 2.0], &mut other).unwrap();
+        // lost, reordered, duplicated, foreign and corrupt datagrams around the cut
+        let head: Vec<Vec<u8>> = vec![packet(1), packet(3), packet(2), packet(3), other.clone(), packet(7)];
+        let tail: Vec<Vec<u8>> = vec![packet(6), packet(6), packet(5), packet(8), vec![1, 2, 3], packet(80), packet(7)];
+        let mut a = PacketReceiver::new(CodecId::Pd, 3).unwrap();
+        for p in &head {
+            a.accept(p);
+        }
+        let mut b = PacketReceiver::new(CodecId::Pd, 3).unwrap();
+        b.import_state(&a.export_state()).unwrap();
+        assert_eq!((b.stats(), b.last_sequence()), (a.stats(), a.last_sequence()));
+        assert_eq!(a.stats().mismatch, Some(OTHER_CODEC));
+        for p in &tail {
+            let ha = a.accept(p).map(|(h, v)| (h, v.to_vec()));
+            assert_eq!(ha, b.accept(p).map(|(h, v)| (h, v.to_vec())));
+        }
+        assert_eq!(a.stats(), b.stats());
+        let st = a.export_state();
+        assert_refused(PacketReceiver::new(CodecId::Lstm, 3).unwrap().import_state(&st), "codec");
+        assert_refused(PacketReceiver::new(CodecId::Pd, 2).unwrap().import_state(&st), "dof");
+        let mut bad = st.clone();
+        let n = bad.len();
+        bad[n - 8..].copy_from_slice(&99u64.to_le_bytes());
+        assert_refused(b.import_state(&bad), "mismatch: 99 is not one of 6 reasons");
+        assert_refused(b.import_state(&st[..n - 6]), "truncated");
     }
 }

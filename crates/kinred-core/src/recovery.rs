@@ -3,7 +3,11 @@
 //! the velocity; force is simply held (eq. 2.8, the ZOH of [`crate::predict::zoh`]).
 
 use crate::samples::{check_dof, check_sample};
+use crate::state::{StateReader, StateWriter};
 use crate::{Error, Result};
+
+/// The kind and version of a [`PositionRecovery`]'s state record ([`crate::state`]).
+pub const RECOVERY_STATE: (&str, u16) = ("PositionRecovery", 1);
 
 /// Receiver state of eq. 2.7.
 #[derive(Debug, Clone)]
@@ -73,6 +77,47 @@ impl PositionRecovery {
         self.since = 0;
         self.received = false;
     }
+
+    pub fn dof(&self) -> usize {
+        self.dof
+    }
+    /// The sampling interval, s.
+    pub fn ts(&self) -> f64 {
+        self.ts
+    }
+
+    /// The running state as a record ([`crate::state`], [`RECOVERY_STATE`]): the DoF and `ts`
+    /// (checked on import), the last received position and velocity, the position shown, the
+    /// ticks since that packet and whether one has arrived.
+    pub fn export_state(&self) -> Vec<u8> {
+        let mut w = StateWriter::new(RECOVERY_STATE.0, RECOVERY_STATE.1);
+        w.u64(self.dof as u64);
+        w.f64(self.ts);
+        w.f64s(&self.position);
+        w.f64s(&self.velocity);
+        w.f64s(&self.out);
+        w.u64(self.since);
+        w.bool(self.received);
+        w.finish()
+    }
+
+    /// Continues from a state [`PositionRecovery::export_state`] wrote for a recovery of this DoF
+    /// and `ts`; another record is an [`Error::Config`] on `state`, and this one is unchanged.
+    pub fn import_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let mut r = StateReader::new(bytes, RECOVERY_STATE.0, &[RECOVERY_STATE.1])?;
+        let dof = r.u64("dof")?;
+        r.expect("dof", dof, self.dof as u64)?;
+        let ts = r.f64("ts")?;
+        r.expect("ts", ts, self.ts)?;
+        let position = r.f64s("position", self.dof)?;
+        let velocity = r.f64s("velocity", self.dof)?;
+        let out = r.f64s("out", self.dof)?;
+        let (since, received) = (r.u64("since")?, r.bool("received")?);
+        r.finish()?;
+        (self.position, self.velocity, self.out, self.since, self.received) =
+            (position, velocity, out, since, received);
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -88,5 +133,25 @@ mod tests {
         let (x, v) = r.decode(None).unwrap();
         assert!((x[0] - 1.02).abs() < 1e-12 && (x[1] - 1.99).abs() < 1e-12);
         assert_eq!(v, &[10.0, -5.0]);
+    }
+
+    #[test]
+    fn an_imported_state_continues_as_the_exporting_recovery() {
+        use crate::state::assert_refused;
+        let mut a = PositionRecovery::new(2, 0.001).unwrap();
+        a.decode(Some((&[1.0, 2.0], &[10.0, -5.0]))).unwrap();
+        a.decode(None).unwrap();
+        let mut b = PositionRecovery::new(2, 0.001).unwrap();
+        b.import_state(&a.export_state()).unwrap();
+        for i in 0..20 {
+            let p = [i as f64 * 0.1, 1.0];
+            let got = if i % 7 == 3 { Some((&p[..], &[1.0, 1.0][..])) } else { None };
+            let (xa, va) = a.decode(got).unwrap();
+            let (xa, va) = (xa.to_vec(), va.to_vec());
+            let (xb, vb) = b.decode(got).unwrap();
+            assert_eq!((xa.as_slice(), va.as_slice()), (xb, vb));
+        }
+        assert_refused(PositionRecovery::new(2, 0.002).unwrap().import_state(&a.export_state()), "ts");
+        assert_refused(PositionRecovery::new(3, 0.001).unwrap().import_state(&a.export_state()), "dof");
     }
 }

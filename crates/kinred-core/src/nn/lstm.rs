@@ -35,6 +35,7 @@
 //! the activation loop vectorises too (a libm call per gate does not).
 
 use crate::isa::{dispatch, Isa};
+use crate::state::{StateReader, StateWriter};
 use crate::{Error, Result};
 
 /// Rows per weight panel: 32 f32 are 8 SSE registers, 4 AVX registers, 2 AVX-512 registers;
@@ -121,6 +122,19 @@ impl LstmState {
     pub fn c(&self, layer: usize) -> &[f64] {
         &self.c[layer * self.hidden_size..(layer + 1) * self.hidden_size]
     }
+
+    /// Writes h and c into an encoder's state record ([`crate::state`]).
+    pub(crate) fn write_state(&self, w: &mut StateWriter) {
+        w.f32s(&self.h);
+        w.f64s(&self.c);
+    }
+
+    /// A state of this one's sizes with the h and c [`LstmState::write_state`] wrote.
+    pub(crate) fn read_state(&self, r: &mut StateReader<'_>) -> Result<LstmState> {
+        let h = r.f32s("h", self.h.len())?;
+        let c = r.f64s("c", self.c.len())?;
+        Ok(LstmState { hidden_size: self.hidden_size, h, c })
+    }
 }
 
 /// Working memory of [`LstmNet::step`] and [`LstmNet::run_window`], so that neither allocates.
@@ -187,6 +201,22 @@ impl WindowPipeline {
         self.tick = 0;
         self.h.fill(0.0);
         self.c.fill(0.0);
+    }
+
+    /// Writes the windows in flight (the tick, every slot's h and c) into an encoder's state
+    /// record ([`crate::state`]); the rest is scratch, recomputed every tick.
+    pub(crate) fn write_state(&self, w: &mut StateWriter) {
+        w.u64(self.tick);
+        w.f32s(&self.h);
+        w.f64s(&self.c);
+    }
+
+    /// A pipeline of this one's sizes with the windows [`WindowPipeline::write_state`] wrote.
+    pub(crate) fn read_state(&self, r: &mut StateReader<'_>) -> Result<WindowPipeline> {
+        let tick = r.u64("pipeline.tick")?;
+        let h = r.f32s("pipeline.h", self.h.len())?;
+        let c = r.f64s("pipeline.c", self.c.len())?;
+        Ok(WindowPipeline { tick, h, c, ..self.clone() })
     }
 }
 

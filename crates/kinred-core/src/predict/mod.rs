@@ -5,6 +5,8 @@ pub mod folp;
 pub mod zoh;
 
 use crate::names::named_enum;
+use crate::state::{StateReader, StateWriter};
+use crate::Result;
 
 named_enum! {
     /// Which predictor runs between packets.
@@ -74,5 +76,38 @@ impl Predictor {
         self.t_last = 0;
         self.t_prev = 0;
         self.received = 0;
+    }
+
+    /// Writes the state into a decoder's record ([`crate::state`]): the kind, the last and the
+    /// previous received sample, their ticks and the count.
+    pub(crate) fn write_state(&self, w: &mut StateWriter) {
+        w.text(self.kind.name());
+        w.f64s(&self.last);
+        w.f64s(&self.prev);
+        w.u64(self.t_last);
+        w.u64(self.t_prev);
+        w.u64(self.received);
+    }
+
+    /// A predictor of this one's kind and DoF with the state [`Predictor::write_state`] wrote,
+    /// for a decoder at `tick` (every update came before it).
+    pub(crate) fn read_state(&self, r: &mut StateReader<'_>, tick: u64) -> Result<Predictor> {
+        let kind: PredictorKind =
+            r.text("predictor", 16)?.parse().map_err(|_| r.bad("predictor", "unknown predictor"))?;
+        r.expect("predictor", kind, self.kind)?;
+        let last = r.f64s("predictor.last", self.last.len())?;
+        let prev = r.f64s("predictor.prev", self.prev.len())?;
+        let (t_last, t_prev, received) =
+            (r.u64("predictor.t_last")?, r.u64("predictor.t_prev")?, r.u64("predictor.received")?);
+        // the ticks of the two samples are distinct, increasing and before the decoder's
+        let ordered = match received {
+            0 => true,
+            1 => t_prev <= t_last && t_last < tick,
+            _ => t_prev < t_last && t_last < tick,
+        };
+        if !ordered {
+            return Err(r.bad("predictor.t_last", format!("ticks {t_prev}, {t_last} out of order before tick {tick}")));
+        }
+        Ok(Predictor { kind, last, prev, t_last, t_prev, received })
     }
 }
