@@ -1,7 +1,7 @@
 """Typed stubs of the Rust extension ``kinred_rs._kinred_rs`` (kept honest by mypy.stubtest)."""
 
 from os import PathLike
-from typing import Any, Optional, Sequence, Union, final
+from typing import Any, NoReturn, Optional, Sequence, Union, final
 
 import numpy as np
 import numpy.typing as npt
@@ -89,7 +89,8 @@ class PacketError(KinredError):
 
 @final
 class LstmModel:
-    """A validated LSTM transmit-flag model (docs/weights.md); immutable, shareable."""
+    """A validated LSTM transmit-flag model (docs/weights.md); immutable, shareable. Equal models
+    have the same document; a model pickles as it (docs/pickling.md)."""
 
     @staticmethod
     def load(path: Union[str, PathLike[str]]) -> LstmModel:
@@ -97,6 +98,11 @@ class LstmModel:
     @staticmethod
     def from_json(text: str, name: str = "<string>") -> LstmModel:
         """Parse a weights document held in memory."""
+    def to_json(self) -> str:
+        """The weights document, which ``from_json`` reads back to an equal model."""
+    def __reduce__(self) -> tuple[Any, tuple[str]]: ...
+    def __eq__(self, value: object, /) -> bool: ...
+    def __hash__(self) -> int: ...
     @property
     def input_size(self) -> int: ...
     @property
@@ -117,7 +123,7 @@ class LstmModel:
 @final
 class TreeEnsemble:
     """A LightGBM regression model read from its JSON dump, evaluated with LightGBM's decision
-    semantics; immutable, shareable."""
+    semantics; immutable, shareable; it pickles as a dump of its trees (docs/pickling.md)."""
 
     @staticmethod
     def load_lightgbm(path: Union[str, PathLike[str]]) -> TreeEnsemble:
@@ -148,7 +154,11 @@ class TreeEnsemble:
         """(N, num_features) float64 in, N predictions out."""
     def extended(self, delta: TreeEnsemble) -> TreeEnsemble:
         """This ensemble with the trees of ``delta`` appended (an update that shipped new trees)."""
+    def to_lightgbm_json(self) -> str:
+        """A LightGBM dump of these trees and this metadata (the fields kinred reads)."""
+    def __reduce__(self) -> tuple[Any, tuple[str]]: ...
     def __eq__(self, value: object, /) -> bool: ...
+    def __hash__(self) -> int: ...
 
 @final
 class LstmEncoder:
@@ -168,6 +178,11 @@ class LstmEncoder:
     def seen(self) -> int: ...
     @property
     def sent(self) -> int: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...], bytes]: ...
+    def __getstate__(self) -> bytes:
+        """The running state (docs/pickling.md)."""
+    def __setstate__(self, state: bytes) -> None:
+        """Continue from the state of an encoder of a model of this mode and these sizes; other bytes raise ConfigError."""
 
 @final
 class DeadbandEncoder:
@@ -207,12 +222,17 @@ class DeadbandEncoder:
     def seen(self) -> int: ...
     @property
     def sent(self) -> int: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...], bytes]: ...
+    def __getstate__(self) -> bytes:
+        """The running state (docs/pickling.md)."""
+    def __setstate__(self, state: bytes) -> None:
+        """Continue from the state of an encoder of this configuration; other bytes raise ConfigError."""
 
 @final
 class DeadbandDecoder:
     """Receiving side: one output sample per tick (the received sample, else the prediction)."""
 
-    def __new__(cls, dof: int, *, predictor: str = "zoh") -> DeadbandDecoder: ...
+    def __new__(cls, dof: int, predictor: str = "zoh") -> DeadbandDecoder: ...
     def decode(self, received: Optional[_Sample] = None) -> npt.NDArray[np.float64]:
         """One tick; pass the received sample or None."""
     def reset(self) -> None: ...
@@ -220,6 +240,11 @@ class DeadbandDecoder:
     def dof(self) -> int: ...
     @property
     def predictor(self) -> str: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...], bytes]: ...
+    def __getstate__(self) -> bytes:
+        """The running state (docs/pickling.md)."""
+    def __setstate__(self, state: bytes) -> None:
+        """Continue from the state of a decoder of this DoF and predictor; other bytes raise ConfigError."""
 
 @final
 class PositionRecovery:
@@ -231,6 +256,11 @@ class PositionRecovery:
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """One tick; pass both of a received packet, or neither. Returns (position, velocity)."""
     def reset(self) -> None: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...], bytes]: ...
+    def __getstate__(self) -> bytes:
+        """The running state (docs/pickling.md)."""
+    def __setstate__(self, state: bytes) -> None:
+        """Continue from the state of a recovery of this DoF and ts; other bytes raise ConfigError."""
 
 def deadband_codec(
     samples: _Matrix,
@@ -297,7 +327,8 @@ def predictive_scheme(
 @final
 class Codebook:
     """K centroids of D values and which clusters' samples are sent (the streaming clustering
-    codec); immutable."""
+    codec); immutable. Equal codebooks have the same centroids, flags and names; a codebook
+    pickles as its document (docs/pickling.md)."""
 
     def __new__(cls, centroids: _Matrix, sent: Sequence[bool], method: str = "", signal: str = "") -> Codebook: ...
     @staticmethod
@@ -306,6 +337,11 @@ class Codebook:
     @staticmethod
     def from_json(text: str, name: str = "<string>") -> Codebook:
         """Parse a codebook document held in memory."""
+    def to_json(self) -> str:
+        """The codebook document, which ``from_json`` reads back to an equal codebook."""
+    def __reduce__(self) -> tuple[Any, tuple[str]]: ...
+    def __eq__(self, value: object, /) -> bool: ...
+    def __hash__(self) -> int: ...
     @property
     def dim(self) -> int: ...
     @property
@@ -331,6 +367,11 @@ class ClusterEncoder:
     def push(self, sample: _Sample) -> tuple[bool, int]:
         """One tick: (sent, cluster) for the sample."""
     def reset(self) -> None: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...], bytes]: ...
+    def __getstate__(self) -> bytes:
+        """The running state (docs/pickling.md)."""
+    def __setstate__(self, state: bytes) -> None:
+        """Continue from the state of an encoder of a codebook of this shape and this receiver; other bytes raise ConfigError."""
 
 @final
 class ClusterDecoder:
@@ -340,6 +381,11 @@ class ClusterDecoder:
     def decode(self, sample: Optional[_Sample] = None, cluster: Optional[int] = None) -> npt.NDArray[np.float64]:
         """One tick: the sample that arrived, else the skipped sample's cluster (centroid receiver)."""
     def reset(self) -> None: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...], bytes]: ...
+    def __getstate__(self) -> bytes:
+        """The running state (docs/pickling.md)."""
+    def __setstate__(self, state: bytes) -> None:
+        """Continue from the state of a decoder of a codebook of this shape and this receiver; other bytes raise ConfigError."""
 
 _ClusterRun = tuple[npt.NDArray[np.bool_], npt.NDArray[np.uint32], npt.NDArray[np.float64], dict[str, int]]
 
@@ -354,13 +400,19 @@ def block_cluster_codec(samples: _Matrix, labels: npt.NDArray[np.int64], block: 
 
 @final
 class Mlp:
-    """A dense network (``kinred.mlp``, e.g. the UMAP reconstruction network); immutable."""
+    """A dense network (``kinred.mlp``, e.g. the UMAP reconstruction network); immutable. Equal
+    networks have the same layers and scalers; a network pickles as its document."""
 
     @staticmethod
     def load(path: Union[str, PathLike[str]]) -> Mlp:
         """Load a ``kinred.mlp`` file (WeightsError names the field that is wrong)."""
     @staticmethod
     def from_json(text: str, name: str = "<string>") -> Mlp: ...
+    def to_json(self) -> str:
+        """The ``kinred.mlp`` document, which ``from_json`` reads back to an equal network."""
+    def __reduce__(self) -> tuple[Any, tuple[str]]: ...
+    def __eq__(self, value: object, /) -> bool: ...
+    def __hash__(self) -> int: ...
     @property
     def input_size(self) -> int: ...
     @property
@@ -370,13 +422,19 @@ class Mlp:
 
 @final
 class Autoencoder:
-    """An encoder + decoder pair (``kinred.autoencoder``, the stacked autoencoder); immutable."""
+    """An encoder + decoder pair (``kinred.autoencoder``, the stacked autoencoder); immutable.
+    Equal pairs have equal networks; a pair pickles as its document."""
 
     @staticmethod
     def load(path: Union[str, PathLike[str]]) -> Autoencoder:
         """Load a ``kinred.autoencoder`` file (WeightsError names the field that is wrong)."""
     @staticmethod
     def from_json(text: str, name: str = "<string>") -> Autoencoder: ...
+    def to_json(self) -> str:
+        """The ``kinred.autoencoder`` document, which ``from_json`` reads back to an equal pair."""
+    def __reduce__(self) -> tuple[Any, tuple[str]]: ...
+    def __eq__(self, value: object, /) -> bool: ...
+    def __hash__(self) -> int: ...
     @property
     def input_size(self) -> int: ...
     @property
@@ -465,7 +523,11 @@ def write_packet(codec: str, sequence: int, timestamp_us: int, values: Sequence[
 
 @final
 class PacketHeader:
-    """A packet's header fields."""
+    """A packet's header fields; equal by them, it pickles by them."""
+
+    def __new__(cls, codec: str, dof: int, with_velocity: bool, end: bool, sequence: int, timestamp_us: int,
+                energy: Optional[float] = None) -> PacketHeader: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]: ...
 
     @property
     def codec(self) -> str: ...
@@ -495,14 +557,21 @@ class PacketReceiver:
         """(header, values) when accepted, None when dropped (counted in ``stats``)."""
     @property
     def stats(self) -> dict[str, int]: ...
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...], bytes]: ...
+    def __getstate__(self) -> bytes:
+        """The running state (docs/pickling.md)."""
+    def __setstate__(self, state: bytes) -> None:
+        """Continue from the state of a receiver of this codec and DoF; other bytes raise ConfigError."""
 
 @final
 class UdpEnd:
-    """A bound UDP socket for one end of the loop."""
+    """A bound UDP socket for one end of the loop; it cannot be pickled (pickle its address)."""
 
     def __new__(cls, address: str) -> UdpEnd: ...
     @property
     def address(self) -> str: ...
+    def __reduce__(self) -> NoReturn:
+        """Raises TypeError: a bound socket belongs to its process."""
 
 def serve_top(end: UdpEnd, *, material: str, position_codec: StreamCodec, force_codec: StreamCodec,
               channel: Channel, rate_hz: float = 1000.0, linger_s: float = 10.0,

@@ -10,13 +10,15 @@ use kinred_core::cluster::{
 };
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBytes, PyDict};
 
 use crate::arrays::{matrix, sample_into, to_matrix, MAX_DOF};
 use crate::dicts::py_dict;
 use crate::errors::{InputError, IntoPy};
+use crate::pickle::{hash_of, FromDocument, Reduced};
 
-/// A validated codebook: K centroids of D values and which clusters' samples are sent.
+/// A validated codebook: K centroids of D values and which clusters' samples are sent. Equal
+/// codebooks have the same centroids, flags and names; a codebook pickles as its document.
 #[pyclass(module = "kinred_rs._kinred_rs", frozen)]
 pub struct Codebook {
     pub(crate) inner: CoreCodebook,
@@ -43,6 +45,20 @@ impl Codebook {
     #[pyo3(signature = (text, name="<string>"))]
     fn from_json(text: &str, name: &str) -> PyResult<Self> {
         Ok(Codebook { inner: CoreCodebook::from_json(text, name).py_err()? })
+    }
+
+    /// The codebook document, which `from_json` reads back to an equal codebook.
+    fn to_json(&self) -> String {
+        self.inner.to_json()
+    }
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<FromDocument<'py>> {
+        Ok((slf.get_type().getattr("from_json")?, (slf.get().inner.to_json(),)))
+    }
+    fn __eq__(&self, other: &Codebook) -> bool {
+        self.inner == other.inner
+    }
+    fn __hash__(&self) -> u64 {
+        hash_of((self.inner.dim(), self.inner.sent()))
     }
 
     #[getter]
@@ -144,6 +160,23 @@ impl ClusterEncoder {
     fn reset(&mut self) {
         self.inner.reset();
     }
+
+    /// Pickles as `ClusterEncoder(codebook, receiver)` (the codebook as its document) and its running
+    /// state.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py, (Codebook, &'static str)>> {
+        let this = slf.borrow();
+        let args = (Codebook { inner: (**this.inner.codebook()).clone() }, this.inner.receiver().name());
+        Ok((slf.get_type().into_any(), args, PyBytes::new(slf.py(), &this.inner.export_state())))
+    }
+    /// The running state (docs/pickling.md).
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.inner.export_state())
+    }
+    /// Continues from the state of an encoder of a codebook of this shape and this receiver; other
+    /// bytes raise ConfigError.
+    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
+        self.inner.import_state(state).py_err()
+    }
 }
 
 /// The receiving side of the streaming codec: `decode(sample=None, cluster=None)` per tick.
@@ -183,6 +216,23 @@ impl ClusterDecoder {
 
     fn reset(&mut self) {
         self.inner.reset();
+    }
+
+    /// Pickles as `ClusterDecoder(codebook, receiver)` (the codebook as its document) and its running
+    /// state.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py, (Codebook, &'static str)>> {
+        let this = slf.borrow();
+        let args = (Codebook { inner: (**this.inner.codebook()).clone() }, this.inner.receiver().name());
+        Ok((slf.get_type().into_any(), args, PyBytes::new(slf.py(), &this.inner.export_state())))
+    }
+    /// The running state (docs/pickling.md).
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.inner.export_state())
+    }
+    /// Continues from the state of a decoder of a codebook of this shape and this receiver; other
+    /// bytes raise ConfigError.
+    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
+        self.inner.import_state(state).py_err()
     }
 }
 

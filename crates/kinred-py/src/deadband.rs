@@ -7,11 +7,12 @@ use kinred_core::predict::PredictorKind;
 use kinred_core::recovery;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBytes, PyDict};
 
 use crate::arrays::{matrix, sample_into, to_matrix, MAX_DOF};
 use crate::dicts::py_dict;
 use crate::errors::IntoPy;
+use crate::pickle::Reduced;
 
 fn config(
     k: f64,
@@ -108,6 +109,21 @@ impl DeadbandEncoder {
         )
     }
 
+    /// Pickles as `DeadbandEncoder.from_config(get_config())` and its running state.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py, (Bound<'py, PyDict>,)>> {
+        let (py, this) = (slf.py(), slf.borrow());
+        let cfg = config_dict(py, this.inner.config())?;
+        Ok((slf.get_type().getattr("from_config")?, (cfg,), PyBytes::new(py, &this.inner.export_state())))
+    }
+    /// The running state (docs/pickling.md).
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.inner.export_state())
+    }
+    /// Continues from the state of an encoder of this configuration; other bytes raise ConfigError.
+    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
+        self.inner.import_state(state).py_err()
+    }
+
     #[getter]
     fn k(&self) -> f64 {
         self.inner.config().k
@@ -147,7 +163,7 @@ pub struct DeadbandDecoder {
 #[pymethods]
 impl DeadbandDecoder {
     #[new]
-    #[pyo3(signature = (dof, *, predictor="zoh"))]
+    #[pyo3(signature = (dof, predictor="zoh"))]
     fn new(dof: usize, predictor: &str) -> PyResult<Self> {
         let p = predictor.parse::<PredictorKind>().py_err()?;
         Ok(DeadbandDecoder { inner: core::DeadbandDecoder::new(p, dof).py_err()?, predictor: p })
@@ -173,6 +189,21 @@ impl DeadbandDecoder {
 
     fn reset(&mut self) {
         self.inner.reset();
+    }
+
+    /// Pickles as `DeadbandDecoder(dof, predictor)` and its running state.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py, (usize, &'static str)>> {
+        let this = slf.borrow();
+        let args = (this.inner.dof(), this.predictor.name());
+        Ok((slf.get_type().into_any(), args, PyBytes::new(slf.py(), &this.inner.export_state())))
+    }
+    /// The running state (docs/pickling.md).
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.inner.export_state())
+    }
+    /// Continues from the state of a decoder of this DoF and predictor; other bytes raise ConfigError.
+    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
+        self.inner.import_state(state).py_err()
     }
 
     #[getter]
@@ -224,6 +255,21 @@ impl PositionRecovery {
 
     fn reset(&mut self) {
         self.inner.reset();
+    }
+
+    /// Pickles as `PositionRecovery(dof, ts)` and its running state.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py, (usize, f64)>> {
+        let this = slf.borrow();
+        let args = (this.inner.dof(), this.inner.ts());
+        Ok((slf.get_type().into_any(), args, PyBytes::new(slf.py(), &this.inner.export_state())))
+    }
+    /// The running state (docs/pickling.md).
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.inner.export_state())
+    }
+    /// Continues from the state of a recovery of this DoF and ts; other bytes raise ConfigError.
+    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
+        self.inner.import_state(state).py_err()
     }
 }
 

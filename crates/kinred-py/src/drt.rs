@@ -12,6 +12,7 @@ use pyo3::types::PyDict;
 use crate::arrays::{matrix, sample_into, to_matrix, MAX_DOF};
 use crate::dicts::py_dict;
 use crate::errors::{InputError, IntoPy};
+use crate::pickle::{hash_of, FromDocument};
 
 fn run_matrix<'py>(
     py: Python<'py>,
@@ -30,7 +31,8 @@ fn run_matrix<'py>(
     to_matrix(py, out, n, net.output_size())
 }
 
-/// A validated dense network (`kinred.mlp`, docs/weights.md), immutable.
+/// A validated dense network (`kinred.mlp`, docs/weights.md), immutable. Equal networks have
+/// the same layers and scalers; a network pickles as its document.
 #[pyclass(module = "kinred_rs._kinred_rs", frozen)]
 pub struct Mlp {
     pub(crate) inner: CoreMlp,
@@ -48,6 +50,19 @@ impl Mlp {
     fn from_json(text: &str, name: &str) -> PyResult<Self> {
         Ok(Mlp { inner: CoreMlp::from_json(text, name).py_err()? })
     }
+    /// The `kinred.mlp` document, which `from_json` reads back to an equal network.
+    fn to_json(&self) -> String {
+        self.inner.to_json()
+    }
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<FromDocument<'py>> {
+        Ok((slf.get_type().getattr("from_json")?, (slf.get().inner.to_json(),)))
+    }
+    fn __eq__(&self, other: &Mlp) -> bool {
+        self.inner == other.inner
+    }
+    fn __hash__(&self) -> u64 {
+        hash_of(self.inner.shape().iter().map(|(i, o, _)| (*i, *o)).collect::<Vec<_>>())
+    }
     #[getter]
     fn input_size(&self) -> usize {
         self.inner.input_size()
@@ -62,7 +77,8 @@ impl Mlp {
     }
 }
 
-/// A validated encoder + decoder pair (`kinred.autoencoder`, docs/weights.md), immutable.
+/// A validated encoder + decoder pair (`kinred.autoencoder`, docs/weights.md), immutable. Equal
+/// pairs have equal networks; a pair pickles as its document.
 #[pyclass(module = "kinred_rs._kinred_rs", frozen)]
 pub struct Autoencoder {
     pub(crate) inner: CoreAutoencoder,
@@ -79,6 +95,19 @@ impl Autoencoder {
     #[pyo3(signature = (text, name="<string>"))]
     fn from_json(text: &str, name: &str) -> PyResult<Self> {
         Ok(Autoencoder { inner: CoreAutoencoder::from_json(text, name).py_err()? })
+    }
+    /// The `kinred.autoencoder` document, which `from_json` reads back to an equal pair.
+    fn to_json(&self) -> String {
+        self.inner.to_json()
+    }
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<FromDocument<'py>> {
+        Ok((slf.get_type().getattr("from_json")?, (slf.get().inner.to_json(),)))
+    }
+    fn __eq__(&self, other: &Autoencoder) -> bool {
+        self.inner == other.inner
+    }
+    fn __hash__(&self) -> u64 {
+        hash_of((self.inner.encoder.input_size(), self.inner.encoder.output_size()))
     }
     /// D, the sample's size.
     #[getter]

@@ -13,8 +13,10 @@ use pyo3::prelude::*;
 
 use crate::arrays::{matrix, sample_into, to_matrix, MAX_DOF};
 use crate::errors::{ConfigError, IntoPy};
+use crate::pickle::{hash_of, FromDocument};
 
-/// A validated tree ensemble (a LightGBM `dump_model()` JSON), immutable and shareable.
+/// A validated tree ensemble (a LightGBM `dump_model()` JSON), immutable and shareable; it
+/// pickles as a dump of its trees and metadata.
 #[pyclass(module = "kinred_rs._kinred_rs", frozen)]
 pub struct TreeEnsemble {
     pub(crate) inner: Arc<CoreEnsemble>,
@@ -110,9 +112,25 @@ impl TreeEnsemble {
         Ok(TreeEnsemble { inner: Arc::new(inner), info: self.info.clone() })
     }
 
+    /// A LightGBM JSON dump of these trees and this metadata, which `from_lightgbm_json` reads
+    /// back to an equal ensemble with the same predictions (only the fields kinred reads).
+    fn to_lightgbm_json(&self) -> String {
+        self.inner.to_lightgbm_json(&self.info)
+    }
+
+    /// Pickles as `TreeEnsemble.from_lightgbm_json(to_lightgbm_json())` (a `portable()` copy
+    /// unpickles with the default kernels: the same predictions).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<FromDocument<'py>> {
+        Ok((slf.get_type().getattr("from_lightgbm_json")?, (slf.get().to_lightgbm_json(),)))
+    }
+
     /// The same trees, splits and leaves (not the metadata).
     fn __eq__(&self, other: &TreeEnsemble) -> bool {
         *self.inner == *other.inner
+    }
+
+    fn __hash__(&self) -> u64 {
+        hash_of((self.inner.num_features(), self.inner.num_trees(), self.inner.num_nodes(), self.inner.num_leaves()))
     }
 
     fn __repr__(&self) -> String {

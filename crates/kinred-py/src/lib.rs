@@ -13,6 +13,7 @@ mod gbdt;
 mod lstm;
 mod metrics;
 mod packet;
+mod pickle;
 mod recording;
 mod teleop;
 

@@ -8,11 +8,14 @@ use kinred_core::lstm_codec;
 use kinred_core::nn::weights::LstmModel as CoreModel;
 use numpy::{PyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
+use pyo3::types::PyBytes;
 
 use crate::arrays::{matrix, sample_into, MAX_DOF};
 use crate::errors::IntoPy;
+use crate::pickle::{hash_of, FromDocument, Reduced};
 
-/// A validated LSTM model (docs/weights.md), immutable; load once, share among encoders.
+/// A validated LSTM model (docs/weights.md), immutable; load once, share among encoders. Equal
+/// models have the same document; a model pickles as it.
 #[pyclass(module = "kinred_rs._kinred_rs", frozen)]
 pub struct LstmModel {
     pub(crate) inner: Arc<CoreModel>,
@@ -32,6 +35,24 @@ impl LstmModel {
     #[pyo3(signature = (text, name="<string>"))]
     fn from_json(text: &str, name: &str) -> PyResult<Self> {
         Ok(LstmModel { inner: Arc::new(CoreModel::from_json_str(text, name).py_err()?) })
+    }
+
+    /// The weights document, which `from_json` reads back to an equal model.
+    fn to_json(&self) -> String {
+        self.inner.to_json()
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<FromDocument<'py>> {
+        Ok((slf.get_type().getattr("from_json")?, (slf.get().inner.to_json(),)))
+    }
+
+    fn __eq__(&self, other: &LstmModel) -> bool {
+        *self.inner == *other.inner
+    }
+
+    fn __hash__(&self) -> u64 {
+        let m = &self.inner;
+        hash_of((m.input_size(), m.hidden_size(), m.num_layers(), m.timestep(), m.mode().name()))
     }
 
     #[getter]
@@ -128,5 +149,21 @@ impl LstmEncoder {
     #[getter]
     fn sent(&self) -> u64 {
         self.inner.sent()
+    }
+
+    /// Pickles as `LstmEncoder(model)` (the model as its document) and its running state.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py, (LstmModel,)>> {
+        let this = slf.borrow();
+        let model = LstmModel { inner: this.inner.model().clone() };
+        Ok((slf.get_type().into_any(), (model,), PyBytes::new(slf.py(), &this.inner.export_state())))
+    }
+    /// The running state (docs/pickling.md).
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.inner.export_state())
+    }
+    /// Continues from the state of an encoder of a model of this mode and these sizes; other
+    /// bytes raise ConfigError.
+    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
+        self.inner.import_state(state).py_err()
     }
 }

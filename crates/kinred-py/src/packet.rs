@@ -5,6 +5,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use crate::errors::IntoPy;
+use crate::pickle::Reduced;
 use crate::teleop::receiver_dict;
 
 /// One packet's bytes (docs/packet.md).
@@ -28,7 +29,7 @@ pub fn write_packet<'py>(
     Ok(PyBytes::new(py, &out))
 }
 
-/// A packet's header fields (docs/packet.md).
+/// A packet's header fields (docs/packet.md); equal by its fields, it pickles by them.
 #[pyclass(module = "kinred_rs._kinred_rs", frozen, get_all, eq)]
 #[derive(PartialEq)]
 pub struct PacketHeader {
@@ -42,8 +43,33 @@ pub struct PacketHeader {
     energy: Option<f64>,
 }
 
+/// A header's fields, in the constructor's order.
+type HeaderFields = (&'static str, u8, bool, bool, u32, u64, Option<f64>);
+
 #[pymethods]
 impl PacketHeader {
+    /// A header of these fields (as `read_packet` gives them); an unknown codec id name raises
+    /// ConfigError.
+    #[new]
+    #[pyo3(signature = (codec, dof, with_velocity, end, sequence, timestamp_us, energy=None))]
+    fn new(
+        codec: &str,
+        dof: u8,
+        with_velocity: bool,
+        end: bool,
+        sequence: u32,
+        timestamp_us: u64,
+        energy: Option<f64>,
+    ) -> PyResult<Self> {
+        let codec = codec.parse::<packet::CodecId>().py_err()?.name();
+        Ok(PacketHeader { codec, dof, with_velocity, end, sequence, timestamp_us, energy })
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> (Bound<'py, PyAny>, HeaderFields) {
+        let h = slf.get();
+        (slf.get_type().into_any(), (h.codec, h.dof, h.with_velocity, h.end, h.sequence, h.timestamp_us, h.energy))
+    }
+
     fn __repr__(&self) -> String {
         format!(
             "PacketHeader(codec={:?}, dof={}, with_velocity={}, end={}, sequence={}, timestamp_us={}, energy={})",
@@ -108,5 +134,22 @@ impl PacketReceiver {
     #[getter]
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         receiver_dict(py, &self.inner.stats())
+    }
+
+    /// Pickles as `PacketReceiver(codec, dof)` and its running state: the sequence window and
+    /// the counts.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py, (&'static str, usize)>> {
+        let this = slf.borrow();
+        let args = (this.inner.codec().name(), this.inner.dof());
+        Ok((slf.get_type().into_any(), args, PyBytes::new(slf.py(), &this.inner.export_state())))
+    }
+    /// The running state (docs/pickling.md).
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.inner.export_state())
+    }
+    /// Continues from the state of a receiver of this codec and DoF; other bytes raise
+    /// ConfigError.
+    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
+        self.inner.import_state(state).py_err()
     }
 }

@@ -7,7 +7,7 @@ use kinred_core::sim::Material;
 use kinred_core::teleop::udp::{self, EndConfig, EndReport};
 use kinred_core::teleop::Slave;
 use numpy::PyReadonlyArray2;
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -17,7 +17,8 @@ use crate::channel::{channel_dict, ChannelArgs};
 use crate::dicts::py_dict;
 use crate::errors::IntoPy;
 
-/// A bound UDP socket for one end of the loop (the port is known before the run starts).
+/// A bound UDP socket for one end of the loop (the port is known before the run starts); it
+/// cannot be pickled (docs/pickling.md).
 #[pyclass(module = "kinred_rs._kinred_rs")]
 pub struct UdpEnd {
     socket: Option<UdpSocket>,
@@ -38,6 +39,12 @@ impl UdpEnd {
     #[getter]
     fn address(&self) -> String {
         self.address.to_string()
+    }
+
+    /// A bound socket belongs to this process: pickling (or copying) an end raises TypeError;
+    /// pickle its address and bind a new end from it where it is needed.
+    fn __reduce__(&self) -> PyResult<()> {
+        Err(PyTypeError::new_err("a UdpEnd holds a bound socket and cannot be pickled; pickle its address"))
     }
 }
 
