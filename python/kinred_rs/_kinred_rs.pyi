@@ -182,7 +182,8 @@ class LstmEncoder:
     def __getstate__(self) -> bytes:
         """The running state (docs/pickling.md)."""
     def __setstate__(self, state: bytes) -> None:
-        """Continue from the state of an encoder of a model of this mode and these sizes; other bytes raise ConfigError."""
+        """Continue from the state of an encoder of a model of this mode and these sizes; other
+        bytes raise ConfigError."""
 
 @final
 class DeadbandEncoder:
@@ -371,7 +372,8 @@ class ClusterEncoder:
     def __getstate__(self) -> bytes:
         """The running state (docs/pickling.md)."""
     def __setstate__(self, state: bytes) -> None:
-        """Continue from the state of an encoder of a codebook of this shape and this receiver; other bytes raise ConfigError."""
+        """Continue from the state of an encoder of a codebook of this shape and this receiver;
+        other bytes raise ConfigError."""
 
 @final
 class ClusterDecoder:
@@ -385,7 +387,8 @@ class ClusterDecoder:
     def __getstate__(self) -> bytes:
         """The running state (docs/pickling.md)."""
     def __setstate__(self, state: bytes) -> None:
-        """Continue from the state of a decoder of a codebook of this shape and this receiver; other bytes raise ConfigError."""
+        """Continue from the state of a decoder of a codebook of this shape and this receiver;
+        other bytes raise ConfigError."""
 
 _ClusterRun = tuple[npt.NDArray[np.bool_], npt.NDArray[np.uint32], npt.NDArray[np.float64], dict[str, int]]
 
