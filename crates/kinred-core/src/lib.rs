@@ -8,7 +8,9 @@
 //! dimensionality-reduction codecs (`cluster`, `drt`), and the closed teleoperation loop with its
 //! packet format, channel emulator, UDP ends and many-sessions run (`packet`, `channel`,
 //! `teleop`). Every codec is named once ([`codec_spec::CodecSpec`]) and evaluated by one call
-//! ([`evaluate::evaluate`]). The Python binding (`kinred-py`) is a thin shell over this crate.
+//! ([`evaluate::evaluate`]). Every model writes its weights document back and every streaming
+//! object exports and imports its running state ([`state`]), which is how they pickle. The Python
+//! binding (`kinred-py`) is a thin shell over this crate.
 //!
 //! `unsafe` is written in two places only. [`isa`]'s `dispatch!` macro, the one way a kernel runs
 //! with AVX2 / AVX-512 (the LSTM, the dense networks, nearest-centroid assignment, the tree walk),

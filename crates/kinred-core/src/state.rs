@@ -223,7 +223,10 @@ mod tests {
         w.finish()
     }
 
-    fn read(bytes: &[u8]) -> Result<(u64, f64, bool, String, Vec<f64>, Vec<f32>)> {
+    /// The fields of [`record`].
+    type Fields = (u64, f64, bool, String, Vec<f64>, Vec<f32>);
+
+    fn read(bytes: &[u8]) -> Result<Fields> {
         let mut r = StateReader::new(bytes, "Thing", &[1])?;
         let v = (r.u64("n")?, r.f64("x")?, r.bool("b")?, r.text("t", 8)?.to_string(), r.f64s("v", 2)?, r.f32s("w", 1)?);
         r.finish()?;
