@@ -169,10 +169,10 @@ def test_clone_of_a_fitted_codec_is_unfitted_with_equal_params(name, force):
 
 def test_clone_shares_an_immutable_autoencoder():
     a = kr.Autoencoder.load(default_sae_path("force"))
-    with pytest.raises(TypeError):
-        copy.deepcopy(a)  # why: a Rust object, not picklable; scikit-learn's clone would deep-copy it
+    b = copy.deepcopy(a)  # a deep copy (through pickle) is an equal model, not the same object
+    assert b == a and b is not a
     c = SAECodec("force", a, block=500)
-    d = clone(c)
+    d = clone(c)  # the codec's clone shares the immutable model instead
     assert d.autoencoder is a and d.get_params() == c.get_params()
 
 

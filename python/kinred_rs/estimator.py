@@ -22,8 +22,8 @@ from typing import Any
 
 from . import _kinred_rs as _rs
 
-#: Models the core documents as immutable and that cannot be deep-copied (Rust objects): a
-#: clone shares them, which is what a deep copy would amount to.
+#: Models the core documents as immutable (Rust objects): a clone shares them. They deep-copy
+#: (through pickle, docs/pickling.md), but a copy of an immutable model is the same model.
 SHARED = (_rs.Autoencoder, _rs.Mlp, _rs.Codebook)
 
 
