@@ -129,12 +129,6 @@ impl Passivity {
             Passivity::Tdpa(c) => c.validate(),
         }
     }
-    pub fn name(&self) -> &'static str {
-        match self {
-            Passivity::Off => "none",
-            Passivity::Tdpa(_) => "tdpa",
-        }
-    }
 }
 
 impl std::str::FromStr for Passivity {
@@ -210,20 +204,43 @@ fn step(now: &[f64; DOF], before: &[f64; DOF]) -> [f64; DOF] {
     [now[0] - before[0], now[1] - before[1], now[2] - before[2]]
 }
 
-/// The sender's side of the energy field: when a packet must go for the energy alone.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-struct Reporter {
+/// What both sides share: the settings (None: TDPA off, the books still kept), the tick, the
+/// books, and the energy last sent (when a packet must go for the energy alone).
+#[derive(Debug, Clone)]
+struct Observer {
+    on: Option<TdpaConfig>,
+    ts: f64,
+    books: Books,
     reported: f64,
 }
 
-impl Reporter {
-    #[inline]
-    fn due(&self, input: f64, energy_step: f64) -> bool {
-        input - self.reported >= energy_step
+impl Observer {
+    fn new(passivity: Passivity, ts: f64) -> Result<Self> {
+        passivity.validate()?;
+        let on = match passivity {
+            Passivity::Off => None,
+            Passivity::Tdpa(c) => Some(c),
+        };
+        Ok(Observer { on, ts, books: Books::default(), reported: 0.0 })
     }
+
+    /// The energy field of this side's next packet (None: TDPA off), and whether a packet must
+    /// go for the energy alone.
     #[inline]
-    fn sent(&mut self, input: f64) {
-        self.reported = input;
+    fn report(&self) -> (Option<f64>, bool) {
+        match self.on {
+            None => (None, false),
+            Some(c) => {
+                let e = self.books.reported();
+                (Some(e), e - self.reported >= c.energy_step_j)
+            }
+        }
+    }
+
+    /// A packet with [`Observer::report`]'s energy went.
+    #[inline]
+    fn sent(&mut self) {
+        self.reported = self.books.reported();
     }
 }
 
@@ -238,10 +255,7 @@ pub struct OpPassivity {
 /// The OP side: the observer of the master port and the impedance-type controller.
 #[derive(Debug, Clone)]
 pub struct OperatorPassivity {
-    on: Option<TdpaConfig>,
-    ts: f64,
-    books: Books,
-    reporter: Reporter,
+    obs: Observer,
     last: Option<[f64; DOF]>,
     alpha: f64,
 }
@@ -254,18 +268,13 @@ const SLACK_J: f64 = 1e-12;
 
 impl OperatorPassivity {
     pub fn new(passivity: Passivity, ts: f64) -> Result<Self> {
-        passivity.validate()?;
-        let on = match passivity {
-            Passivity::Off => None,
-            Passivity::Tdpa(c) => Some(c),
-        };
-        Ok(OperatorPassivity { on, ts, books: Books::default(), reporter: Reporter::default(), last: None, alpha: 0.0 })
+        Ok(OperatorPassivity { obs: Observer::new(passivity, ts)?, last: None, alpha: 0.0 })
     }
 
     /// The peer's input energy from an accepted packet.
     #[inline]
     pub fn receive(&mut self, peer_input: f64) {
-        self.books.receive(peer_input);
+        self.obs.books.receive(peer_input);
     }
 
     /// The force to show, from the decoded force `f` and the master's last measured velocity:
@@ -274,8 +283,8 @@ impl OperatorPassivity {
     #[inline]
     pub fn display(&mut self, f: [f64; DOF], velocity: &[f64; DOF]) -> [f64; DOF] {
         self.alpha = 0.0;
-        let Some(cfg) = self.on else { return f };
-        let w = self.books.budget();
+        let Some(cfg) = self.obs.on else { return f };
+        let w = self.obs.books.budget();
         if w >= -SLACK_J {
             return f;
         }
@@ -291,7 +300,7 @@ impl OperatorPassivity {
         // on it, so the channel's force is withheld and the hand meets only a damper, whose
         // work is negative unless the hand reverses within the tick. What the hand puts in is
         // kept by the OP (see `book`).
-        self.alpha = (-w / (self.ts * v2)).min(cfg.max_damping);
+        self.alpha = (-w / (self.obs.ts * v2)).min(cfg.max_damping);
         let a = self.alpha;
         [-a * velocity[0], -a * velocity[1], -a * velocity[2]]
     }
@@ -303,35 +312,33 @@ impl OperatorPassivity {
         if let Some(last) = self.last {
             let d = step(position, &last);
             let e = -dot(shown, &d);
-            self.books.book(e, -dot(raw, &d));
+            let books = &mut self.obs.books;
+            books.book(e, -dot(raw, &d));
             // In deficit, what the hand puts in is kept here to cover it, not sent to the peer.
-            let w = self.books.budget();
-            if self.on.is_some() && e > 0.0 && w < 0.0 {
-                self.books.kept += e.min(-w);
+            let w = books.budget();
+            if self.obs.on.is_some() && e > 0.0 && w < 0.0 {
+                books.kept += e.min(-w);
             }
         }
         self.last = Some(*position);
-        OpPassivity { alpha: self.alpha, books: self.books }
+        OpPassivity { alpha: self.alpha, books: self.obs.books }
     }
 
     /// The energy field of this side's next packet (None: TDPA off), and whether a packet must
     /// go for the energy alone.
     #[inline]
     pub fn report(&self) -> (Option<f64>, bool) {
-        match self.on {
-            None => (None, false),
-            Some(c) => (Some(self.books.reported()), self.reporter.due(self.books.reported(), c.energy_step_j)),
-        }
+        self.obs.report()
     }
 
     /// A packet with [`OperatorPassivity::report`]'s energy went.
     #[inline]
     pub fn sent(&mut self) {
-        self.reporter.sent(self.books.reported());
+        self.obs.sent();
     }
 
     pub fn books(&self) -> Books {
-        self.books
+        self.obs.books
     }
 }
 
@@ -348,10 +355,7 @@ pub struct TopPassivity {
 /// The TOP side: the observer of the slave port and the admittance-type controller.
 #[derive(Debug, Clone)]
 pub struct TeleoperatorPassivity {
-    on: Option<TdpaConfig>,
-    ts: f64,
-    books: Books,
-    reporter: Reporter,
+    obs: Observer,
     /// The reference of the last tick.
     last: Option<[f64; DOF]>,
     offset: [f64; DOF],
@@ -359,24 +363,12 @@ pub struct TeleoperatorPassivity {
 
 impl TeleoperatorPassivity {
     pub fn new(passivity: Passivity, ts: f64) -> Result<Self> {
-        passivity.validate()?;
-        let on = match passivity {
-            Passivity::Off => None,
-            Passivity::Tdpa(c) => Some(c),
-        };
-        Ok(TeleoperatorPassivity {
-            on,
-            ts,
-            books: Books::default(),
-            reporter: Reporter::default(),
-            last: None,
-            offset: [0.0; DOF],
-        })
+        Ok(TeleoperatorPassivity { obs: Observer::new(passivity, ts)?, last: None, offset: [0.0; DOF] })
     }
 
     #[inline]
     pub fn receive(&mut self, peer_input: f64) {
-        self.books.receive(peer_input);
+        self.obs.books.receive(peer_input);
     }
 
     /// The reference the controller tracks, from the recovered command (x_d, v_d) and the force
@@ -390,13 +382,14 @@ impl TeleoperatorPassivity {
     ) -> ([f64; DOF], [f64; DOF], TopPassivity) {
         let Some(last) = self.last else {
             self.last = Some(*command);
-            return (*command, *velocity, TopPassivity { gain: 0.0, offset: self.offset, books: self.books });
+            return (*command, *velocity, TopPassivity { gain: 0.0, offset: self.offset, books: self.obs.books });
         };
         let before = self.offset;
         let mut gain = 0.0;
-        if let Some(cfg) = self.on {
+        let ts = self.obs.ts;
+        if let Some(cfg) = self.obs.on {
             // drift compensation first, so that the controller polices it
-            let pull = (cfg.drift_gain * self.ts).min(1.0);
+            let pull = (cfg.drift_gain * ts).min(1.0);
             for o in &mut self.offset {
                 *o -= pull * *o;
             }
@@ -410,10 +403,11 @@ impl TeleoperatorPassivity {
         };
         let mut x = moved(&self.offset);
         let raw = dot(force, &step(&x, &last));
-        if self.on.is_some() {
+        if self.obs.on.is_some() {
             // the output this step would make against what came in, summed as the peer sums its
             // input (so that over a transparent channel the two are equal bit for bit)
-            let w = self.books.peer_input - (self.books.output + (-raw).max(0.0)); // kept = 0 here
+            let b = &self.obs.books;
+            let w = b.peer_input - (b.output + (-raw).max(0.0)); // kept = 0 here
             let f2 = dot(force, force);
             if w < 0.0 && f2 > 0.0 {
                 gain = -w / f2;
@@ -426,35 +420,33 @@ impl TeleoperatorPassivity {
         let e = dot(force, &step(&x, &last));
         // the controller's share, against the step the command alone would have made
         let uncontrolled = dot(force, &step(&moved(&before), &last));
-        self.books.book(e, uncontrolled);
+        self.obs.books.book(e, uncontrolled);
         self.last = Some(x);
         let v = if self.offset == before {
             *velocity
         } else {
             [
-                velocity[0] + (self.offset[0] - before[0]) / self.ts,
-                velocity[1] + (self.offset[1] - before[1]) / self.ts,
-                velocity[2] + (self.offset[2] - before[2]) / self.ts,
+                velocity[0] + (self.offset[0] - before[0]) / ts,
+                velocity[1] + (self.offset[1] - before[1]) / ts,
+                velocity[2] + (self.offset[2] - before[2]) / ts,
             ]
         };
-        (x, v, TopPassivity { gain, offset: self.offset, books: self.books })
+        (x, v, TopPassivity { gain, offset: self.offset, books: self.obs.books })
     }
 
+    /// As [`OperatorPassivity::report`] (the TOP keeps nothing: it reports its whole input).
     #[inline]
     pub fn report(&self) -> (Option<f64>, bool) {
-        match self.on {
-            None => (None, false),
-            Some(c) => (Some(self.books.input), self.reporter.due(self.books.input, c.energy_step_j)),
-        }
+        self.obs.report()
     }
 
     #[inline]
     pub fn sent(&mut self) {
-        self.reporter.sent(self.books.input);
+        self.obs.sent();
     }
 
     pub fn books(&self) -> Books {
-        self.books
+        self.obs.books
     }
 }
 
