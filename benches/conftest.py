@@ -13,4 +13,5 @@ def pytest_benchmark_update_machine_info(config, machine_info):
         "version": kr.__version__,
         "signal": "foam/tap, 60 s at 1 kHz, seed 0, 60 000 x 3",
         "simulator": model.group(0) if model else first,
+        "instruction_set": kr.instruction_set(),
     }

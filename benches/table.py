@@ -198,9 +198,23 @@ def ratio(row: Row, binding: Optional[Row], core_ref: Optional[Row]) -> str:
     return f"{row.short} / {ref.short} = {fmt_ratio(row.per_sample / ref.per_sample)}"
 
 
+#: x86 flags (/proc/cpuinfo) the kernels choose by (crate::isa), in the order they are named.
+ISA_FLAGS = (("avx2", "AVX2"), ("fma", "FMA"), ("avx512f", "AVX-512 F"), ("avx512bw", "AVX-512 BW"))
+
+
+def instruction_sets(flags: set[str]) -> str:
+    """What of AVX2, FMA and AVX-512 F/BW the CPU has, in words ("SSE2 only" when none)."""
+    has = [name for flag, name in ISA_FLAGS if flag in flags]
+    lacks = [name for flag, name in ISA_FLAGS if flag not in flags]
+    if not has:
+        return "SSE2 only (no AVX2, FMA or AVX-512)"
+    return ", ".join(has) + (f" (no {', '.join(lacks)})" if lacks else "")
+
+
 def machine() -> str:
     model, logical, cores = platform.processor() or platform.machine(), 0, set()
     phys = core = None
+    flags: set[str] = set()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             key, _, value = (s.strip() for s in line.partition(":"))
@@ -213,11 +227,14 @@ def machine() -> str:
             elif key == "core id":
                 core = value
                 cores.add((phys, core))
+            elif key == "flags" and not flags:
+                flags = set(value.split())
     except OSError:
         pass
     logical = logical or os.cpu_count() or 0
     physical = len(cores) or logical
-    return f"{model}, {physical} cores / {logical} logical CPUs, {platform.system()} {platform.release()}"
+    isa = f"; {instruction_sets(flags)}" if platform.machine() == "x86_64" else ""
+    return f"{model}, {physical} cores / {logical} logical CPUs{isa}; {platform.system()} {platform.release()}"
 
 
 def table(rows: list[Row]) -> str:
@@ -270,6 +287,9 @@ def main(argv: list[str]) -> int:
     sig = data.get("machine_info", {}).get("kinred", {})
     if sig:
         print(f"Signal: {sig.get('signal')} ({sig.get('simulator')}); kinred {sig.get('version')}.")
+        if sig.get("instruction_set"):
+            print(f"Kernels: `{sig['instruction_set']}` (what `Isa::detect` picks on this CPU; rows naming "
+                  "another instruction set forced it).")
     print()
     print(table(rows))
     return 0

@@ -41,6 +41,7 @@ __all__ = [
     "hpw_psnr",
     "hpw_psnr_mean",
     "hpw_psnr_windows",
+    "instruction_set",
     "load_force_model",
     "materials",
     "motions",
@@ -517,6 +518,7 @@ def build_recording_raw(
 def simulate_raw(
     material: str, motion: str, seconds: float, seed: int = 0, rate_hz: float = 1000.0
 ) -> dict[str, Any]: ...
+def instruction_set() -> str: ...
 def materials() -> list[str]: ...
 def motions() -> list[str]: ...
 

@@ -22,6 +22,7 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
+    m.add_function(wrap_pyfunction!(instruction_set, m)?)?;
     m.add_class::<evaluate::CodecSpec>()?;
     m.add_function(wrap_pyfunction!(evaluate::codec_catalogue, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate::evaluate, m)?)?;
@@ -70,4 +71,11 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(teleop::udp::run_op, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
+}
+
+/// The instruction set the kernels run with on this CPU (`Isa::detect`, found once per
+/// process): "baseline", "avx2+fma" or "avx512".
+#[pyfunction]
+fn instruction_set() -> &'static str {
+    kinred_core::isa::Isa::detect().name()
 }
