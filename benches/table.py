@@ -130,7 +130,7 @@ def criterion_rows(root: Path, build: Optional[str] = None) -> list[Row]:
         rows.append(
             Row(
                 section=SECTION_OF.get((group, variant), f"{group}/{variant}"),
-                impl=f"{CORE_LABELS_BY_ID.get(meta['full_id'], CORE_LABELS.get(group, group))} "
+                impl=f"{CORE_LABELS_BY_ID.get(f'{group}/{variant}', CORE_LABELS.get(group, group))} "
                 f"(Rust, criterion{f', {build}' if build else ''})"
                 + (f", {signal}" if signal else "")
                 + (f", {EVALUATIONS.get(isa, f'{isa} kernel forced')}" if isa else ""),

@@ -4,7 +4,9 @@
 //! - `cluster_assign/single`: one sample (`Codebook::assign_unchecked`), walking through the
 //!   60 000 rows (one per iteration);
 //! - `cluster_assign/batch`: the 60 000 rows at once (`assign_into`),
-//!   `Throughput::Elements(60 000)`, so the per-element time is per sample.
+//!   `Throughput::Elements(60 000)`, so the per-element time is per sample; `…/batch/baseline`,
+//!   `…/avx2+fma`, `…/avx512`: the same with the kernel's instruction set forced
+//!   (`assign_into_on`), each one this CPU has; the plain id is what `Isa::detect` picks.
 //!
 //! The centroids are 7 rows of the signal spread over it (k-means' own centres come from
 //! Python: the binding bench uses scikit-learn's, and the work per sample is the same). The
@@ -14,6 +16,7 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use kinred_core::cluster::Codebook;
+use kinred_core::isa::Isa;
 use kinred_core::sim::{simulate, Material, Motion, SimConfig};
 
 fn rows() -> Vec<f64> {
@@ -56,6 +59,15 @@ fn bench(c: &mut Criterion) {
             out[0]
         })
     });
+    for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
+        g.bench_function(format!("batch/{}", isa.name()), |b| {
+            b.iter(|| {
+                out.clear();
+                book.assign_into_on(isa, black_box(&x), &mut out).unwrap();
+                out[0]
+            })
+        });
+    }
     g.finish();
 }
 

@@ -3,13 +3,16 @@
 //! encode then decode.
 //!
 //! - `sae_roundtrip/single`: one sample (`Mlp::forward` × 2), walking through the rows;
-//! - `sae_roundtrip/batch`: the 60 000 rows (`forward_into` × 2), per-element time per sample.
+//! - `sae_roundtrip/batch`: the 60 000 rows (`forward_into` × 2), per-element time per sample;
+//!   `…/batch/baseline`, `…/avx2+fma`, `…/avx512`: the same with the lanes' instruction set
+//!   forced (`forward_into_on`), each one this CPU has; the plain id is what `Isa::detect` picks.
 //!
 //! The signal is the simulated foam tapping (seed 0, 60 s), position and velocity side by side.
 
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use kinred_core::isa::Isa;
 use kinred_core::nn::mlp::Autoencoder;
 use kinred_core::sim::{simulate, Material, Motion, SimConfig};
 
@@ -54,6 +57,17 @@ fn bench(c: &mut Criterion) {
             outs[0]
         })
     });
+    for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
+        g.bench_function(format!("batch/{}", isa.name()), |b| {
+            b.iter(|| {
+                ys.clear();
+                outs.clear();
+                enc.forward_into_on(isa, black_box(&x), &mut ys).unwrap();
+                dec.forward_into_on(isa, &ys, &mut outs).unwrap();
+                outs[0]
+            })
+        });
+    }
     g.finish();
 }
 

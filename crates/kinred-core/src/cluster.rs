@@ -216,11 +216,18 @@ impl Codebook {
 
     /// The nearest centroid of each of N samples (row-major N × `dim`, finite), appended to `out`.
     pub fn assign_into(&self, samples: &[f64], out: &mut Vec<u32>) -> Result<()> {
+        self.assign_into_on(Isa::detect(), samples, out)
+    }
+
+    /// [`Codebook::assign_into`] with the kernel compiled for `isa` (capped at what the CPU
+    /// has): the same results under every instruction set (no FMA contraction); for benchmarks
+    /// and tests of the narrower kernels.
+    pub fn assign_into_on(&self, isa: Isa, samples: &[f64], out: &mut Vec<u32>) -> Result<()> {
         check_samples(samples, self.dim, "samples")?;
         out.reserve(samples.len() / self.dim);
         match self.dim {
-            3 => rows_on::<3>(Isa::detect(), &self.centroids, samples, out),
-            6 => rows_on::<6>(Isa::detect(), &self.centroids, samples, out),
+            3 => rows_on::<3>(isa, &self.centroids, samples, out),
+            6 => rows_on::<6>(isa, &self.centroids, samples, out),
             d => out.extend(samples.chunks_exact(d).map(|x| nearest_dyn(&self.centroids, d, x) as u32)),
         }
         Ok(())
@@ -652,10 +659,12 @@ mod tests {
             assert_eq!(b.assign_unchecked(&x), nearest_dyn(&c, d, &x));
             // the batch (16 rows side by side, then the rest) against one by one, ties included
             let rows: Vec<f64> = (0..37 * d).map(|i| ((i * 13 % 17) as f64) * 0.5).collect();
-            let mut got = Vec::new();
-            b.assign_into(&rows, &mut got).unwrap();
             let want: Vec<u32> = rows.chunks(d).map(|x| nearest_dyn(&c, d, x) as u32).collect();
-            assert_eq!(got, want);
+            for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
+                let mut got = Vec::new();
+                b.assign_into_on(isa, &rows, &mut got).unwrap();
+                assert_eq!(got, want, "{isa:?}");
+            }
         }
     }
 

@@ -214,6 +214,13 @@ impl Mlp {
     /// 8 lanes 64 ns, with the activation over whole layers 48 ns, 16 lanes 46 ns, 32 lanes 43 ns. The same operations in
     /// the same order as one at a time: the same results (tested).
     pub fn forward_into(&self, xs: &[f64], out: &mut Vec<f64>) -> Result<()> {
+        self.forward_into_on(Isa::detect(), xs, out)
+    }
+
+    /// [`Mlp::forward_into`] with the lanes compiled for `isa` (capped at what the CPU has):
+    /// the same results under every instruction set (no `mul_add`); for benchmarks and tests of
+    /// the narrower kernels.
+    pub fn forward_into_on(&self, isa: Isa, xs: &[f64], out: &mut Vec<f64>) -> Result<()> {
         let n = crate::samples::check_samples(xs, self.input_size(), "inputs")?;
         let d = self.output_size();
         let start = out.len();
@@ -221,7 +228,7 @@ impl Mlp {
         let out = &mut out[start..];
         let full = n / LANES * LANES;
         let (head, tail) = out.split_at_mut(full * d);
-        lanes_on(Isa::detect(), self, &xs[..full * self.input_size()], head);
+        lanes_on(isa, self, &xs[..full * self.input_size()], head);
         let mut s = self.new_scratch();
         for (x, o) in xs[full * self.input_size()..].chunks_exact(self.input_size()).zip(tail.chunks_exact_mut(d)) {
             self.forward(x, &mut s, o);
@@ -501,14 +508,19 @@ mod tests {
     #[test]
     fn batch_equals_one_at_a_time() {
         let m = Mlp::from_json(NET, "n.json").unwrap();
-        let xs: Vec<f64> = (0..2 * 21).map(|i| (i as f64 * 0.37).sin() * 2.0 + 1.0).collect();
-        let mut all = Vec::new();
-        m.forward_into(&xs, &mut all).unwrap();
+        // two whole blocks of LANES side by side, then a tail one at a time
+        let n = 2 * LANES + 5;
+        let xs: Vec<f64> = (0..2 * n).map(|i| (i as f64 * 0.37).sin() * 2.0 + 1.0).collect();
         let mut s = m.new_scratch();
-        for (x, got) in xs.chunks(2).zip(&all) {
-            let mut o = [0.0];
-            m.forward(x, &mut s, &mut o);
-            assert_eq!(o[0].to_bits(), got.to_bits());
+        for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
+            let mut all = Vec::new();
+            m.forward_into_on(isa, &xs, &mut all).unwrap();
+            assert_eq!(all.len(), n);
+            for (x, got) in xs.chunks(2).zip(&all) {
+                let mut o = [0.0];
+                m.forward(x, &mut s, &mut o);
+                assert_eq!(o[0].to_bits(), got.to_bits(), "{isa:?}");
+            }
         }
     }
 
