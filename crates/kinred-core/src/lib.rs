@@ -12,12 +12,14 @@
 //! object exports and imports its running state ([`state`]), which is how they pickle. The Python
 //! binding (`kinred-py`) is a thin shell over this crate.
 //!
-//! `unsafe` is written in two places only. [`isa`]'s `dispatch!` macro, the one way a kernel runs
+//! `unsafe` is written in three places only. [`isa`]'s `dispatch!` macro, the one way a kernel runs
 //! with AVX2 / AVX-512 (the LSTM, the dense networks, nearest-centroid assignment, the tree walk),
 //! calls the code compiled for an instruction set only after [`isa::Isa::detect`] found it on the
 //! CPU; the `unsafe` blocks it expands into those modules are its text. And `gbdt::fast`, the
 //! AVX-512 tree walk, loads and gathers with `std::arch` at indices checked when its layout was
-//! built.
+//! built. And `teleop::realtime` calls the C library (`pthread_setschedparam`, `mlockall`,
+//! `getrlimit`) with plain values and pointers to locals, for the UDP ends' opt-in real-time
+//! scheduling.
 #![deny(unsafe_code)]
 
 pub mod channel;

@@ -7,14 +7,17 @@
 //! - [`stream`]: one direction on the wire (any flag codec, the packet, the defensive receiver);
 //! - [`sides`]: the OP and the TOP, one tick at a time;
 //! - [`closed_loop`]: both in simulated time through the channel emulator ([`crate::channel`]);
-//! - [`udp`]: both as two processes exchanging real datagrams at 1 kHz;
+//! - [`udp`]: both as two processes exchanging real datagrams at 1 kHz; [`tail`], the
+//!   histogram of their per-tick timing, and [`realtime`], the scheduling they can ask for;
 //! - [`tdpa`]: the time-domain passivity observers and controllers of the two sides;
 //! - [`sessions`]: many independent streams in one process, across cores.
 
 pub mod closed_loop;
+pub mod realtime;
 pub mod sessions;
 pub mod sides;
 pub mod stream;
+pub mod tail;
 pub mod tdpa;
 pub mod udp;
 
