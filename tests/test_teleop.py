@@ -254,6 +254,119 @@ def test_the_udp_pair_accounts_for_every_packet_each_way():
         assert tx["sent"] == received + tx["channel"]["lost"], (tx, rx)
         assert tx["channel"]["lost"] > 0 and rx["latency_ms"]["median"] >= 4.0
     assert t["foreign"] + t["received"]["malformed"] > 0
+    check_tail(o, scheduled=o["ticks"] - 1)
+    check_tail(t, scheduled=t["ticks"])
+    for r in (o, t):
+        assert r["spin_us"] == 0.0
+        assert r["realtime"] == {"mode": "off", "fifo_priority": None, "memory_locked": False, "refused": []}
+
+
+def check_tail(r, scheduled):
+    """An end's tick timing agrees with itself: one lateness and one work time per scheduled
+    tick (every tick but the OP's end tick), percentiles in order, the bins summing to the
+    count and holding the maximum, overruns only when the worst exceeds the period."""
+    tail = r["tail"]
+    assert tail["period_us"] == 1000.0
+    for h in (tail["lateness_us"], tail["work_us"]):
+        assert h["count"] == scheduled
+        assert 0 <= h["p50"] <= h["p99"] <= h["p99_9"] <= h["max"]
+        assert sum(c for _, _, c in h["bins"]) == scheduled
+        assert all(lo <= hi for lo, hi, _ in h["bins"]) and h["bins"][-1][0] <= h["max"] <= h["bins"][-1][1]
+        # the bins are ordered and disjoint
+        assert all(a[1] < b[0] for a, b in zip(h["bins"], h["bins"][1:], strict=False))
+    assert r["max_late_ms"] == tail["lateness_us"]["max"] / 1e3
+    assert (tail["overruns"] > 0) == (tail["lateness_us"]["max"] > 1000) and r["overruns"] == tail["overruns"]
+    assert (tail["work_overruns"] > 0) == (tail["work_us"]["max"] > 1000)
+
+
+def test_the_human_summary_has_the_tail_block():
+    top, addr = _serve("--spin-us", "150")
+    op = kinred("run-op", "--connect", addr, "--seconds", "0.5", "--spin-us", "150")
+    out, err = top.communicate(timeout=30)
+    assert top.returncode == 0, err
+    t = json.loads(out.strip().splitlines()[-1])
+    check_tail(t, scheduled=t["ticks"])
+    assert t["spin_us"] == 150.0
+    lines = op.stdout.splitlines()
+    timing = next(line for line in lines if line.strip().startswith("tick timing µs over 500 scheduled ticks"))
+    for word in ("lateness p50", "p99 ", "p99.9", "max", "work p50"):
+        assert word in timing, timing
+    assert any("started more than a period late" in line and "spin 150 µs, default scheduler" in line
+               for line in lines), lines
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--spin-us", "-5"], "invalid spin_us: must be >= 0 and below the period (1000 µs), got -5"),
+    (["--spin-us", "1000"], "invalid spin_us: must be >= 0 and below the period (1000 µs), got 1000"),
+    (["--spin-us", "nan"], "invalid spin_us"),
+    (["--realtime", "--rt-priority", "0"], "invalid realtime_priority: must be in [1, 99], got 0"),
+    (["--realtime=require", "--rt-priority", "100"], "invalid realtime_priority: must be in [1, 99], got 100"),
+])
+def test_bad_tail_options_are_one_line(args, says):
+    for cmd in (["serve-top", "--port", "0", "--wait", "0.3"],
+                ["run-op", "--connect", "127.0.0.1:9", "--seconds", "0.2"]):
+        p = kinred(*cmd, *args, ok=False)
+        assert p.returncode == 2 and p.stderr.strip().count("\n") == 0, p.stderr
+        assert p.stderr.startswith(f"kinred: error: {says}"), p.stderr
+        assert "Traceback" not in p.stderr
+
+
+def _unprivileged():
+    """A command prefix that runs a child without CAP_SYS_NICE and CAP_IPC_LOCK (root: dropped
+    from the bounding set by util-linux's setpriv) and with RLIMIT_RTPRIO 0 and RLIMIT_MEMLOCK
+    64 KiB (prlimit): the kernel then refuses SCHED_FIFO and mlockall for real."""
+    import os
+    import shutil
+
+    if not (shutil.which("setpriv") and shutil.which("prlimit")):
+        pytest.skip("needs util-linux's setpriv and prlimit")
+    drop = ["setpriv", "--bounding-set", "-sys_nice,-ipc_lock"] if os.geteuid() == 0 else []
+    return [*drop, "prlimit", "--rtprio=0", "--memlock=65536"]
+
+
+def test_realtime_refused_says_why_and_how_to_permit_it():
+    cli = [*_unprivileged(), sys.executable, "-m", "kinred_rs.cli"]
+    # require: one line, exit 2, before anything runs
+    p = subprocess.run([*cli, "run-op", "--connect", "127.0.0.1:9", "--seconds", "0.2", "--realtime=require"],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and p.stderr.strip().count("\n") == 0, p.stderr
+    assert p.stderr.startswith("kinred: error: invalid realtime: SCHED_FIFO priority 40 refused (Operation not "
+                               "permitted"), p.stderr
+    for part in ("CAP_SYS_NICE (missing)", "ulimit -r is 0", "setcap cap_sys_nice+ep", "; mlockall refused (",
+                 "CAP_IPC_LOCK (missing)", "ulimit -l is 64 KiB", "ulimit -l"):
+        assert part in p.stderr, part
+    # try: a warning line per refusal before the run, the run goes on, the report says what was in effect
+    top = subprocess.Popen([*cli, "serve-top", "--port", "0", "--json", "--realtime", "--rt-priority", "20"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = top.stdout.readline()
+    assert "listening on" in first, top.stderr.read()
+    kinred("run-op", "--connect", first.split()[-1], "--seconds", "0.3")
+    out, err = top.communicate(timeout=30)
+    assert top.returncode == 0, err
+    warnings = err.strip().splitlines()
+    assert len(warnings) == 2, err
+    assert warnings[0].startswith("kinred serve-top: warning: SCHED_FIFO priority 20 refused")
+    assert warnings[1].startswith("kinred serve-top: warning: mlockall refused")
+    assert all(w.endswith("; going on without it") for w in warnings)
+    t = json.loads(out.strip().splitlines()[-1])
+    rt = t["realtime"]
+    assert (rt["mode"], rt["fifo_priority"], rt["memory_locked"], len(rt["refused"])) == ("try", None, False, 2)
+    check_tail(t, scheduled=t["ticks"])
+
+
+def test_realtime_granted_where_permitted():
+    import os
+
+    if os.geteuid() != 0:
+        pytest.skip("SCHED_FIFO and mlockall need root (or CAP_SYS_NICE and CAP_IPC_LOCK) here")
+    top, addr = _serve("--realtime=require", "--rt-priority", "10")
+    o = json.loads(kinred("run-op", "--connect", addr, "--seconds", "0.5", "--json", "--realtime=require").stdout)
+    out, err = top.communicate(timeout=30)
+    assert top.returncode == 0 and err == "", err
+    t = json.loads(out.strip().splitlines()[-1])
+    assert t["realtime"] == {"mode": "require", "fifo_priority": 10, "memory_locked": True, "refused": []}
+    assert o["realtime"] == {"mode": "require", "fifo_priority": 40, "memory_locked": True, "refused": []}
+    check_tail(o, scheduled=o["ticks"] - 1)
 
 
 def test_udp_ends_fail_with_one_line():

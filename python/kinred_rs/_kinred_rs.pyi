@@ -26,6 +26,7 @@ __all__ = [
     "PacketHeader",
     "PacketReceiver",
     "PositionRecovery",
+    "REALTIME_PRIORITY",
     "RecordingError",
     "TreeEnsemble",
     "UdpEnd",
@@ -53,6 +54,7 @@ __all__ = [
     "predictive_scheme",
     "read_recording_raw",
     "read_packet",
+    "realtime_refusals",
     "reconstruct",
     "run_op",
     "run_sessions",
@@ -65,6 +67,7 @@ __all__ = [
 ]
 
 __version__: str
+REALTIME_PRIORITY: int
 
 _Sample = Union[npt.NDArray[np.float64], Sequence[float]]
 _Matrix = npt.NDArray[np.float64]
@@ -594,15 +597,24 @@ class UdpEnd:
 def serve_top(end: UdpEnd, *, material: str, position_codec: StreamCodec, force_codec: StreamCodec,
               channel: Channel, rate_hz: float = 1000.0, linger_s: float = 10.0,
               max_seconds: float = 3600.0, refresh_ms: Optional[float] = None, passivity: str = "none",
-              tdpa: Optional[dict[str, Optional[float]]] = None) -> EndReport:
-    """The teleoperator end over UDP (blocks; the GIL is released)."""
+              tdpa: Optional[dict[str, Optional[float]]] = None, spin_us: float = 0.0, realtime: str = "off",
+              realtime_priority: int = ...) -> EndReport:
+    """The teleoperator end over UDP (blocks; the GIL is released). ``spin_us``: busy-wait that
+    long before each deadline (0 to below the period); ``realtime``: ``off``, ``try`` or
+    ``require`` SCHED_FIFO at ``realtime_priority`` (1-99) and locked memory for the run."""
 
 def run_op(end: UdpEnd, peer: str, position: _Matrix, velocity: _Matrix, *, position_codec: StreamCodec,
            force_codec: StreamCodec, channel: Channel, hand: str = "track",
            hand_stiffness: Optional[float] = None, drift_m: float = ..., rate_hz: float = 1000.0,
            linger_s: float = 2.0, refresh_ms: Optional[float] = None, passivity: str = "none",
-           tdpa: Optional[dict[str, Optional[float]]] = None) -> EndReport:
-    """The operator end over UDP (blocks; the GIL is released)."""
+           tdpa: Optional[dict[str, Optional[float]]] = None, spin_us: float = 0.0, realtime: str = "off",
+           realtime_priority: int = ...) -> EndReport:
+    """The operator end over UDP (blocks; the GIL is released); the tail options as
+    :func:`serve_top`'s."""
+
+def realtime_refusals(priority: int = ...) -> list[str]:
+    """Asks for SCHED_FIFO at ``priority`` and locked memory on this thread and gives them back at
+    once: one line per refusal (what failed, why, how to permit it); empty when both were granted."""
 
 _SpecLike = Union["CodecSpec", str, dict[str, Any]]
 

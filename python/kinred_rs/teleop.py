@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from dataclasses import asdict, dataclass
 from typing import Any, Optional
 
@@ -189,6 +190,27 @@ def _codec_args(p: argparse.ArgumentParser) -> None:
                    help="tdpa: the time-domain passivity approach on this end (both ends must agree; docs/teleop.md)")
 
 
+def _tail_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("the 1 kHz tail (docs/teleop.md)")
+    g.add_argument("--spin-us", type=float, default=0.0, metavar="US",
+                   help="sleep until US µs before each deadline, then busy-wait (default 0: sleep all the way; "
+                        "the spin takes a core for US µs every period)")
+    g.add_argument("--realtime", nargs="?", const="try", default="off", choices=["off", "try", "require"],
+                   help="SCHED_FIFO for this end's thread and mlockall for the process; `--realtime` alone (try) "
+                        "warns and goes on without what is refused, `--realtime=require` fails instead")
+    g.add_argument("--rt-priority", type=int, default=_rs.REALTIME_PRIORITY, metavar="P",
+                   help=f"the SCHED_FIFO priority, 1-99 (default {_rs.REALTIME_PRIORITY})")
+
+
+def _tail_of(role: str, a: argparse.Namespace) -> dict[str, Any]:
+    """The tail options as keyword arguments of the ends; under ``--realtime`` (try), what the
+    system refuses is said on stderr before the run, not only in its report."""
+    if a.realtime == "try":
+        for line in _rs.realtime_refusals(a.rt_priority):
+            print(f"kinred {role}: warning: {line}; going on without it", file=sys.stderr, flush=True)
+    return {"spin_us": a.spin_us, "realtime": a.realtime, "realtime_priority": a.rt_priority}
+
+
 def _channel_of(a: argparse.Namespace) -> Channel:
     return Channel(delay_ms=a.delay_ms, jitter_ms=a.jitter_ms, loss=a.loss,
                    gilbert=tuple(a.gilbert) if a.gilbert else None, reorder=a.reorder,
@@ -220,6 +242,7 @@ def _summary(role: str, r: dict[str, Any]) -> str:
         lost = r["peer_sent"] - rx["accepted"] - rx["stale"]
         lines.append(f"  from the peer: sent {r['peer_sent']} = received {rx['accepted'] + rx['stale']} "
                      f"+ lost {lost}")
+    lines += _tail_lines(r)
     e = r["energy"]
     lines.append(f"  energy mJ (passivity {r['passivity']}): in {1e3 * e['input_j']:.3f}, "
                  f"out {1e3 * e['output_j']:.3f}, dissipated {1e3 * e['dissipated_j']:.3f}; "
@@ -227,13 +250,34 @@ def _summary(role: str, r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _tail_lines(r: dict[str, Any]) -> list[str]:
+    t, rt = r["tail"], r["realtime"]
+
+    def fig(h: dict[str, Any]) -> str:
+        return f"p50 {h['p50']}, p99 {h['p99']}, p99.9 {h['p99_9']}, max {h['max']}"
+
+    late, work = t["lateness_us"], t["work_us"]
+    if rt["mode"] == "off":
+        how = "default scheduler"
+    else:
+        got = [f"SCHED_FIFO {rt['fifo_priority']}"] if rt["fifo_priority"] is not None else []
+        got += ["memory locked"] if rt["memory_locked"] else []
+        how = f"realtime {rt['mode']}: " + (", ".join(got) or "nothing granted")
+        how += f" ({len(rt['refused'])} refused)" if rt["refused"] else ""
+    return [f"  tick timing µs over {late['count']} scheduled ticks of {t['period_us']:g}: "
+            f"lateness {fig(late)}; work {fig(work)}",
+            f"  {t['overruns']} started more than a period late, {t['work_overruns']} worked longer than a period; "
+            f"spin {r['spin_us']:g} µs, {how}"]
+
+
 def cmd_serve_top(a: argparse.Namespace) -> int:
     pc, fc = _codecs_of(a)
+    tail = _tail_of("serve-top", a)
     end = _rs.UdpEnd(f"{a.host}:{a.port}")
     print(f"kinred serve-top: listening on {end.address}", flush=True)
     r = _rs.serve_top(end, material=a.material, position_codec=pc, force_codec=fc,
                       channel=_channel_of(a).to_dict(), linger_s=a.wait, max_seconds=a.max_seconds,
-                      refresh_ms=a.refresh_ms, passivity=a.passivity)
+                      refresh_ms=a.refresh_ms, passivity=a.passivity, **tail)
     r["passivity"] = a.passivity
     print(jsonio.dumps(r) if a.json else _summary("serve-top", r), flush=True)
     return 0
@@ -241,6 +285,7 @@ def cmd_serve_top(a: argparse.Namespace) -> int:
 
 def cmd_run_op(a: argparse.Namespace) -> int:
     pc, fc = _codecs_of(a)
+    tail = _tail_of("run-op", a)
     rec = read_recording(a.input) if a.input else simulate(a.material, a.motion, a.seconds or 5.0, a.seed)
     x, v = _track(rec)
     if a.input and a.seconds is not None:
@@ -248,7 +293,7 @@ def cmd_run_op(a: argparse.Namespace) -> int:
         x, v = np.ascontiguousarray(x[:n]), np.ascontiguousarray(v[:n])
     end = _rs.UdpEnd(f"{a.host}:0")
     r = _rs.run_op(end, a.connect, x, v, position_codec=pc, force_codec=fc, channel=_channel_of(a).to_dict(),
-                   hand=a.hand, linger_s=a.wait, refresh_ms=a.refresh_ms, passivity=a.passivity)
+                   hand=a.hand, linger_s=a.wait, refresh_ms=a.refresh_ms, passivity=a.passivity, **tail)
     r["passivity"] = a.passivity
     if r["received"]["accepted"] == 0:
         # a live teleoperator sends at least its first force sample and its end packet
@@ -274,6 +319,7 @@ def add_commands(sub: Any) -> None:
     t.add_argument("--json", action="store_true")
     _codec_args(t)
     _channel_args(t)
+    _tail_args(t)
     t.set_defaults(func=cmd_serve_top)
 
     o = sub.add_parser("run-op", help="the operator end over UDP: follows a track (simulated, or --input) at "
@@ -291,4 +337,5 @@ def add_commands(sub: Any) -> None:
     o.add_argument("--json", action="store_true")
     _codec_args(o)
     _channel_args(o)
+    _tail_args(o)
     o.set_defaults(func=cmd_run_op)

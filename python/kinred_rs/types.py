@@ -228,6 +228,41 @@ class Sessions(TypedDict):
     checksum: float
 
 
+class TickHistogram(TypedDict):
+    """One series of per-tick durations, µs (kinred_core::teleop::tail): nearest-rank
+    percentiles (the upper edge of their bin, exact below 128 µs, within 1/64 above), the exact
+    maximum, and the non-empty bins as [lowest, highest, count]."""
+
+    count: int
+    mean: float
+    p50: int
+    p99: int
+    p99_9: int
+    max: int
+    bins: list[tuple[int, int, int]]
+
+
+class Tail(TypedDict):
+    """An end's tick timing: lateness (work start - deadline) and work time of every scheduled
+    tick, the overruns (started more than a period late) and the ticks that worked longer."""
+
+    period_us: float
+    overruns: int
+    work_overruns: int
+    lateness_us: TickHistogram
+    work_us: TickHistogram
+
+
+class RealtimeState(TypedDict):
+    """What was in effect: the mode asked for, the SCHED_FIFO priority granted (None: the default
+    scheduler), whether memory was locked, one line per refusal."""
+
+    mode: str
+    fifo_priority: Optional[int]
+    memory_locked: bool
+    refused: list[str]
+
+
 class EndReport(TypedDict):
     """What one UDP end did (``kinred serve-top`` / ``kinred run-op``)."""
 
@@ -245,3 +280,6 @@ class EndReport(TypedDict):
     max_late_ms: float
     seconds: float
     energy: Books
+    tail: Tail
+    spin_us: float
+    realtime: RealtimeState

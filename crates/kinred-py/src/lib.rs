@@ -68,6 +68,8 @@ fn _kinred_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(packet::read_packet, m)?)?;
     m.add_function(wrap_pyfunction!(teleop::udp::serve_top, m)?)?;
     m.add_function(wrap_pyfunction!(teleop::udp::run_op, m)?)?;
+    m.add_function(wrap_pyfunction!(teleop::udp::realtime_refusals, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("REALTIME_PRIORITY", kinred_core::teleop::realtime::RealtimeConfig::DEFAULT_PRIORITY)?;
     Ok(())
 }
