@@ -373,6 +373,7 @@ class UDP(Study[dict[str, Any]]):
     def markdown(self, udp: dict[str, Any], ctx: Context) -> str:
         F = ctx.facts
         o, t = udp["op"], udp["top"]
+        ol, tl = o["tail"]["lateness_us"], t["tail"]["lateness_us"]
         return (f"**The two ends over UDP** (in two threads of this process, on loopback; "
                 f"{F(udp, 'seconds', 'g')} s of marble tapping, PD k = 0.1 both ways, each end's emulator adding "
                 f"{F(udp, 'delay_ms', 'g')} ms ± {F(udp, 'jitter_ms', 'g')} ms and {F(udp, 'loss', 'pct')} loss): "
@@ -383,7 +384,11 @@ class UDP(Study[dict[str, Any]]):
                 f"{F(t['channel'], 'lost', 'int')}. One-way latency OP→TOP median "
                 f"{F(t['latency_ms'], 'median', 'f2')} ms (p99 {F(t['latency_ms'], 'p99', 'f2')}), TOP→OP median "
                 f"{F(o['latency_ms'], 'median', 'f2')} ms (p99 {F(o['latency_ms'], 'p99', 'f2')}); ticks that "
-                f"started more than one period late: OP {F(o, 'overruns', 'int')}, TOP {F(t, 'overruns', 'int')}. "
+                f"started more than one period late: OP {F(o, 'overruns', 'int')}, TOP {F(t, 'overruns', 'int')}; "
+                f"tick lateness p99 / p99.9 / max: OP {F(ol, 'p99', 'int')} / {F(ol, 'p99_9', 'int')} / "
+                f"{F(ol, 'max', 'int')} µs, TOP {F(tl, 'p99', 'int')} / {F(tl, 'p99_9', 'int')} / "
+                f"{F(tl, 'max', 'int')} µs (a {F(udp, 'seconds', 'g')} s run on a shared machine; the tail of a "
+                "long run is in benches/README.md). "
                 "As separate processes: `kinred serve-top` and `kinred run-op` (docs/teleop.md).\n")
 
     def skipped(self) -> str:
