@@ -14,10 +14,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
+
+
+def steal_s() -> float:
+    """CPU time the hypervisor took from this virtual machine so far, summed over its CPUs, s
+    (0 where /proc/stat has no steal column)."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
+    except OSError:
+        return 0.0
 
 
 def run(seconds: float, delay_ms: float, loss: float, extra: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -68,14 +79,17 @@ def main() -> None:
     p.add_argument("--out", type=Path, help="directory for the two JSON reports")
     p.add_argument("extra", nargs="*", help="after --: options for both ends")
     a = p.parse_args()
+    load, steal = os.getloadavg()[0], steal_s()
     op, top = run(a.seconds, a.delay_ms, a.loss, a.extra)
+    steal, load_after = steal_s() - steal, os.getloadavg()[0]
     if a.out:
         a.out.mkdir(parents=True, exist_ok=True)
         for end, r in (("op", op), ("top", top)):
             (a.out / f"{a.label}-{end}.json").write_text(json.dumps(r))
     print(HEADER)
     print("\n".join(rows(a.label, op, top)))
-    print(f"\n(times in µs; {a.seconds:g} s, {a.delay_ms:g} ms delay and {100 * a.loss:g} % loss each way)")
+    print(f"\n(times in µs; {a.seconds:g} s, {a.delay_ms:g} ms delay and {100 * a.loss:g} % loss each way; "
+          f"1-min load {load:.2f} before, {load_after:.2f} after; hypervisor steal {steal:.2f} CPU-s during the run)")
 
 
 if __name__ == "__main__":
