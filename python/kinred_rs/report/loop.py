@@ -385,9 +385,8 @@ class UDP(Study[dict[str, Any]]):
                 f"{F(t['latency_ms'], 'median', 'f2')} ms (p99 {F(t['latency_ms'], 'p99', 'f2')}), TOP→OP median "
                 f"{F(o['latency_ms'], 'median', 'f2')} ms (p99 {F(o['latency_ms'], 'p99', 'f2')}); ticks that "
                 f"started more than one period late: OP {F(o, 'overruns', 'int')}, TOP {F(t, 'overruns', 'int')}; "
-                f"tick lateness p99 / p99.9 / max: OP {F(ol, 'p99', 'int')} / {F(ol, 'p99_9', 'int')} / "
-                f"{F(ol, 'max', 'int')} µs, TOP {F(tl, 'p99', 'int')} / {F(tl, 'p99_9', 'int')} / "
-                f"{F(tl, 'max', 'int')} µs (a {F(udp, 'seconds', 'g')} s run on a shared machine; the tail of a "
+                f"tick lateness p99 / max: OP {F(ol, 'p99', 'int')} / {F(ol, 'max', 'int')} µs, TOP "
+                f"{F(tl, 'p99', 'int')} / {F(tl, 'max', 'int')} µs (a short run on a shared machine; the tail of a "
                 "long run is in benches/README.md). "
                 "As separate processes: `kinred serve-top` and `kinred run-op` (docs/teleop.md).\n")
 
