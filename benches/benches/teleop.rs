@@ -7,12 +7,22 @@
 //!   element = one loop tick (both ends, both channels, the probe and the material);
 //! - `sessions_pd/100k`: `teleop::sessions::run_sessions`, 100 000 PD + ZOH force sessions × 50
 //!   ticks on one thread, inputs in address order, per element = one session tick (what one
-//!   core spends per 1 kHz session per tick).
+//!   core spends per 1 kHz session per tick);
+//! - `sessions_lstm/2x64`: 300 streaming LSTM 2 × 64 force sessions (the fixture of the LSTM
+//!   benches, `benches/fixtures/lstm_2x64_streaming.json`) × 100 ticks on one thread, with the
+//!   packet path, per element = one session tick; with the instruction set a user gets and with
+//!   every one this CPU has forced (`2x64/<isa>`, through `LstmModel::with_isa`);
+//! - `sessions_lstm_window/2x64_t100`: the same with the window-mode fixture (timestep 100),
+//!   8 sessions × 300 ticks (the first 100 ticks of a session fill its window, so the mean tick
+//!   is about 5/6 of a steady-state one).
 
 use std::hint::black_box;
+use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use kinred_core::deadband::DeadbandConfig;
+use kinred_core::isa::Isa;
+use kinred_core::nn::LstmModel;
 use kinred_core::packet::{read_packet, write_packet, CodecId, Header, MAX_VALUES};
 use kinred_core::sim::{simulate, Material, Motion, SimConfig};
 use kinred_core::teleop::sessions::{run_sessions, SessionCodec};
@@ -132,5 +142,35 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench);
+/// The default (what `Isa::detect` picks) as `id`, then every instruction set this CPU has as
+/// `id/<isa>`.
+fn variants(id: &str) -> Vec<(String, Isa)> {
+    let mut v = vec![(id.to_string(), Isa::detect())];
+    v.extend(Isa::ALL.into_iter().filter(|i| i.is_available()).map(|i| (format!("{id}/{}", i.name()), i)));
+    v
+}
+
+fn lstm_model(mode: &str, isa: Isa) -> Arc<LstmModel> {
+    let path = format!("{}/fixtures/lstm_2x64_{mode}.json", env!("CARGO_MANIFEST_DIR"));
+    let m = LstmModel::load(&path).unwrap_or_else(|e| panic!("{path}: {e} (run benches/make_lstm_fixture.py)"));
+    Arc::new(m.with_isa(isa).expect("available instruction set"))
+}
+
+fn sessions_lstm(c: &mut Criterion) {
+    let foam = simulate(&SimConfig::new(Material::Foam, Motion::Tap, 60.0, 0)).expect("simulate").force;
+    for (group, mode, id, sessions, ticks) in
+        [("sessions_lstm", "streaming", "2x64", 300, 100), ("sessions_lstm_window", "window", "2x64_t100", 8, 300)]
+    {
+        let mut g = c.benchmark_group(group);
+        g.sample_size(10);
+        g.throughput(Throughput::Elements((sessions * ticks) as u64));
+        for (id, isa) in variants(id) {
+            let codec = SessionCodec::Lstm(lstm_model(mode, isa));
+            g.bench_function(id, |b| b.iter(|| run_sessions(&codec, &foam, sessions, ticks, 1, 3).unwrap().packets));
+        }
+        g.finish();
+    }
+}
+
+criterion_group!(benches, bench, sessions_lstm);
 criterion_main!(benches);

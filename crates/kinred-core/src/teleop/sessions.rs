@@ -24,7 +24,7 @@ use std::time::Instant;
 
 use crate::deadband::{DeadbandConfig, DeadbandDecoder, DeadbandEncoder, Magnitude, ZohKernel3, ZohState3};
 use crate::lstm_codec::LstmEncoder;
-use crate::nn::{LstmMode, LstmModel};
+use crate::nn::LstmModel;
 use crate::packet::{CodecId, PacketReceiver, ReceiverStats, SequenceWindow, Stream, MAX_PACKET_BYTES, MAX_VALUES};
 use crate::predict::PredictorKind;
 use crate::samples::check_samples;
@@ -195,8 +195,8 @@ pub fn run_sessions(
             (if cfg.predictor == PredictorKind::Folp { CodecId::PdFolp } else { CodecId::Pd }, cfg.predictor)
         }
         SessionCodec::Lstm(model) => {
-            if model.input_size() != DOF || model.mode() != LstmMode::Streaming {
-                return Err(Error::config("model", "the sessions' LSTM must be a streaming model of 3 inputs"));
+            if model.input_size() != DOF {
+                return Err(Error::config("model", "the sessions' LSTM must be a model of 3 inputs"));
             }
             (CodecId::Lstm, PredictorKind::Zoh)
         }
