@@ -220,6 +220,56 @@ impl WindowPipeline {
     }
 }
 
+/// The states of B independent streams of one network, stepped together by
+/// [`LstmNet::step_batch`]: the same weights serve every stream, so each weight column loaded
+/// from cache is multiplied into several streams' accumulators (a matrix–matrix product per
+/// layer) instead of once per stream. Stream s's outputs are bit for bit those of its own
+/// [`LstmState`] stepped by [`LstmNet::step`] on the same instruction set: each (row, stream)
+/// sum runs in the same order (bias, input columns, hidden columns) with the same multiply-add.
+///
+/// Layout, stream-major: stream s owns `[x (D) | h_0 (H) | … | h_{L−1} (H)]` in f32, so the
+/// input of layer l and its own h are adjacent (one column run, as in the packed weights), its
+/// c (L × H, f64) and one row of pre-activations.
+#[derive(Debug, Clone)]
+pub struct LstmBatch {
+    streams: usize,
+    hidden: usize,
+    layers: usize,
+    /// D + L · H: one stream's run of `xh`.
+    stride: usize,
+    /// streams × [x | h_0 | … | h_{L−1}].
+    xh: Vec<f32>,
+    /// streams × L × H.
+    c: Vec<f64>,
+    /// streams × `padded_rows`.
+    gates: Vec<f32>,
+}
+
+impl LstmBatch {
+    /// The number of streams B.
+    pub fn streams(&self) -> usize {
+        self.streams
+    }
+
+    /// Every stream back to the zero state.
+    pub fn reset(&mut self) {
+        self.xh.fill(0.0);
+        self.c.fill(0.0);
+    }
+
+    /// h of `layer` of stream `s`.
+    pub fn h(&self, s: usize, layer: usize) -> &[f32] {
+        let at = s * self.stride + self.stride - (self.layers - layer) * self.hidden;
+        &self.xh[at..at + self.hidden]
+    }
+
+    /// c of `layer` of stream `s`.
+    pub fn c(&self, s: usize, layer: usize) -> &[f64] {
+        let at = (s * self.layers + layer) * self.hidden;
+        &self.c[at..at + self.hidden]
+    }
+}
+
 impl LstmNet {
     /// Builds the kernel's layout from torch's parameters, running with [`Isa::detect`]. Shapes
     /// and finiteness are checked (the weights loader checks them first, naming the JSON field);
@@ -406,6 +456,41 @@ impl LstmNet {
             "LstmNet::pipeline_push: sample or pipeline of another network"
         );
         pipeline_on(self.isa, self, pipeline, x)
+    }
+
+    /// Zero states for `streams` streams, stepped together by [`LstmNet::step_batch`].
+    pub fn new_batch(&self, streams: usize) -> LstmBatch {
+        let (h, layers) = (self.hidden_size, self.layers.len());
+        let stride = self.input_size + layers * h;
+        LstmBatch {
+            streams,
+            hidden: h,
+            layers,
+            stride,
+            xh: vec![0.0; streams * stride],
+            c: vec![0.0; streams * layers * h],
+            gates: vec![0.0; streams * self.padded_rows],
+        }
+    }
+
+    /// One time step of every stream of `batch`: `xs` holds stream s's normalised sample at
+    /// `s · input_size`, and `outputs[s]` receives its head's output, bit for bit what
+    /// [`LstmNet::step`] gives on that stream's own state. Allocates nothing.
+    ///
+    /// # Panics
+    /// When `xs` or `outputs` do not hold one sample / value per stream, or the batch is of
+    /// another network (make it with [`LstmNet::new_batch`]).
+    pub fn step_batch(&self, batch: &mut LstmBatch, xs: &[f64], outputs: &mut [f64]) {
+        let b = batch.streams;
+        assert!(
+            xs.len() == b * self.input_size
+                && outputs.len() == b
+                && batch.hidden == self.hidden_size
+                && batch.layers == self.layers.len()
+                && batch.stride == self.input_size + self.layers.len() * self.hidden_size,
+            "LstmNet::step_batch: samples, outputs or batch of another network"
+        );
+        batch_on(self.isa, self, batch, xs, outputs);
     }
 
     /// The linear head on the last layer's h, in f64.
@@ -715,6 +800,63 @@ fn pick_states<'v, 'g, const S: usize>(
     let mut it = run.chunks_exact_mut(per_row).map(|c| &mut c[p]);
     let out = std::array::from_fn(|_| it.next().expect("S slots"));
     (v, out)
+}
+
+dispatch! {
+    /// [`LstmNet::step_batch`] on `isa`: each panel's columns multiplied into 1, 3 or 8
+    /// streams' accumulators per pass ([`panel_states`]).
+    fn batch_on(isa, net: &LstmNet, batch: &mut LstmBatch, xs: &[f64], outputs: &mut [f64]) {
+        baseline => batch_kernel::<1, Plain>(net, batch, xs, outputs),
+        avx2 => batch_kernel::<3, Fused>(net, batch, xs, outputs),
+        avx512 => batch_kernel::<8, Fused>(net, batch, xs, outputs),
+    }
+}
+
+#[inline(always)]
+fn batch_kernel<const S: usize, M: MulAdd>(net: &LstmNet, batch: &mut LstmBatch, xs: &[f64], outputs: &mut [f64]) {
+    let (d, h, rows, layers) = (net.input_size, net.hidden_size, net.padded_rows, net.layers.len());
+    let LstmBatch { streams, stride, xh, c, gates, .. } = batch;
+    let (n, stride) = (*streams, *stride);
+    for (run, x) in xh.chunks_exact_mut(stride).zip(xs.chunks_exact(d)) {
+        for (o, v) in run.iter_mut().zip(x) {
+            *o = *v as f32;
+        }
+    }
+    for (l, layer) in net.layers.iter().enumerate() {
+        let cols = layer.input + h;
+        for g in gates.chunks_exact_mut(rows) {
+            g.copy_from_slice(&layer.bias);
+        }
+        // layer 0: [x | h_0]; layer l ≥ 1: [h_{l−1} (new) | h_l], one run in a stream's memory
+        let from = if l == 0 { 0 } else { d + (l - 1) * h };
+        let vector = |s: usize| &xh[s * stride + from..s * stride + from + cols];
+        let (panels, _) = gates.as_chunks_mut::<PANEL>();
+        let per_row = rows / PANEL;
+        let wide = n / S * S;
+        for p in 0..per_row {
+            let start = p * cols * PANEL;
+            let columns = layer.weights[start..start + cols * PANEL].as_chunks::<PANEL>().0;
+            let mut s = 0;
+            while s < wide {
+                let (v, out) = pick_states::<S>(panels, per_row, p, s, &vector);
+                panel_states::<S, M>(columns, v, out);
+                s += S;
+            }
+            while s < n {
+                let (v, out) = pick_states::<1>(panels, per_row, p, s, &vector);
+                panel_states::<1, M>(columns, v, out);
+                s += 1;
+            }
+        }
+        for (s, g) in gates.chunks_exact(rows).enumerate() {
+            let at = s * stride + d + l * h;
+            cell::<M>(g, &mut c[(s * layers + l) * h..(s * layers + l + 1) * h], &mut xh[at..at + h]);
+        }
+    }
+    for (s, o) in outputs.iter_mut().enumerate() {
+        let at = s * stride + d + (layers - 1) * h;
+        *o = net.head(&xh[at..at + h]);
+    }
 }
 
 /// The activations are saturated beyond this argument of their exp: in f32, σ(20) and tanh(10)
@@ -1061,6 +1203,52 @@ mod tests {
     }
 
     #[test]
+    fn step_batch_equals_each_streams_own_steps_bit_for_bit() {
+        let mut seed = 17;
+        // B = 1, 5, 11 and 19 leave a tail after the groups of 3 and of 8; H = 5 and 24 padded
+        // rows and a short panel group; D = 9 a wide input; 3 × 64 × 2 the production size
+        for (d, hsz, layers, b) in [(3, 5, 2, 11), (1, 7, 3, 5), (3, 64, 2, 19), (2, 24, 2, 8), (9, 16, 1, 1)] {
+            let naive = random_naive(d, hsz, layers, &mut seed);
+            let ticks = 25;
+            // every stream its own signal
+            let xs: Vec<f64> = (0..ticks * b * d).map(|_| lcg(&mut seed, 0.5)).collect();
+            for isa in available() {
+                let net = net_of(&naive, d).with_isa(isa).unwrap();
+                let mut batch = net.new_batch(b);
+                let mut alone: Vec<LstmState> = (0..b).map(|_| net.new_state()).collect();
+                let mut sc = net.new_scratch(0);
+                let mut outs = vec![0.0; b];
+                for t in 0..ticks {
+                    let tick = &xs[t * b * d..(t + 1) * b * d];
+                    net.step_batch(&mut batch, tick, &mut outs);
+                    for (s, st) in alone.iter_mut().enumerate() {
+                        let want = net.step(st, &tick[s * d..(s + 1) * d], &mut sc);
+                        let at = format!("{isa:?} d={d} h={hsz} L={layers} B={b} tick {t} stream {s}");
+                        assert_eq!(outs[s].to_bits(), want.to_bits(), "{at}");
+                        for l in 0..layers {
+                            assert_eq!(batch.h(s, l), st.h(l), "{at} h{l}");
+                            assert_eq!(batch.c(s, l), st.c(l), "{at} c{l}");
+                        }
+                    }
+                }
+                batch.reset();
+                net.step_batch(&mut batch, &xs[..b * d], &mut outs);
+                let mut fresh = net.new_state();
+                assert_eq!(outs[b - 1], net.step(&mut fresh, &xs[(b - 1) * d..b * d], &mut sc), "{isa:?} reset");
+            }
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "step_batch: samples")]
+    fn step_batch_refuses_samples_of_another_count() {
+        let mut seed = 1;
+        let net = net_of(&random_naive(1, 4, 1, &mut seed), 1);
+        let mut batch = net.new_batch(3);
+        net.step_batch(&mut batch, &[0.0; 2], &mut [0.0; 3]);
+    }
+
+    #[test]
     #[should_panic(expected = "longer than the scratch")]
     fn run_window_refuses_a_window_longer_than_its_scratch() {
         let mut seed = 1;
@@ -1104,5 +1292,6 @@ mod tests {
         assert_send_sync::<LstmNet>();
         assert_send_sync::<LstmState>();
         assert_send_sync::<Scratch>();
+        assert_send_sync::<LstmBatch>();
     }
 }

@@ -9,5 +9,5 @@ pub mod lstm;
 pub mod mlp;
 pub mod weights;
 
-pub use lstm::{LstmNet, LstmState, Scratch, TorchLstmLayer, WindowPipeline};
+pub use lstm::{LstmBatch, LstmNet, LstmState, Scratch, TorchLstmLayer, WindowPipeline};
 pub use weights::{Golden, Labels, LstmMode, LstmModel, GOLDEN_KIND, LSTM_FORMAT_VERSION, LSTM_KIND};
