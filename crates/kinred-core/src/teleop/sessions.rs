@@ -24,7 +24,7 @@ use std::time::Instant;
 
 use crate::deadband::{DeadbandConfig, DeadbandDecoder, DeadbandEncoder, Magnitude, ZohKernel3, ZohState3};
 use crate::lstm_codec::LstmEncoder;
-use crate::nn::LstmModel;
+use crate::nn::{LstmBatch, LstmMode, LstmModel};
 use crate::packet::{CodecId, PacketReceiver, ReceiverStats, SequenceWindow, Stream, MAX_PACKET_BYTES, MAX_VALUES};
 use crate::predict::PredictorKind;
 use crate::samples::check_samples;
@@ -135,6 +135,11 @@ enum Encoder {
 
 struct Session {
     encoder: Encoder,
+    link: Link,
+}
+
+/// A session past its encoder: the packet written and parsed, the decoder.
+struct Link {
     stream: Stream,
     sequence: u32,
     receiver: PacketReceiver,
@@ -152,6 +157,14 @@ impl Session {
             Encoder::Pd(e) => e.push_unchecked(sample),
             Encoder::Lstm(e) => e.push_unchecked(sample),
         };
+        self.link.deliver(sample, send, buf);
+    }
+}
+
+impl Link {
+    /// The encoder decided `send` on `sample`: the packet if one goes, then the decoder's tick.
+    #[inline]
+    fn deliver(&mut self, sample: &[f64], send: bool, buf: &mut Vec<u8>) {
         let mut received = None;
         if send {
             buf.clear();
@@ -163,6 +176,47 @@ impl Session {
         }
         let out = self.decoder.decode_unchecked(received.as_ref().map(|r| &r[..]));
         self.sum += out[0] + out[1] + out[2];
+    }
+}
+
+/// Streaming LSTM sessions stepped together: measured best of 8–128 on the 2 × 64 bench (see
+/// the module documentation).
+const LSTM_GROUP: usize = 32;
+
+/// One thread's block of streaming LSTM sessions, in groups of [`LSTM_GROUP`] whose states
+/// are one [`LstmBatch`] each (the last group takes the rest). Per tick and session: the
+/// sample normalised, then per group one [`LstmNet::step_batch`](crate::nn::LstmNet::step_batch),
+/// then per session the decision (eq. 3.6, the first tick always sent) and its [`Link`].
+/// `observe(session, send, output)` sees every decision (the tests compare them with each
+/// session's own [`LstmEncoder`]).
+fn run_lstm_block(
+    model: &LstmModel,
+    links: &mut [Link],
+    signal: &[f64],
+    ticks: usize,
+    mut observe: impl FnMut(usize, bool, f64),
+) {
+    let n = signal.len() / DOF;
+    let net = model.net();
+    let mut groups: Vec<(LstmBatch, Vec<f64>, Vec<f64>)> = links
+        .chunks(LSTM_GROUP)
+        .map(|g| (net.new_batch(g.len()), vec![0.0; g.len() * DOF], vec![0.0; g.len()]))
+        .collect();
+    let mut buf = Vec::with_capacity(MAX_PACKET_BYTES);
+    for t in 0..ticks {
+        for (g, (links, (batch, xs, outs))) in links.chunks_mut(LSTM_GROUP).zip(groups.iter_mut()).enumerate() {
+            for (link, x) in links.iter().zip(xs.chunks_exact_mut(DOF)) {
+                let i = (link.offset + t) % n;
+                model.normalise_into(&signal[DOF * i..DOF * i + DOF], x);
+            }
+            net.step_batch(batch, xs, outs);
+            for (s, (link, out)) in links.iter_mut().zip(outs.iter()).enumerate() {
+                let i = (link.offset + t) % n;
+                let send = t == 0 || *out > 0.0;
+                observe(g * LSTM_GROUP + s, send, *out);
+                link.deliver(&signal[DOF * i..DOF * i + DOF], send, &mut buf);
+            }
+        }
     }
 }
 
@@ -235,12 +289,8 @@ pub fn run_sessions(
             ));
         }
     }
-    let make = |i: usize| -> Result<Session> {
-        Ok(Session {
-            encoder: match codec {
-                SessionCodec::Pd(cfg) => Encoder::Pd(Box::new(DeadbandEncoder::new(*cfg)?)),
-                SessionCodec::Lstm(model) => Encoder::Lstm(Box::new(LstmEncoder::new(model.clone()))),
-            },
+    let link = |i: usize| -> Result<Link> {
+        Ok(Link {
             stream: Stream { codec: id, dof: DOF as u8, with_velocity: Some(false), with_energy: Some(false) },
             sequence: 0,
             receiver: PacketReceiver::new(id, DOF)?,
@@ -250,6 +300,26 @@ pub fn run_sessions(
             sum: 0.0,
         })
     };
+    if let SessionCodec::Lstm(model) = codec {
+        if model.mode() == LstmMode::Streaming {
+            let mut links: Vec<Link> = (0..sessions).map(link).collect::<Result<_>>()?;
+            let start = Instant::now();
+            pool.scope(|scope| {
+                for block in links.chunks_mut(per) {
+                    scope.spawn(move |_| run_lstm_block(model, block, signal, ticks, |_, _, _| {}));
+                }
+            });
+            let seconds = start.elapsed().as_secs_f64();
+            return Ok(links_report(&links, ticks, threads, seconds));
+        }
+    }
+    let make = |i: usize| -> Result<Session> {
+        let encoder = match codec {
+            SessionCodec::Pd(cfg) => Encoder::Pd(Box::new(DeadbandEncoder::new(*cfg)?)),
+            SessionCodec::Lstm(model) => Encoder::Lstm(Box::new(LstmEncoder::new(model.clone()))),
+        };
+        Ok(Session { encoder, link: link(i)? })
+    };
     let mut all: Vec<Session> = (0..sessions).map(make).collect::<Result<_>>()?;
     let start = Instant::now();
     pool.scope(|scope| {
@@ -258,7 +328,7 @@ pub fn run_sessions(
                 let mut buf = Vec::with_capacity(MAX_PACKET_BYTES);
                 for t in 0..ticks {
                     for s in block.iter_mut() {
-                        let i = (s.offset + t) % n;
+                        let i = (s.link.offset + t) % n;
                         s.tick(&signal[3 * i..3 * i + 3], &mut buf);
                     }
                 }
@@ -266,16 +336,22 @@ pub fn run_sessions(
         }
     });
     let seconds = start.elapsed().as_secs_f64();
-    Ok(report(
-        sessions,
+    let links: Vec<Link> = all.into_iter().map(|s| s.link).collect();
+    Ok(links_report(&links, ticks, threads, seconds))
+}
+
+/// The report of a run of the general objects.
+fn links_report(links: &[Link], ticks: usize, threads: usize, seconds: f64) -> SessionsReport {
+    report(
+        links.len(),
         ticks,
         threads,
         seconds,
-        all.iter().map(|s| s.sequence as u64).sum(),
-        all.iter().map(|s| s.accepted).sum(),
-        all.iter().map(|s| s.sum).sum(),
+        links.iter().map(|s| s.sequence as u64).sum(),
+        links.iter().map(|s| s.accepted).sum(),
+        links.iter().map(|s| s.sum).sum(),
         false,
-    ))
+    )
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -308,6 +384,7 @@ fn report(
 mod tests {
     use super::*;
     use crate::evaluate::run_deadband;
+    use crate::isa::Isa;
     use crate::sim::{simulate, Material, Motion, SimConfig};
 
     #[test]
@@ -329,5 +406,101 @@ mod tests {
         assert!(matches!(run_sessions(&codec, &f, 0, 1, 1, 3), Err(Error::Config { .. })));
         let five = SessionCodec::Pd(DeadbandConfig::new(0.1, 5));
         assert!(matches!(run_sessions(&five, &f, 1, 1, 1, 3), Err(Error::Config { field: "dof", .. })));
+    }
+
+    /// Each session alone: its own [`LstmEncoder`] on its staggered signal, a ZOH hold of the
+    /// samples it sent; per tick (flag, output), and the sum of the held values.
+    fn lstm_alone(model: &Arc<LstmModel>, f: &[f64], offset: usize, ticks: usize) -> (Vec<(bool, f64)>, f64) {
+        let n = f.len() / 3;
+        let mut enc = LstmEncoder::new(model.clone());
+        let (mut held, mut sum, mut out) = ([0.0; 3], 0.0, Vec::new());
+        for t in 0..ticks {
+            let i = (offset + t) % n;
+            let x = &f[3 * i..3 * i + 3];
+            let send = enc.push(x).unwrap();
+            if send {
+                held = [x[0], x[1], x[2]];
+            }
+            sum += held[0] + held[1] + held[2];
+            out.push((send, enc.last_output()));
+        }
+        (out, sum)
+    }
+
+    /// The shipped force model (2 × 32, a mix of decisions on this signal) over 200 ticks, and
+    /// the benchmarks' 2 × 64 (random weights: it sends every sample) over 60.
+    fn lstm_models() -> Vec<(LstmModel, usize, bool)> {
+        let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/../../benches/fixtures/lstm_2x64_streaming.json");
+        let load = |p: std::path::PathBuf| LstmModel::load(p).unwrap();
+        vec![(load(crate::shipped_model("lstm_force_streaming.json")), 200, true), (load(fixture.into()), 60, false)]
+    }
+
+    #[test]
+    fn batched_lstm_sessions_decide_as_each_session_alone_on_every_isa() {
+        let f = simulate(&SimConfig::new(Material::Marble, Motion::Tap, 2.0, 0)).unwrap().force;
+        let n = f.len() / 3;
+        // 37 sessions: a group of LSTM_GROUP and a tail of 5; 2 and 3 threads split them unevenly
+        let (sessions, stride) = (LSTM_GROUP + 5, 41);
+        for (base, ticks, mixed) in lstm_models() {
+            for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
+                let model = Arc::new(base.clone().with_isa(isa).unwrap());
+                let offset = |i: usize| (i % n) * (stride % n) % n;
+                let alone: Vec<_> = (0..sessions).map(|i| lstm_alone(&model, &f, offset(i), ticks)).collect();
+                let sent = alone.iter().flat_map(|(d, _)| d).filter(|(s, _)| *s).count();
+                assert!(!mixed || (sent > sessions && sent < sessions * ticks / 2), "{isa:?}: {sent} sent");
+
+                let mut links: Vec<Link> = (0..sessions)
+                    .map(|i| Link {
+                        stream: Stream {
+                            codec: CodecId::Lstm,
+                            dof: 3,
+                            with_velocity: Some(false),
+                            with_energy: Some(false),
+                        },
+                        sequence: 0,
+                        receiver: PacketReceiver::new(CodecId::Lstm, 3).unwrap(),
+                        decoder: DeadbandDecoder::new(PredictorKind::Zoh, 3).unwrap(),
+                        offset: offset(i),
+                        accepted: 0,
+                        sum: 0.0,
+                    })
+                    .collect();
+                let mut seen = vec![Vec::new(); sessions];
+                run_lstm_block(&model, &mut links, &f, ticks, |s, send, out| seen[s].push((send, out)));
+                for (i, ((want, sum), link)) in alone.iter().zip(&links).enumerate() {
+                    let got = &seen[i];
+                    assert_eq!(got.len(), ticks);
+                    for (t, (g, w)) in got.iter().zip(want).enumerate() {
+                        assert_eq!((g.0, g.1.to_bits()), (w.0, w.1.to_bits()), "{isa:?} session {i} tick {t}");
+                    }
+                    assert_eq!(link.sum, *sum, "{isa:?} session {i}: reconstruction");
+                }
+
+                let packets = sent as u64;
+                let checksum: f64 = alone.iter().map(|(_, s)| s).sum();
+                for threads in [1, 3] {
+                    let r =
+                        run_sessions(&SessionCodec::Lstm(model.clone()), &f, sessions, ticks, threads, stride).unwrap();
+                    assert_eq!((r.packets, r.accepted), (packets, packets), "{isa:?} {threads} threads");
+                    assert_eq!(r.checksum, checksum, "{isa:?} {threads} threads");
+                    assert!(!r.compact);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn window_lstm_sessions_decide_as_each_session_alone() {
+        let f = simulate(&SimConfig::new(Material::Marble, Motion::Tap, 1.0, 0)).unwrap().force;
+        let model = Arc::new(LstmModel::load(crate::shipped_model("lstm_force_window.json")).unwrap());
+        assert_eq!(model.mode(), LstmMode::Window);
+        let (sessions, ticks, stride) = (3, 120, 3);
+        let n = f.len() / 3;
+        let alone: Vec<_> = (0..sessions).map(|i| lstm_alone(&model, &f, i * stride % n, ticks)).collect();
+        let packets = alone.iter().flat_map(|(d, _)| d).filter(|(s, _)| *s).count() as u64;
+        let checksum: f64 = alone.iter().map(|(_, s)| s).sum();
+        let r = run_sessions(&SessionCodec::Lstm(model), &f, sessions, ticks, 2, stride).unwrap();
+        assert_eq!((r.packets, r.accepted), (packets, packets));
+        assert_eq!(r.checksum, checksum);
     }
 }
