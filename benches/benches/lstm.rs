@@ -12,8 +12,14 @@
 //! `benches/make_lstm_fixture.py`). The signal is the simulator's foam/tap velocity, 60 s at
 //! 1 kHz, seed 0 (N = 60 000 rows of 3 DoF); each iteration takes the next row, so the state
 //! evolves as on a real recording. Both groups report `Throughput::Elements(1)`: one decision
-//! (one 1 kHz tick) per iteration. Each is measured with the instruction set a user gets
-//! (`Isa::detect`, the plain id) and with every one this CPU has (`<id>/<isa>`).
+//! (one 1 kHz tick) per iteration.
+//!
+//! - `lstm_batch/2x64_b<B>`: one `LstmNet::step_batch` of B streams of the streaming model
+//!   (B = 8, 16, 32, 64; each stream its own place in the signal), the normalisation included,
+//!   `Throughput::Elements(B)`: per element = one stream's step (no decision, no packets).
+//!
+//! Each is measured with the instruction set a user gets (`Isa::detect`, the plain id) and with
+//! every one this CPU has (`<id>/<isa>`).
 
 use std::hint::black_box;
 use std::sync::Arc;
@@ -84,5 +90,34 @@ fn window(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, streaming, window);
+/// `LstmNet::step_batch` alone: B streams of the streaming model stepped together, per
+/// element = one stream's step (no normalisation, head included, no decision).
+fn batch(c: &mut Criterion) {
+    let rows = velocity_rows();
+    for b in [8usize, 16, 32, 64] {
+        for (id, isa) in variants(&format!("2x64_b{b}")) {
+            let m = model("streaming", isa);
+            let net = m.net();
+            let mut batch = net.new_batch(b);
+            let mut xs = vec![0.0; b * DOF];
+            let mut outs = vec![0.0; b];
+            let mut i = 0;
+            let mut g = c.benchmark_group("lstm_batch");
+            g.throughput(Throughput::Elements(b as u64));
+            g.bench_function(id, |bench| {
+                bench.iter(|| {
+                    for (s, x) in xs.chunks_exact_mut(DOF).enumerate() {
+                        m.normalise_into(&rows[(i + 7 * s) % rows.len()], x);
+                    }
+                    net.step_batch(&mut batch, black_box(&xs), &mut outs);
+                    i = if i + 1 == rows.len() { 0 } else { i + 1 };
+                    outs[0]
+                })
+            });
+            g.finish();
+        }
+    }
+}
+
+criterion_group!(benches, streaming, window, batch);
 criterion_main!(benches);

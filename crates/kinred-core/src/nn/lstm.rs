@@ -872,23 +872,61 @@ const SATURATE: f32 = 20.0;
 /// (torch's f32 inference does) is what drifts over a long recording. With e_x = e^−x for the
 /// sigmoids and e_g = e^2g, σ(i) tanh(g) = (e_g − 1) / ((1 + e_i)(e_g + 1)) and
 /// h' = (e_c − 1) / ((1 + e_o)(e_c + 1)): three divisions per unit instead of five.
+///
+/// The units go [`CELL_LANES`] at a time in three passes, the two f32 ones (four
+/// exponentials, then the last) apart from the f64 update of c between them: in one loop, f64
+/// c sets the vector width, and the f32 work ran at half of it (a quarter with AVX-512); apart,
+/// it runs at full width. Every unit computes the same operations either way, so the bits do
+/// not depend on the split.
 #[inline(always)]
 fn cell<M: MulAdd>(gates: &[f32], c: &mut [f64], h: &mut [f32]) {
     let n = h.len();
     let (gi, rest) = gates.split_at(n);
     let (gf, rest) = rest.split_at(n);
     let (gg, go) = rest.split_at(n);
-    let lanes = gi.iter().zip(gf).zip(gg.iter().zip(&go[..n]));
-    for (((&i, &f), (&g, &o)), (c, h)) in lanes.zip(c.iter_mut().zip(h.iter_mut())) {
-        let di = 1.0 + exp_saturated::<M>(-i);
-        let sf = 1.0 / (1.0 + exp_saturated::<M>(-f));
-        let eg = exp_saturated::<M>(2.0 * g);
-        let d_o = 1.0 + exp_saturated::<M>(-o);
-        let ig = (eg - 1.0) / (di * (eg + 1.0));
-        let cn = M::madd64(f64::from(ig), f64::from(sf), *c);
-        let ec = exp_saturated::<M>(2.0 * cn as f32);
-        *c = cn;
-        *h = (ec - 1.0) / (d_o * (ec + 1.0));
+    let full = n / CELL_LANES * CELL_LANES;
+    let mut k = 0;
+    while k < full {
+        let r = k..k + CELL_LANES;
+        cell_lanes::<CELL_LANES, M>(
+            [&gi[r.clone()], &gf[r.clone()], &gg[r.clone()], &go[r.clone()]].map(|g| g.try_into().expect("lanes")),
+            (&mut c[r.clone()]).try_into().expect("lanes"),
+            (&mut h[r]).try_into().expect("lanes"),
+        );
+        k += CELL_LANES;
+    }
+    for k in full..n {
+        let g = [[gi[k]], [gf[k]], [gg[k]], [go[k]]];
+        let (mut c1, mut h1) = ([c[k]], [h[k]]);
+        cell_lanes::<1, M>([&g[0], &g[1], &g[2], &g[3]], &mut c1, &mut h1);
+        (c[k], h[k]) = (c1[0], h1[0]);
+    }
+}
+
+/// Units per pass of [`cell`]: one AVX-512 register of f32.
+const CELL_LANES: usize = 16;
+
+/// [`cell`] on `N` units, gates `[i, f, g, o]`.
+#[inline(always)]
+fn cell_lanes<const N: usize, M: MulAdd>(g: [&[f32; N]; 4], c: &mut [f64; N], h: &mut [f32; N]) {
+    let [gi, gf, gg, go] = g;
+    let (mut ig, mut sf, mut d_o) = ([0.0f32; N], [0.0f32; N], [0.0f32; N]);
+    for k in 0..N {
+        let di = 1.0 + exp_saturated::<M>(-gi[k]);
+        sf[k] = 1.0 / (1.0 + exp_saturated::<M>(-gf[k]));
+        let eg = exp_saturated::<M>(2.0 * gg[k]);
+        d_o[k] = 1.0 + exp_saturated::<M>(-go[k]);
+        ig[k] = (eg - 1.0) / (di * (eg + 1.0));
+    }
+    let mut cn32 = [0.0f32; N];
+    for k in 0..N {
+        let cn = M::madd64(f64::from(ig[k]), f64::from(sf[k]), c[k]);
+        c[k] = cn;
+        cn32[k] = cn as f32;
+    }
+    for k in 0..N {
+        let ec = exp_saturated::<M>(2.0 * cn32[k]);
+        h[k] = (ec - 1.0) / (d_o[k] * (ec + 1.0));
     }
 }
 
