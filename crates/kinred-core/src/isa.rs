@@ -61,9 +61,10 @@ impl Isa {
 /// expressions are usually the same `#[inline(always)]` kernel with other const parameters.
 /// Const generic parameters of the function are passed on.
 ///
-/// A kernel that exists for AVX-512 only (the tree walk of `gbdt::fast`, itself a
-/// `#[target_feature]` function, called safely from the wrapper) gives `avx512` and `otherwise`,
-/// what narrower CPUs evaluate instead.
+/// A kernel that exists only as `std::arch` code for wide instruction sets (the tree walks of
+/// `gbdt::fast`, themselves `#[target_feature]` functions, called safely from the wrappers)
+/// gives `avx512` and `otherwise`, or `avx2`, `avx512` and `otherwise`: what the CPUs without
+/// those instruction sets evaluate instead.
 ///
 /// ```text
 /// isa::dispatch! {
@@ -120,6 +121,23 @@ macro_rules! dispatch {
             }
         }
     };
+    (
+        $(#[$meta:meta])*
+        $vis:vis fn $name:ident($isa:ident $(, $arg:ident: $ty:ty)* $(,)?) $(-> $ret:ty)? {
+            avx2 => $avx2:expr,
+            avx512 => $avx512:expr,
+            otherwise => $otherwise:expr $(,)?
+        }
+    ) => {
+        $crate::isa::dispatch! {
+            $(#[$meta])*
+            $vis fn $name($isa $(, $arg: $ty)*) $(-> $ret)? {
+                baseline => $otherwise,
+                avx2 => $avx2,
+                avx512 => $avx512,
+            }
+        }
+    };
     // `fn $wrapper` evaluating `$body` with the instruction set's `$features` (x86-64 only)
     (@compiled $features:literal, $wrapper:ident [$($g:ident: $gt:ty),*] ($($arg:ident: $ty:ty),*) [$($ret:ty)?] $body:expr) => {
         #[cfg(target_arch = "x86_64")]
@@ -164,11 +182,22 @@ mod tests {
         }
     }
 
+    dispatch! {
+        /// Which of the two wide arms ran, or None.
+        fn vector(isa, k: u32) -> Option<(Isa, u32)> {
+            avx2 => Some((Isa::Avx2Fma, k)),
+            avx512 => Some((Isa::Avx512, k)),
+            otherwise => None,
+        }
+    }
+
     #[test]
     fn dispatch_runs_the_arm_asked_for_capped_at_the_cpu() {
         for isa in Isa::ALL {
-            assert_eq!(which::<3>(isa, 2), (isa.min(Isa::detect()), 6));
-            assert_eq!(wide(isa, true), isa.min(Isa::detect()) == Isa::Avx512);
+            let ran = isa.min(Isa::detect());
+            assert_eq!(which::<3>(isa, 2), (ran, 6));
+            assert_eq!(wide(isa, true), ran == Isa::Avx512);
+            assert_eq!(vector(isa, 7), (ran != Isa::Baseline).then_some((ran, 7)));
         }
     }
 }

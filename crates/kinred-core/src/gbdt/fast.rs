@@ -69,6 +69,8 @@ const TOP: usize = 7;
 /// The compact copy of an ensemble's trees (see the module's documentation).
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Fast {
+    /// The kernels' instruction set: AVX2 + FMA or AVX-512 (checked available by `build`).
+    isa: Isa,
     /// Per feature, the distinct split thresholds in increasing order.
     cuts: Vec<Vec<f64>>,
     /// Features some split treats zeros as missing at (`Zero`), or NaN (`NaN` or `Zero`).
@@ -99,10 +101,11 @@ const V: usize = BLOCK_ROWS / 32;
 pub(crate) type Block = [[u16; BLOCK_ROWS]; MAX_FEATURES];
 
 impl Fast {
-    /// The compact copy, or None when the model is outside the layout's limits or the CPU has
-    /// no AVX-512 ([`Isa::Avx512`]).
-    pub fn build(num_features: usize, nodes: &[Node], leaves: &[f64], roots: &[u32]) -> Option<Fast> {
-        if Isa::detect() != Isa::Avx512 || num_features > MAX_FEATURES {
+    /// The compact copy for the kernels of `isa` (AVX2 + FMA or AVX-512), or None when the
+    /// model is outside the layout's limits, `isa` has no kernels here (baseline) or the CPU
+    /// cannot run it.
+    pub fn build(isa: Isa, num_features: usize, nodes: &[Node], leaves: &[f64], roots: &[u32]) -> Option<Fast> {
+        if isa == Isa::Baseline || !isa.is_available() || num_features > MAX_FEATURES {
             return None;
         }
         let mut cuts = vec![Vec::new(); num_features];
@@ -175,7 +178,12 @@ impl Fast {
                 top[(TOP * (t / W) + j) * W + t % W] = slots[a];
             }
         }
-        Some(Fast { cuts, zero_missing, nan_missing, slots, values, bases, top, num_trees: roots.len(), max_depth })
+        Some(Fast { isa, cuts, zero_missing, nan_missing, slots, values, bases, top, num_trees: roots.len(), max_depth })
+    }
+
+    /// The instruction set of the kernels this copy is evaluated with.
+    pub fn isa(&self) -> Isa {
+        self.isa
     }
 
     /// The ranks of sample `x` (at least as many values as features), or None when a value
@@ -202,7 +210,17 @@ impl Fast {
 
     /// The sum of every tree's leaf for one sample, in tree order.
     pub fn sum_one(&self, ranks: &Ranks) -> f64 {
-        one_on(Isa::detect(), self, ranks)
+        one_on(self.isa, self, ranks)
+    }
+
+    /// Writes sample `k`'s ranks into column `k` of a block, where [`Fast::sum_block`] of this
+    /// instruction set reads them (the AVX2 kernel's order has bits 3 and 4 of `k` swapped).
+    #[inline(always)]
+    pub fn set_ranks(&self, block: &mut Block, k: usize, r: &Ranks) {
+        let at = if self.isa == Isa::Avx512 { k } else { k & !0x18 | (k & 8) << 1 | (k & 16) >> 1 };
+        for (column, &v) in block.iter_mut().zip(r) {
+            column[at] = v as u16;
+        }
     }
 
     /// The walk stack [`Fast::sum_block`] needs.
@@ -213,29 +231,210 @@ impl Fast {
     /// The sums of every tree's leaf, in tree order, for the samples of a block whose bit is set
     /// in `active` (the other lanes are 0); `ranks[f][k]` is sample k's rank at feature f;
     /// `stack` comes from [`Fast::new_stack`].
+    /// `ranks` is filled by [`Fast::set_ranks`].
     pub fn sum_block(&self, ranks: &Block, active: u128, stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
-        block_on(Isa::detect(), self, ranks, active, stack)
+        block_on(self.isa, self, ranks, active, stack)
     }
 }
 
-/// Why the kernels' dispatch never runs its `otherwise`: [`Fast::build`] makes no layout on a
-/// CPU without AVX-512.
-const ONLY_AVX512: &str = "an AVX-512 tree layout exists only on CPUs with AVX-512";
+/// Why the kernels' dispatch never runs its `otherwise`: [`Fast::build`] makes no layout for an
+/// instruction set the CPU lacks, nor for the baseline.
+const ONLY_VECTOR: &str = "a tree layout exists only for AVX2 or AVX-512, on CPUs that have it";
 
 dispatch! {
-    /// [`Fast::sum_one`]: [`sum_one_avx512`].
+    /// [`Fast::sum_one`]: [`sum_one_avx2`] (one permute per rank lookup up to 8 features, two
+    /// beyond) or [`sum_one_avx512`].
     fn one_on(isa, m: &Fast, ranks: &Ranks) -> f64 {
+        avx2 => if m.cuts.len() <= 8 { sum_one_avx2::<false>(m, ranks) } else { sum_one_avx2::<true>(m, ranks) },
         avx512 => sum_one_avx512(m, ranks),
-        otherwise => unreachable!("{ONLY_AVX512}"),
+        otherwise => unreachable!("{ONLY_VECTOR}"),
     }
 }
 
 dispatch! {
-    /// [`Fast::sum_block`]: [`sum_block_avx512`] (AVX-512 BW: it compares u16 lanes).
+    /// [`Fast::sum_block`]: [`sum_block_avx2`] or [`sum_block_avx512`] (AVX-512 BW: it compares
+    /// u16 lanes).
     fn block_on(isa, m: &Fast, ranks: &Block, active: u128, stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
+        avx2 => sum_block_avx2(m, ranks, active, stack),
         avx512 => sum_block_avx512(m, ranks, active, stack),
-        otherwise => unreachable!("{ONLY_AVX512}"),
+        otherwise => unreachable!("{ONLY_VECTOR}"),
     }
+}
+
+/// Trees per AVX2 vector.
+const W2: usize = 8;
+/// AVX2 vectors stepped together by [`sum_one_avx2`] (W2·G2 must divide W·G, the padding).
+const G2: usize = 6;
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn sum_one_avx2<const WIDE: bool>(m: &Fast, ranks: &Ranks) -> f64 {
+    const { assert!((W * G).is_multiple_of(W2 * G2)) };
+    let sp = m.slots.as_ptr() as *const i32;
+    // SAFETY: `ranks` holds 16 u32.
+    let (lo, hi) = unsafe {
+        (_mm256_loadu_si256(ranks.as_ptr() as *const _), _mm256_loadu_si256(ranks.as_ptr().add(8) as *const _))
+    };
+    // the rank of each lane's feature (bits 12–15; vpermd reads the index's low 3 bits), and
+    // beyond 8 features a blend on bit 15 (shifted to the sign bit)
+    let rank_of = |w: __m256i| {
+        let f = _mm256_srli_epi32::<12>(w);
+        let r = _mm256_permutevar8x32_epi32(lo, f);
+        if WIDE {
+            let r_hi = _mm256_permutevar8x32_epi32(hi, f);
+            let bit3 = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(w));
+            _mm256_castps_si256(_mm256_blendv_ps(_mm256_castsi256_ps(r), _mm256_castsi256_ps(r_hi), bit3))
+        } else {
+            r
+        }
+    };
+    // all ones in the lanes that go right: ranks and threshold indices are below 2^15, so the
+    // signed comparison is exact
+    let right_of = |w: __m256i| _mm256_cmpgt_epi32(rank_of(w), _mm256_srli_epi32::<16>(w));
+    let offset_mask = _mm256_set1_epi32(0xFFF);
+    let ones = _mm256_set1_epi32(-1);
+    let mut sum = 0.0;
+    let mut words = [0u32; W2 * G2];
+    let mut t = 0;
+    while t < m.num_trees {
+        let n = (m.num_trees - t).min(W2 * G2);
+        let mut base = [_mm256_setzero_si256(); G2];
+        let mut w = [_mm256_setzero_si256(); G2];
+        for g in 0..G2 {
+            // trees t + 8g … t + 8g + 7 are one half of the 16 trees of a `top` vector
+            let first = t + W2 * g;
+            let word = |j: usize| {
+                // SAFETY: `top` holds TOP·16 words for every 16 trees up to the count padded to
+                // a multiple of W·G, which W2·G2 divides, so these 8 words exist.
+                unsafe {
+                    _mm256_loadu_si256(m.top.as_ptr().add((TOP * (first / W) + j) * W + first % W) as *const _)
+                }
+            };
+            let w0 = word(0);
+            let r0 = right_of(w0);
+            let w1 = _mm256_blendv_epi8(word(1), word(2), r0);
+            let r1 = right_of(w1);
+            let left2 = _mm256_blendv_epi8(word(3), word(4), r1);
+            let right2 = _mm256_blendv_epi8(word(5), word(6), r1);
+            w[g] = _mm256_blendv_epi8(left2, right2, r0);
+            // SAFETY: `bases` has W·G padding entries after the last tree, and first + 8 is at
+            // most num_trees + W·G.
+            base[g] = unsafe { _mm256_loadu_si256(m.bases.as_ptr().add(first) as *const _) };
+        }
+        loop {
+            let mut leaves = ones;
+            for wg in &w {
+                leaves = _mm256_and_si256(leaves, *wg);
+            }
+            if _mm256_movemask_ps(_mm256_castsi256_ps(leaves)) == 0xFF {
+                break;
+            }
+            for g in 0..G2 {
+                // right: all ones, so subtracting it adds 1 (the right child follows the left)
+                let child = _mm256_sub_epi32(
+                    _mm256_add_epi32(base[g], _mm256_and_si256(w[g], offset_mask)),
+                    right_of(w[g]),
+                );
+                // gather where the sign bit of the mask is set: the splits (bit 31 clear)
+                let inner = _mm256_xor_si256(w[g], ones);
+                // SAFETY: a split's child offset stays inside its tree (`build` wrote it so);
+                // the leaves' lanes are masked off and not read.
+                w[g] = unsafe { _mm256_mask_i32gather_epi32::<4>(w[g], sp, child, inner) };
+            }
+        }
+        for (g, wg) in w.iter().enumerate() {
+            // SAFETY: `words` holds W2·G2 u32.
+            unsafe { _mm256_storeu_si256(words.as_mut_ptr().add(W2 * g) as *mut _, *wg) };
+        }
+        for &leaf in &words[..n] {
+            sum += m.values[(leaf & !LEAF) as usize];
+        }
+        t += W2 * G2;
+    }
+    sum
+}
+
+/// Per 4 bits of a sample mask, the f64 lanes they select (all ones where the bit is set).
+static NIBBLE_LANES: [[i64; 4]; 16] = {
+    let mut t = [[0i64; 4]; 16];
+    let mut n = 0;
+    while n < 16 {
+        let mut l = 0;
+        while l < 4 {
+            t[n][l] = -((n >> l & 1) as i64);
+            l += 1;
+        }
+        n += 1;
+    }
+    t
+};
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn sum_block_avx2(m: &Fast, ranks: &Block, active: u128, stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
+    // 16 u16 lanes per vector; `set_ranks` swapped the middle quarters of every 32 samples, so
+    // that packing two comparisons to bytes (per 128-bit half: 8 of the first, 8 of the second)
+    // puts the byte of sample k at position k
+    let mut r = [[_mm256_setzero_si256(); BLOCK_ROWS / 16]; MAX_FEATURES];
+    for (v, f) in r.iter_mut().zip(ranks).take(m.cuts.len()) {
+        for (q, vq) in v.iter_mut().enumerate() {
+            // SAFETY: each row of `ranks` holds BLOCK_ROWS u16.
+            *vq = unsafe { _mm256_loadu_si256(f.as_ptr().add(16 * q) as *const _) };
+        }
+    }
+    // every active sample reaches one leaf per tree, which overwrites its lane of `vals`; the
+    // inactive lanes stay 0
+    let mut vals = [_mm256_setzero_pd(); BLOCK_ROWS / 4];
+    let mut acc = [_mm256_setzero_pd(); BLOCK_ROWS / 4];
+    for &base in &m.bases[..m.num_trees] {
+        stack[0] = (base, active);
+        let mut depth = 1;
+        while depth > 0 {
+            depth -= 1;
+            let (at, lanes) = stack[depth];
+            let w = m.slots[at as usize];
+            if w & LEAF != 0 {
+                let v = _mm256_set1_pd(m.values[(w & !LEAF) as usize]);
+                let mut rest = lanes;
+                while rest != 0 {
+                    let q = rest.trailing_zeros() as usize / 4;
+                    let nibble = (rest >> (4 * q)) as usize & 0xF;
+                    // SAFETY: NIBBLE_LANES rows are 4 i64.
+                    let select = unsafe { _mm256_loadu_pd(NIBBLE_LANES[nibble].as_ptr() as *const f64) };
+                    vals[q] = _mm256_blendv_pd(vals[q], v, select);
+                    rest &= !(0xF << (4 * q));
+                }
+                continue;
+            }
+            // signed u16 comparisons are exact: ranks and threshold indices are below 2^15
+            let thr = _mm256_set1_epi16((w >> 16) as i16);
+            let rf = &r[(w >> 12 & 0xF) as usize];
+            let mut right = 0u128;
+            for q in 0..BLOCK_ROWS / 32 {
+                let a = _mm256_cmpgt_epi16(rf[2 * q], thr);
+                let b = _mm256_cmpgt_epi16(rf[2 * q + 1], thr);
+                right |= (_mm256_movemask_epi8(_mm256_packs_epi16(a, b)) as u32 as u128) << (32 * q);
+            }
+            let right = right & lanes;
+            let left = lanes & !right;
+            let child = base + (w & 0xFFF);
+            // without branches: an empty side is written and then overwritten (or left above
+            // the top); a pending right side per level at most, so within max_depth + 1
+            stack[depth] = (child + 1, right);
+            depth += (right != 0) as usize;
+            stack[depth] = (child, left);
+            depth += (left != 0) as usize;
+        }
+        for (a, v) in acc.iter_mut().zip(&vals) {
+            *a = _mm256_add_pd(*a, *v);
+        }
+    }
+    let mut sums = [0.0; BLOCK_ROWS];
+    for (q, a) in acc.into_iter().enumerate() {
+        // SAFETY: `sums` holds 4·(BLOCK_ROWS / 4) f64.
+        unsafe { _mm256_storeu_pd(sums.as_mut_ptr().add(4 * q), a) };
+    }
+    sums
 }
 
 #[cfg(target_arch = "x86_64")]

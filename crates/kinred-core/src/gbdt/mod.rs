@@ -31,6 +31,7 @@ mod fast;
 pub mod force_model;
 pub mod lightgbm;
 
+use crate::isa::Isa;
 use crate::names::named_enum;
 use crate::{Error, Result};
 
@@ -138,7 +139,7 @@ impl Features for [f64; 8] {
 }
 
 /// A checked regression tree ensemble, immutable once built; share it behind an `Arc`.
-/// Equality compares the trees (not whether the AVX-512 copy is in use).
+/// Equality compares the trees (not which kernels evaluate them).
 #[derive(Debug, Clone)]
 pub struct TreeEnsemble {
     num_features: usize,
@@ -148,7 +149,8 @@ pub struct TreeEnsemble {
     roots: Vec<u32>,
     /// Divide the sum by the number of trees (random-forest mode).
     average: bool,
-    /// The AVX-512 copy of the trees, when the CPU and the model allow it ([`fast`]).
+    /// The compact copy of the trees for the AVX2 or AVX-512 kernels, when the CPU and the
+    /// model allow it ([`fast`]).
     fast: Option<fast::Fast>,
 }
 
@@ -211,7 +213,7 @@ impl Builder {
         if self.leaves.iter().any(|v| !v.is_finite()) {
             return Err(Error::NonFinite { what: "leaf values", index: 0 });
         }
-        let fast = fast::Fast::build(num_features, &self.nodes, &self.leaves, &self.roots);
+        let fast = fast::Fast::build(Isa::detect(), num_features, &self.nodes, &self.leaves, &self.roots);
         Ok(TreeEnsemble { num_features, nodes: self.nodes, leaves: self.leaves, roots: self.roots, average, fast })
     }
 }
@@ -260,7 +262,8 @@ impl TreeEnsemble {
         if nodes.len() >= LEAF as usize || leaves.len() >= LEAF as usize {
             return Err(Error::Shape("tree ensemble: more than 2^31 nodes or leaves".into()));
         }
-        let fast = fast::Fast::build(self.num_features, &nodes, &leaves, &roots);
+        let isa = self.isa();
+        let fast = fast::Fast::build(isa, self.num_features, &nodes, &leaves, &roots);
         Ok(TreeEnsemble { num_features: self.num_features, nodes, leaves, roots, average: false, fast })
     }
 
@@ -306,13 +309,32 @@ impl TreeEnsemble {
         }
     }
 
-    /// Whether predictions run the AVX-512 kernels ([`fast`]); false on CPUs without AVX-512,
-    /// for models outside that layout's limits, or after [`TreeEnsemble::portable`].
-    pub fn uses_avx512(&self) -> bool {
-        self.fast.is_some()
+    /// The instruction set of the kernels predictions run: [`Isa::Avx512`] or
+    /// [`Isa::Avx2Fma`] ([`fast`]), or [`Isa::Baseline`] for the portable walk (CPUs without
+    /// AVX2, models outside the compact layout's limits, [`TreeEnsemble::portable`]). By default
+    /// the widest the CPU has; [`TreeEnsemble::with_isa`] forces a narrower one.
+    pub fn isa(&self) -> Isa {
+        self.fast.as_ref().map_or(Isa::Baseline, fast::Fast::isa)
     }
 
-    /// This ensemble evaluated by the portable walk only (the same results; for comparisons).
+    /// Whether predictions run the AVX-512 kernels (`isa() == Isa::Avx512`).
+    pub fn uses_avx512(&self) -> bool {
+        self.isa() == Isa::Avx512
+    }
+
+    /// This ensemble evaluated with the kernels of `isa` (all give the same bits; for
+    /// comparisons and benchmarks): [`Isa::Baseline`] is the portable walk. A model outside
+    /// the compact layout's limits keeps the portable walk whatever is asked ([`Self::isa`]
+    /// says what runs). Error ([`Error::Config`], field `isa`) when the CPU cannot run `isa`.
+    pub fn with_isa(mut self, isa: Isa) -> Result<Self> {
+        if !isa.is_available() {
+            return Err(Error::config("isa", format!("this CPU cannot run the {} kernels", isa.name())));
+        }
+        self.fast = fast::Fast::build(isa, self.num_features, &self.nodes, &self.leaves, &self.roots);
+        Ok(self)
+    }
+
+    /// This ensemble evaluated by the portable walk only (`with_isa(Isa::Baseline)`).
     pub fn portable(mut self) -> Self {
         self.fast = None;
         self
@@ -356,7 +378,7 @@ impl TreeEnsemble {
         out.resize(start + samples.len() / f, 0.0);
         let out = &mut out[start..];
         if let Some(fast) = &self.fast {
-            // blocks of 16 samples in vector lanes; a sample that needs the missing-value rules
+            // blocks of 128 samples in vector lanes; a sample that needs the missing-value rules
             // is left out of its block and walked on its own
             let mut stack = fast.new_stack();
             let mut ranks: fast::Block = [[0; fast::BLOCK_ROWS]; 16];
@@ -365,9 +387,7 @@ impl TreeEnsemble {
                 for (k, x) in rows.chunks_exact(f).enumerate() {
                     if let Some(r) = fast.ranks(x) {
                         active |= 1 << k;
-                        for (column, &v) in ranks.iter_mut().zip(&r) {
-                            column[k] = v as u16;
-                        }
+                        fast.set_ranks(&mut ranks, k, &r);
                     }
                 }
                 let block = fast.sum_block(&ranks, active, &mut stack);
@@ -607,7 +627,7 @@ mod tests {
     }
 
     #[test]
-    fn avx512_kernels_match_the_portable_walk_bit_for_bit() {
+    fn every_kernel_matches_the_portable_walk_bit_for_bit() {
         for (seed, trees, leaves, features, missing) in [
             (1, 1000, 31, 6, false),
             (2, 97, 31, 6, true),
@@ -615,30 +635,102 @@ mod tests {
             (4, 300, 64, 16, false),
             (5, 0, 1, 2, false),
         ] {
-            let m = random(seed, trees, leaves, features, missing);
-            let p = m.clone().portable();
-            if crate::isa::Isa::detect() == crate::isa::Isa::Avx512 {
-                assert!(m.uses_avx512());
-            }
+            let default = random(seed, trees, leaves, features, missing);
+            assert_eq!(default.isa(), Isa::detect());
+            let p = default.clone().portable();
+            assert_eq!(p.isa(), Isa::Baseline);
             assert!(!p.uses_avx512());
             let rows = random_rows(seed, 300, features as usize);
-            let (mut a, mut b) = (Vec::new(), Vec::new());
-            m.predict_into(&rows, &mut a).unwrap();
+            let mut b = Vec::new();
             p.predict_into(&rows, &mut b).unwrap();
-            for (k, x) in rows.chunks(features as usize).enumerate() {
-                let want = p.predict(x).unwrap();
-                assert_eq!(b[k].to_bits(), want.to_bits(), "portable batch, row {k}");
-                assert_eq!(a[k].to_bits(), want.to_bits(), "batch, seed {seed} row {k}");
-                assert_eq!(m.predict(x).unwrap().to_bits(), want.to_bits(), "single, seed {seed} row {k}");
+            for isa in Isa::ALL.into_iter().filter(|isa| isa.is_available()) {
+                let m = default.clone().with_isa(isa).unwrap();
+                assert_eq!(m.isa(), isa);
+                assert_eq!(m.uses_avx512(), isa == Isa::Avx512);
+                let mut a = Vec::new();
+                m.predict_into(&rows, &mut a).unwrap();
+                for (k, x) in rows.chunks(features as usize).enumerate() {
+                    let want = p.predict(x).unwrap();
+                    assert_eq!(b[k].to_bits(), want.to_bits(), "portable batch, row {k}");
+                    assert_eq!(a[k].to_bits(), want.to_bits(), "{isa:?} batch, seed {seed} row {k}");
+                    assert_eq!(m.predict(x).unwrap().to_bits(), want.to_bits(), "{isa:?} single, seed {seed} row {k}");
+                }
+            }
+        }
+    }
+
+    /// The portable walk, written out plainly: one tree after another, LightGBM's rules.
+    fn reference(m: &TreeEnsemble, x: &[f64]) -> f64 {
+        let mut sum = 0.0;
+        for &root in &m.roots {
+            let mut link = root;
+            while link & LEAF == 0 {
+                let n = &m.nodes[link as usize];
+                let v = x[n.feature as usize];
+                let v = if v.is_nan() && n.missing != MissingType::NaN { 0.0 } else { v };
+                let missing = match n.missing {
+                    MissingType::None => false,
+                    MissingType::Zero => v.abs() <= ZERO_THRESHOLD,
+                    MissingType::NaN => v.is_nan(),
+                };
+                link = if (missing && n.default_left) || (!missing && v <= n.threshold) { n.left } else { n.right };
+            }
+            sum += m.leaves[(link & !LEAF) as usize];
+        }
+        sum
+    }
+
+    #[test]
+    fn kernels_agree_with_a_plain_walk_on_time_ordered_and_many_rows() {
+        // smooth rows (blocks whose samples stay together, as at 1 kHz) and more rows than a
+        // block, with a tail; 9 and 16 features (the AVX2 rank lookup's two-permute path)
+        for (seed, features) in [(7u64, 6u32), (8, 9), (9, 16)] {
+            let m = random(seed, 200, 31, features, false);
+            let f = features as usize;
+            let rows: Vec<f64> = (0..1000 * f)
+                .map(|i| ((i / f) as f64 * 0.003 + (i % f) as f64).sin() * 2.5 - 0.1 * (i % f) as f64)
+                .collect();
+            for isa in Isa::ALL.into_iter().filter(|isa| isa.is_available()) {
+                let m = m.clone().with_isa(isa).unwrap();
+                let mut out = Vec::new();
+                m.predict_into(&rows, &mut out).unwrap();
+                for (k, x) in rows.chunks(f).enumerate() {
+                    let want = reference(&m, x);
+                    assert_eq!(out[k].to_bits(), want.to_bits(), "{isa:?} batch, {features} features, row {k}");
+                    assert_eq!(m.predict_unchecked(x).to_bits(), want.to_bits(), "{isa:?} single, row {k}");
+                }
             }
         }
     }
 
     #[test]
+    fn with_isa_forces_the_kernels_and_extended_keeps_them() {
+        let m = random(10, 50, 15, 6, false);
+        for isa in Isa::ALL {
+            match m.clone().with_isa(isa) {
+                Ok(forced) => {
+                    assert!(isa.is_available());
+                    assert_eq!(forced.isa(), isa);
+                    assert_eq!(forced.extended(&m).unwrap().isa(), isa);
+                }
+                Err(e) => {
+                    assert!(!isa.is_available());
+                    assert!(matches!(e, Error::Config { field: "isa", .. }), "{e}");
+                }
+            }
+        }
+        assert_eq!(m.clone().portable().extended(&m).unwrap().isa(), Isa::Baseline);
+    }
+
+    #[test]
     fn models_outside_the_compact_layout_use_the_portable_walk() {
         let m = random(6, 10, 8, 17, false); // 17 features: beyond the 4-bit feature field
-        assert!(!m.uses_avx512());
+        assert_eq!(m.isa(), Isa::Baseline);
         let x = random_rows(6, 1, 17);
-        assert_eq!(m.predict(&x).unwrap(), m.clone().portable().predict(&x).unwrap());
+        for isa in Isa::ALL.into_iter().filter(|isa| isa.is_available()) {
+            let forced = m.clone().with_isa(isa).unwrap();
+            assert_eq!(forced.isa(), Isa::Baseline);
+            assert_eq!(forced.predict(&x).unwrap().to_bits(), reference(&m, &x).to_bits());
+        }
     }
 }
