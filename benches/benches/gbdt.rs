@@ -1,16 +1,17 @@
 //! Criterion benches of the tree-ensemble evaluation (`kinred_core::gbdt`): the force predictor
 //! of §2.6, three regressors (one per force axis) on 6 features.
 //!
-//! - `gbdt_single/{fixture,shipped}/{avx512,portable}`: one sample, all three axes
+//! - `gbdt_single/{fixture,shipped}/{avx512,avx2+fma,portable}`: one sample, all three axes
 //!   (`TreeEnsemble::predict_unchecked` × 3), walking through 10 000 unseen rows (one per
 //!   iteration);
-//! - `gbdt_batch/{fixture,shipped}/{avx512,portable}`: the 10 000 rows at once
+//! - `gbdt_batch/{fixture,shipped}/{avx512,avx2+fma,portable}`: the 10 000 rows at once
 //!   (`predict_into` × 3), `Throughput::Elements(10 000)`, so the per-element time is per sample;
-//! - `gbdt_batch_shuffled/fixture/{avx512,portable}`: the same rows in a random order (the block
-//!   kernel gains from consecutive samples staying together; this is its worse case).
+//! - `gbdt_batch_shuffled/fixture/{avx512,avx2+fma,portable}`: the same rows in a random order
+//!   (the block kernel gains from consecutive samples staying together; this is its worse case).
 //!
-//! `avx512` is the default evaluation on this CPU (the kernels of `gbdt::fast`), `portable` the
-//! walk every CPU runs (`TreeEnsemble::portable`); both give the same bits.
+//! `avx512` and `avx2+fma` are the kernels of `gbdt::fast` (`TreeEnsemble::with_isa`; only those
+//! the CPU has), `portable` the walk every CPU runs (`TreeEnsemble::portable`); all give the same
+//! bits. The default evaluation is the widest the CPU has.
 //!
 //! `fixture` is the size (3 × 1000 trees × 31 leaves), made by
 //! `benches/make_gbdt_fixture.py` into `$KINRED_GBDT_FIXTURE` (default `target/gbdt_fixture`);
@@ -22,6 +23,7 @@ use std::path::{Path, PathBuf};
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use kinred_core::gbdt::{ForceModel, TreeEnsemble};
+use kinred_core::isa::Isa;
 use kinred_core::sim::{simulate, Material, Motion, SimConfig};
 
 fn rows() -> Vec<f64> {
@@ -38,7 +40,8 @@ fn load(manifest: &Path) -> [TreeEnsemble; 3] {
     ForceModel::load(manifest).unwrap_or_else(|e| panic!("{e} (run benches/make_gbdt_fixture.py)")).models
 }
 
-/// (model/evaluation name, the three regressors), each model in both evaluations.
+/// (model/evaluation name, the three regressors), each model with the kernels of each
+/// instruction set the CPU has, widest first, and the portable walk.
 fn models() -> Vec<(String, [TreeEnsemble; 3])> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let fixture =
@@ -48,11 +51,11 @@ fn models() -> Vec<(String, [TreeEnsemble; 3])> {
         ("fixture", load(&fixture.join("force.json"))),
         ("shipped", load(&kinred_benches::shipped_model("gbdt_force.json"))),
     ] {
-        let isa = if m[0].uses_avx512() { "avx512" } else { "portable (no AVX-512)" };
-        out.push((format!("{id}/{isa}"), m.clone()));
-        if m[0].uses_avx512() {
-            out.push((format!("{id}/portable"), m.map(TreeEnsemble::portable)));
+        for isa in [Isa::Avx512, Isa::Avx2Fma].into_iter().filter(|isa| isa.is_available()) {
+            let forced = m.clone().map(|e| e.with_isa(isa).expect("available"));
+            out.push((format!("{id}/{}", isa.name()), forced));
         }
+        out.push((format!("{id}/portable"), m.map(TreeEnsemble::portable)));
     }
     out
 }

@@ -89,6 +89,14 @@ pub(crate) struct Fast {
     num_trees: usize,
     /// Splits on the longest root-to-leaf path (bounds the stack of [`Fast::sum_block`]).
     max_depth: usize,
+    /// For the AVX2 block kernel (empty otherwise): every tree's splits in slot order (parents
+    /// before children), one word each: bits 0–11 its slot's offset in the tree, 16–27 its
+    /// left child's, 32–35 the feature, 48–62 the threshold index; tree t's are
+    /// `splits[split_starts[t]..split_starts[t + 1]]`.
+    splits: Vec<u64>,
+    split_starts: Vec<u32>,
+    /// For the AVX2 block kernel (empty otherwise): per slot its leaf's value, 0 at splits.
+    slot_values: Vec<f64>,
 }
 
 /// A sample's feature ranks (unused features 0).
@@ -178,7 +186,36 @@ impl Fast {
                 top[(TOP * (t / W) + j) * W + t % W] = slots[a];
             }
         }
-        Some(Fast { isa, cuts, zero_missing, nan_missing, slots, values, bases, top, num_trees: roots.len(), max_depth })
+        let (mut splits, mut split_starts, mut slot_values) = (Vec::new(), Vec::new(), Vec::new());
+        if isa == Isa::Avx2Fma {
+            split_starts.push(0);
+            for t in 0..roots.len() {
+                let (base, end) = (bases[t] as usize, bases[t + 1] as usize);
+                for (offset, &w) in slots[base..end].iter().enumerate() {
+                    if w & LEAF == 0 {
+                        let (child, feature, j) = (w & 0xFFF, w >> 12 & 0xF, w >> 16);
+                        splits.push(offset as u64 | u64::from(child) << 16 | u64::from(feature) << 32 | u64::from(j) << 48);
+                    }
+                }
+                split_starts.push(u32::try_from(splits.len()).ok()?);
+            }
+            slot_values = slots.iter().map(|&w| if w & LEAF != 0 { values[(w & !LEAF) as usize] } else { 0.0 }).collect();
+        }
+        Some(Fast {
+            isa,
+            cuts,
+            zero_missing,
+            nan_missing,
+            slots,
+            values,
+            bases,
+            top,
+            num_trees: roots.len(),
+            max_depth,
+            splits,
+            split_starts,
+            slot_values,
+        })
     }
 
     /// The instruction set of the kernels this copy is evaluated with.
@@ -213,13 +250,11 @@ impl Fast {
         one_on(self.isa, self, ranks)
     }
 
-    /// Writes sample `k`'s ranks into column `k` of a block, where [`Fast::sum_block`] of this
-    /// instruction set reads them (the AVX2 kernel's order has bits 3 and 4 of `k` swapped).
+    /// Writes sample `k`'s ranks into column `k` of a block.
     #[inline(always)]
     pub fn set_ranks(&self, block: &mut Block, k: usize, r: &Ranks) {
-        let at = if self.isa == Isa::Avx512 { k } else { k & !0x18 | (k & 8) << 1 | (k & 16) >> 1 };
         for (column, &v) in block.iter_mut().zip(r) {
-            column[at] = v as u16;
+            column[k] = v as u16;
         }
     }
 
@@ -229,7 +264,7 @@ impl Fast {
     }
 
     /// The sums of every tree's leaf, in tree order, for the samples of a block whose bit is set
-    /// in `active` (the other lanes are 0); `ranks[f][k]` is sample k's rank at feature f;
+    /// in `active` (the other lanes are unspecified); `ranks[f][k]` is sample k's rank at feature f;
     /// `stack` comes from [`Fast::new_stack`].
     /// `ranks` is filled by [`Fast::set_ranks`].
     pub fn sum_block(&self, ranks: &Block, active: u128, stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
@@ -354,85 +389,45 @@ fn sum_one_avx2<const WIDE: bool>(m: &Fast, ranks: &Ranks) -> f64 {
     sum
 }
 
-/// Per 4 bits of a sample mask, the f64 lanes they select (all ones where the bit is set).
-static NIBBLE_LANES: [[i64; 4]; 16] = {
-    let mut t = [[0i64; 4]; 16];
-    let mut n = 0;
-    while n < 16 {
-        let mut l = 0;
-        while l < 4 {
-            t[n][l] = -((n >> l & 1) as i64);
-            l += 1;
-        }
-        n += 1;
-    }
-    t
-};
-
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn sum_block_avx2(m: &Fast, ranks: &Block, active: u128, stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
-    // 16 u16 lanes per vector; `set_ranks` swapped the middle quarters of every 32 samples, so
-    // that packing two comparisons to bytes (per 128-bit half: 8 of the first, 8 of the second)
-    // puts the byte of sample k at position k
-    let mut r = [[_mm256_setzero_si256(); BLOCK_ROWS / 16]; MAX_FEATURES];
+fn sum_block_avx2(m: &Fast, ranks: &Block, _active: u128, _stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
+    const Q: usize = BLOCK_ROWS / 16; // 16 u16 lanes per vector
+    let mut r = [[_mm256_setzero_si256(); Q]; MAX_FEATURES];
     for (v, f) in r.iter_mut().zip(ranks).take(m.cuts.len()) {
         for (q, vq) in v.iter_mut().enumerate() {
             // SAFETY: each row of `ranks` holds BLOCK_ROWS u16.
             *vq = unsafe { _mm256_loadu_si256(f.as_ptr().add(16 * q) as *const _) };
         }
     }
-    // every active sample reaches one leaf per tree, which overwrites its lane of `vals`; the
-    // inactive lanes stay 0
-    let mut vals = [_mm256_setzero_pd(); BLOCK_ROWS / 4];
-    let mut acc = [_mm256_setzero_pd(); BLOCK_ROWS / 4];
-    for &base in &m.bases[..m.num_trees] {
-        stack[0] = (base, active);
-        let mut depth = 1;
-        while depth > 0 {
-            depth -= 1;
-            let (at, lanes) = stack[depth];
-            let w = m.slots[at as usize];
-            if w & LEAF != 0 {
-                let v = _mm256_set1_pd(m.values[(w & !LEAF) as usize]);
-                let mut rest = lanes;
-                while rest != 0 {
-                    let q = rest.trailing_zeros() as usize / 4;
-                    let nibble = (rest >> (4 * q)) as usize & 0xF;
-                    // SAFETY: NIBBLE_LANES rows are 4 i64.
-                    let select = unsafe { _mm256_loadu_pd(NIBBLE_LANES[nibble].as_ptr() as *const f64) };
-                    vals[q] = _mm256_blendv_pd(vals[q], v, select);
-                    rest &= !(0xF << (4 * q));
-                }
-                continue;
-            }
-            // signed u16 comparisons are exact: ranks and threshold indices are below 2^15
-            let thr = _mm256_set1_epi16((w >> 16) as i16);
-            let rf = &r[(w >> 12 & 0xF) as usize];
-            let mut right = 0u128;
-            for q in 0..BLOCK_ROWS / 32 {
-                let a = _mm256_cmpgt_epi16(rf[2 * q], thr);
-                let b = _mm256_cmpgt_epi16(rf[2 * q + 1], thr);
-                right |= (_mm256_movemask_epi8(_mm256_packs_epi16(a, b)) as u32 as u128) << (32 * q);
-            }
-            let right = right & lanes;
-            let left = lanes & !right;
-            let child = base + (w & 0xFFF);
-            // without branches: an empty side is written and then overwritten (or left above
-            // the top); a pending right side per level at most, so within max_depth + 1
-            stack[depth] = (child + 1, right);
-            depth += (right != 0) as usize;
-            stack[depth] = (child, left);
-            depth += (left != 0) as usize;
-        }
-        for (a, v) in acc.iter_mut().zip(&vals) {
-            *a = _mm256_add_pd(*a, *v);
-        }
-    }
     let mut sums = [0.0; BLOCK_ROWS];
-    for (q, a) in acc.into_iter().enumerate() {
-        // SAFETY: `sums` holds 4·(BLOCK_ROWS / 4) f64.
-        unsafe { _mm256_storeu_pd(sums.as_mut_ptr().add(4 * q), a) };
+    let mut leaf = [0u16; BLOCK_ROWS];
+    for t in 0..m.num_trees {
+        // every sample's slot offset in the tree: the root, then at each split in slot order
+        // (parents first) the samples there move to its left child or the next (right); no
+        // branch depends on the data, and inactive samples walk too (their sums are unused)
+        let mut at = [_mm256_setzero_si256(); Q];
+        let (first, last) = (m.split_starts[t] as usize, m.split_starts[t + 1] as usize);
+        for &split in &m.splits[first..last] {
+            let here = _mm256_set1_epi16((split & 0xFFF) as i16);
+            let left = _mm256_set1_epi16((split >> 16 & 0xFFF) as i16);
+            let thr = _mm256_set1_epi16((split >> 48) as i16);
+            let rf = &r[(split >> 32 & 0xF) as usize];
+            for (a, rq) in at.iter_mut().zip(rf) {
+                // signed u16 comparison is exact: ranks and threshold indices are below 2^15;
+                // right is all ones, so subtracting it adds 1
+                let right = _mm256_cmpgt_epi16(*rq, thr);
+                *a = _mm256_blendv_epi8(*a, _mm256_sub_epi16(left, right), _mm256_cmpeq_epi16(*a, here));
+            }
+        }
+        for (q, a) in at.iter().enumerate() {
+            // SAFETY: `leaf` holds 16·Q u16.
+            unsafe { _mm256_storeu_si256(leaf.as_mut_ptr().add(16 * q) as *mut _, *a) };
+        }
+        let values = &m.slot_values[m.bases[t] as usize..m.bases[t + 1] as usize];
+        for (sum, &l) in sums.iter_mut().zip(&leaf) {
+            *sum += values[l as usize];
+        }
     }
     sums
 }
