@@ -400,8 +400,7 @@ fn sum_block_avx2(m: &Fast, ranks: &Block, _active: u128, _stack: &mut [(u32, u1
             *vq = unsafe { _mm256_loadu_si256(f.as_ptr().add(16 * q) as *const _) };
         }
     }
-    let mut sums = [0.0; BLOCK_ROWS];
-    let mut leaf = [0u16; BLOCK_ROWS];
+    let mut sums = [_mm256_setzero_pd(); BLOCK_ROWS / 4];
     for t in 0..m.num_trees {
         // every sample's slot offset in the tree: the root, then at each split in slot order
         // (parents first) the samples there move to its left child or the next (right); no
@@ -420,16 +419,32 @@ fn sum_block_avx2(m: &Fast, ranks: &Block, _active: u128, _stack: &mut [(u32, u1
                 *a = _mm256_blendv_epi8(*a, _mm256_sub_epi16(left, right), _mm256_cmpeq_epi16(*a, here));
             }
         }
+        // SAFETY: the tree's slots start at `bases[t]`, and every offset in `at` is one of its
+        // slots (the root or a child written by `build`), so the gathers read its values.
+        let values = unsafe { m.slot_values.as_ptr().add(m.bases[t] as usize) };
         for (q, a) in at.iter().enumerate() {
-            // SAFETY: `leaf` holds 16·Q u16.
-            unsafe { _mm256_storeu_si256(leaf.as_mut_ptr().add(16 * q) as *mut _, *a) };
-        }
-        let values = &m.slot_values[m.bases[t] as usize..m.bases[t + 1] as usize];
-        for (sum, &l) in sums.iter_mut().zip(&leaf) {
-            *sum += values[l as usize];
+            let lo = _mm256_cvtepu16_epi32(_mm256_castsi256_si128(*a));
+            let hi = _mm256_cvtepu16_epi32(_mm256_extracti128_si256::<1>(*a));
+            for (k, idx) in [lo, hi].into_iter().enumerate() {
+                let s = &mut sums[4 * q + 2 * k..];
+                // SAFETY: as above.
+                let (v0, v1) = unsafe {
+                    (
+                        _mm256_i32gather_pd::<8>(values, _mm256_castsi256_si128(idx)),
+                        _mm256_i32gather_pd::<8>(values, _mm256_extracti128_si256::<1>(idx)),
+                    )
+                };
+                s[0] = _mm256_add_pd(s[0], v0);
+                s[1] = _mm256_add_pd(s[1], v1);
+            }
         }
     }
-    sums
+    let mut out = [0.0; BLOCK_ROWS];
+    for (q, v) in sums.iter().enumerate() {
+        // SAFETY: `out` holds 4·(BLOCK_ROWS / 4) f64.
+        unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(4 * q), *v) };
+    }
+    out
 }
 
 #[cfg(target_arch = "x86_64")]
