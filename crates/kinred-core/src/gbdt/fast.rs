@@ -69,6 +69,8 @@ const TOP: usize = 7;
 /// The compact copy of an ensemble's trees (see the module's documentation).
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Fast {
+    /// The kernels' instruction set: AVX2 + FMA or AVX-512 (checked available by `build`).
+    isa: Isa,
     /// Per feature, the distinct split thresholds in increasing order.
     cuts: Vec<Vec<f64>>,
     /// Features some split treats zeros as missing at (`Zero`), or NaN (`NaN` or `Zero`).
@@ -87,6 +89,14 @@ pub(crate) struct Fast {
     num_trees: usize,
     /// Splits on the longest root-to-leaf path (bounds the stack of [`Fast::sum_block`]).
     max_depth: usize,
+    /// For the AVX2 block kernel (empty otherwise): every tree's splits in slot order (parents
+    /// before children), one word each: bits 0–11 its slot's offset in the tree, 16–27 its
+    /// left child's, 32–35 the feature, 48–62 the threshold index; tree t's are
+    /// `splits[split_starts[t]..split_starts[t + 1]]`.
+    splits: Vec<u64>,
+    split_starts: Vec<u32>,
+    /// For the AVX2 block kernel (empty otherwise): per slot its leaf's value, 0 at splits.
+    slot_values: Vec<f64>,
 }
 
 /// A sample's feature ranks (unused features 0).
@@ -99,10 +109,11 @@ const V: usize = BLOCK_ROWS / 32;
 pub(crate) type Block = [[u16; BLOCK_ROWS]; MAX_FEATURES];
 
 impl Fast {
-    /// The compact copy, or None when the model is outside the layout's limits or the CPU has
-    /// no AVX-512 ([`Isa::Avx512`]).
-    pub fn build(num_features: usize, nodes: &[Node], leaves: &[f64], roots: &[u32]) -> Option<Fast> {
-        if Isa::detect() != Isa::Avx512 || num_features > MAX_FEATURES {
+    /// The compact copy for the kernels of `isa` (AVX2 + FMA or AVX-512), or None when the
+    /// model is outside the layout's limits, `isa` has no kernels here (baseline) or the CPU
+    /// cannot run it.
+    pub fn build(isa: Isa, num_features: usize, nodes: &[Node], leaves: &[f64], roots: &[u32]) -> Option<Fast> {
+        if isa == Isa::Baseline || !isa.is_available() || num_features > MAX_FEATURES {
             return None;
         }
         let mut cuts = vec![Vec::new(); num_features];
@@ -175,7 +186,41 @@ impl Fast {
                 top[(TOP * (t / W) + j) * W + t % W] = slots[a];
             }
         }
-        Some(Fast { cuts, zero_missing, nan_missing, slots, values, bases, top, num_trees: roots.len(), max_depth })
+        let (mut splits, mut split_starts, mut slot_values) = (Vec::new(), Vec::new(), Vec::new());
+        if isa == Isa::Avx2Fma {
+            split_starts.push(0);
+            for t in 0..roots.len() {
+                let (base, end) = (bases[t] as usize, bases[t + 1] as usize);
+                for (offset, &w) in slots[base..end].iter().enumerate() {
+                    if w & LEAF == 0 {
+                        let (child, feature, j) = (w & 0xFFF, w >> 12 & 0xF, w >> 16);
+                        splits.push(offset as u64 | u64::from(child) << 16 | u64::from(feature) << 32 | u64::from(j) << 48);
+                    }
+                }
+                split_starts.push(u32::try_from(splits.len()).ok()?);
+            }
+            slot_values = slots.iter().map(|&w| if w & LEAF != 0 { values[(w & !LEAF) as usize] } else { 0.0 }).collect();
+        }
+        Some(Fast {
+            isa,
+            cuts,
+            zero_missing,
+            nan_missing,
+            slots,
+            values,
+            bases,
+            top,
+            num_trees: roots.len(),
+            max_depth,
+            splits,
+            split_starts,
+            slot_values,
+        })
+    }
+
+    /// The instruction set of the kernels this copy is evaluated with.
+    pub fn isa(&self) -> Isa {
+        self.isa
     }
 
     /// The ranks of sample `x` (at least as many values as features), or None when a value
@@ -202,7 +247,15 @@ impl Fast {
 
     /// The sum of every tree's leaf for one sample, in tree order.
     pub fn sum_one(&self, ranks: &Ranks) -> f64 {
-        one_on(Isa::detect(), self, ranks)
+        one_on(self.isa, self, ranks)
+    }
+
+    /// Writes sample `k`'s ranks into column `k` of a block.
+    #[inline(always)]
+    pub fn set_ranks(&self, block: &mut Block, k: usize, r: &Ranks) {
+        for (column, &v) in block.iter_mut().zip(r) {
+            column[k] = v as u16;
+        }
     }
 
     /// The walk stack [`Fast::sum_block`] needs.
@@ -211,31 +264,187 @@ impl Fast {
     }
 
     /// The sums of every tree's leaf, in tree order, for the samples of a block whose bit is set
-    /// in `active` (the other lanes are 0); `ranks[f][k]` is sample k's rank at feature f;
+    /// in `active` (the other lanes are unspecified); `ranks[f][k]` is sample k's rank at feature f;
     /// `stack` comes from [`Fast::new_stack`].
+    /// `ranks` is filled by [`Fast::set_ranks`].
     pub fn sum_block(&self, ranks: &Block, active: u128, stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
-        block_on(Isa::detect(), self, ranks, active, stack)
+        block_on(self.isa, self, ranks, active, stack)
     }
 }
 
-/// Why the kernels' dispatch never runs its `otherwise`: [`Fast::build`] makes no layout on a
-/// CPU without AVX-512.
-const ONLY_AVX512: &str = "an AVX-512 tree layout exists only on CPUs with AVX-512";
+/// Why the kernels' dispatch never runs its `otherwise`: [`Fast::build`] makes no layout for an
+/// instruction set the CPU lacks, nor for the baseline.
+const ONLY_VECTOR: &str = "a tree layout exists only for AVX2 or AVX-512, on CPUs that have it";
 
 dispatch! {
-    /// [`Fast::sum_one`]: [`sum_one_avx512`].
+    /// [`Fast::sum_one`]: [`sum_one_avx2`] (one permute per rank lookup up to 8 features, two
+    /// beyond) or [`sum_one_avx512`].
     fn one_on(isa, m: &Fast, ranks: &Ranks) -> f64 {
+        avx2 => if m.cuts.len() <= 8 { sum_one_avx2::<false>(m, ranks) } else { sum_one_avx2::<true>(m, ranks) },
         avx512 => sum_one_avx512(m, ranks),
-        otherwise => unreachable!("{ONLY_AVX512}"),
+        otherwise => unreachable!("{ONLY_VECTOR}"),
     }
 }
 
 dispatch! {
-    /// [`Fast::sum_block`]: [`sum_block_avx512`] (AVX-512 BW: it compares u16 lanes).
+    /// [`Fast::sum_block`]: [`sum_block_avx2`] or [`sum_block_avx512`] (AVX-512 BW: it compares
+    /// u16 lanes).
     fn block_on(isa, m: &Fast, ranks: &Block, active: u128, stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
+        avx2 => sum_block_avx2(m, ranks, active, stack),
         avx512 => sum_block_avx512(m, ranks, active, stack),
-        otherwise => unreachable!("{ONLY_AVX512}"),
+        otherwise => unreachable!("{ONLY_VECTOR}"),
     }
+}
+
+/// Trees per AVX2 vector.
+const W2: usize = 8;
+/// AVX2 vectors stepped together by [`sum_one_avx2`] (W2·G2 must divide W·G, the padding).
+const G2: usize = 6;
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn sum_one_avx2<const WIDE: bool>(m: &Fast, ranks: &Ranks) -> f64 {
+    const { assert!((W * G).is_multiple_of(W2 * G2)) };
+    let sp = m.slots.as_ptr() as *const i32;
+    // SAFETY: `ranks` holds 16 u32.
+    let (lo, hi) = unsafe {
+        (_mm256_loadu_si256(ranks.as_ptr() as *const _), _mm256_loadu_si256(ranks.as_ptr().add(8) as *const _))
+    };
+    // the rank of each lane's feature (bits 12–15; vpermd reads the index's low 3 bits), and
+    // beyond 8 features a blend on bit 15 (shifted to the sign bit)
+    let rank_of = |w: __m256i| {
+        let f = _mm256_srli_epi32::<12>(w);
+        let r = _mm256_permutevar8x32_epi32(lo, f);
+        if WIDE {
+            let r_hi = _mm256_permutevar8x32_epi32(hi, f);
+            let bit3 = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(w));
+            _mm256_castps_si256(_mm256_blendv_ps(_mm256_castsi256_ps(r), _mm256_castsi256_ps(r_hi), bit3))
+        } else {
+            r
+        }
+    };
+    // all ones in the lanes that go right: ranks and threshold indices are below 2^15, so the
+    // signed comparison is exact
+    let right_of = |w: __m256i| _mm256_cmpgt_epi32(rank_of(w), _mm256_srli_epi32::<16>(w));
+    let offset_mask = _mm256_set1_epi32(0xFFF);
+    let ones = _mm256_set1_epi32(-1);
+    let mut sum = 0.0;
+    let mut words = [0u32; W2 * G2];
+    let mut t = 0;
+    while t < m.num_trees {
+        let n = (m.num_trees - t).min(W2 * G2);
+        let mut base = [_mm256_setzero_si256(); G2];
+        let mut w = [_mm256_setzero_si256(); G2];
+        for g in 0..G2 {
+            // trees t + 8g … t + 8g + 7 are one half of the 16 trees of a `top` vector
+            let first = t + W2 * g;
+            let word = |j: usize| {
+                // SAFETY: `top` holds TOP·16 words for every 16 trees up to the count padded to
+                // a multiple of W·G, which W2·G2 divides, so these 8 words exist.
+                unsafe {
+                    _mm256_loadu_si256(m.top.as_ptr().add((TOP * (first / W) + j) * W + first % W) as *const _)
+                }
+            };
+            let w0 = word(0);
+            let r0 = right_of(w0);
+            let w1 = _mm256_blendv_epi8(word(1), word(2), r0);
+            let r1 = right_of(w1);
+            let left2 = _mm256_blendv_epi8(word(3), word(4), r1);
+            let right2 = _mm256_blendv_epi8(word(5), word(6), r1);
+            w[g] = _mm256_blendv_epi8(left2, right2, r0);
+            // SAFETY: `bases` has W·G padding entries after the last tree, and first + 8 is at
+            // most num_trees + W·G.
+            base[g] = unsafe { _mm256_loadu_si256(m.bases.as_ptr().add(first) as *const _) };
+        }
+        loop {
+            let mut leaves = ones;
+            for wg in &w {
+                leaves = _mm256_and_si256(leaves, *wg);
+            }
+            if _mm256_movemask_ps(_mm256_castsi256_ps(leaves)) == 0xFF {
+                break;
+            }
+            for g in 0..G2 {
+                // right: all ones, so subtracting it adds 1 (the right child follows the left)
+                let child = _mm256_sub_epi32(
+                    _mm256_add_epi32(base[g], _mm256_and_si256(w[g], offset_mask)),
+                    right_of(w[g]),
+                );
+                // gather where the sign bit of the mask is set: the splits (bit 31 clear)
+                let inner = _mm256_xor_si256(w[g], ones);
+                // SAFETY: a split's child offset stays inside its tree (`build` wrote it so);
+                // the leaves' lanes are masked off and not read.
+                w[g] = unsafe { _mm256_mask_i32gather_epi32::<4>(w[g], sp, child, inner) };
+            }
+        }
+        for (g, wg) in w.iter().enumerate() {
+            // SAFETY: `words` holds W2·G2 u32.
+            unsafe { _mm256_storeu_si256(words.as_mut_ptr().add(W2 * g) as *mut _, *wg) };
+        }
+        for &leaf in &words[..n] {
+            sum += m.values[(leaf & !LEAF) as usize];
+        }
+        t += W2 * G2;
+    }
+    sum
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn sum_block_avx2(m: &Fast, ranks: &Block, _active: u128, _stack: &mut [(u32, u128)]) -> [f64; BLOCK_ROWS] {
+    const Q: usize = BLOCK_ROWS / 16; // 16 u16 lanes per vector
+    let mut r = [[_mm256_setzero_si256(); Q]; MAX_FEATURES];
+    for (v, f) in r.iter_mut().zip(ranks).take(m.cuts.len()) {
+        for (q, vq) in v.iter_mut().enumerate() {
+            // SAFETY: each row of `ranks` holds BLOCK_ROWS u16.
+            *vq = unsafe { _mm256_loadu_si256(f.as_ptr().add(16 * q) as *const _) };
+        }
+    }
+    let mut sums = [_mm256_setzero_pd(); BLOCK_ROWS / 4];
+    for t in 0..m.num_trees {
+        // every sample's slot offset in the tree: the root, then at each split in slot order
+        // (parents first) the samples there move to its left child or the next (right); no
+        // branch depends on the data, and inactive samples walk too (their sums are unused)
+        let mut at = [_mm256_setzero_si256(); Q];
+        let (first, last) = (m.split_starts[t] as usize, m.split_starts[t + 1] as usize);
+        for &split in &m.splits[first..last] {
+            let here = _mm256_set1_epi16((split & 0xFFF) as i16);
+            let left = _mm256_set1_epi16((split >> 16 & 0xFFF) as i16);
+            let thr = _mm256_set1_epi16((split >> 48) as i16);
+            let rf = &r[(split >> 32 & 0xF) as usize];
+            for (a, rq) in at.iter_mut().zip(rf) {
+                // signed u16 comparison is exact: ranks and threshold indices are below 2^15;
+                // right is all ones, so subtracting it adds 1
+                let right = _mm256_cmpgt_epi16(*rq, thr);
+                *a = _mm256_blendv_epi8(*a, _mm256_sub_epi16(left, right), _mm256_cmpeq_epi16(*a, here));
+            }
+        }
+        // SAFETY: the tree's slots start at `bases[t]`, and every offset in `at` is one of its
+        // slots (the root or a child written by `build`), so the gathers read its values.
+        let values = unsafe { m.slot_values.as_ptr().add(m.bases[t] as usize) };
+        for (q, a) in at.iter().enumerate() {
+            let lo = _mm256_cvtepu16_epi32(_mm256_castsi256_si128(*a));
+            let hi = _mm256_cvtepu16_epi32(_mm256_extracti128_si256::<1>(*a));
+            for (k, idx) in [lo, hi].into_iter().enumerate() {
+                let s = &mut sums[4 * q + 2 * k..];
+                // SAFETY: as above.
+                let (v0, v1) = unsafe {
+                    (
+                        _mm256_i32gather_pd::<8>(values, _mm256_castsi256_si128(idx)),
+                        _mm256_i32gather_pd::<8>(values, _mm256_extracti128_si256::<1>(idx)),
+                    )
+                };
+                s[0] = _mm256_add_pd(s[0], v0);
+                s[1] = _mm256_add_pd(s[1], v1);
+            }
+        }
+    }
+    let mut out = [0.0; BLOCK_ROWS];
+    for (q, v) in sums.iter().enumerate() {
+        // SAFETY: `out` holds 4·(BLOCK_ROWS / 4) f64.
+        unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(4 * q), *v) };
+    }
+    out
 }
 
 #[cfg(target_arch = "x86_64")]
