@@ -8,7 +8,8 @@ row (a (6,) float64 array for kinred, a (1, 6) array for LightGBM, built before 
 the 10 000 unseen rows at once, in time order (`gbdt_batch`) and shuffled
 (`gbdt_batch_shuffled`: consecutive samples no longer close, which the block kernel and branch
 predictors gain from). LightGBM runs with `num_threads=1`. kinred runs its default evaluation
-(the AVX-512 kernels on this CPU) and, on the fixture, the portable walk
+(the widest kernels the CPU has) and, on the fixture, the AVX2 kernels forced
+(`TreeEnsemble.with_isa("avx2+fma")`: what an AVX2-only CPU runs) and the portable walk
 (`TreeEnsemble.portable()`). After the timing the outputs are asserted equal (kinred is
 bit-identical to LightGBM; asserted to 1e-9 relative).
 """
@@ -56,8 +57,20 @@ def check(benchmark, got, want):
     assert rel <= 1e-9
 
 
+KIND = {"avx512": "AVX-512", "avx2+fma": "AVX2", "baseline": "portable walk"}
+
+
 def _kind(ours) -> str:
-    return "AVX-512" if ours[0].uses_avx512 else "portable walk (no AVX-512)"
+    return KIND[ours[0].isa]
+
+
+@pytest.fixture(scope="module")
+def avx2_fixture(fixture_pair):
+    """The fixture on the AVX2 kernels, forced (on an AVX-512 CPU: the row an AVX2-only CPU
+    runs by default)."""
+    if kr.instruction_set() == "baseline":
+        pytest.skip("this CPU has no AVX2: only the portable walk runs here")
+    return [m.with_isa("avx2+fma") for m in fixture_pair[0]]
 
 
 def test_kinred_single(benchmark, model, xs):
@@ -95,6 +108,25 @@ def test_kinred_batch_shuffled(benchmark, fixture_pair, xs):
     info(benchmark, f"kinred_rs TreeEnsemble.predict, shuffled rows ({_kind(ours)})", "kinred_rs", len(xs),
          reference=True)
     time_batch(benchmark, lambda x: [m.predict(x) for m in ours], shuffled(xs))
+
+
+def test_kinred_avx2_single(benchmark, avx2_fixture, xs):
+    benchmark.group = "gbdt_single/fixture"
+    info(benchmark, "kinred_rs TreeEnsemble.with_isa(\"avx2+fma\").predict_one × 3 axes", "kinred_rs AVX2", 1)
+    time_single(benchmark, lambda r: [m.predict_one(r) for m in avx2_fixture], xs[:2000])
+
+
+def test_kinred_avx2_batch(benchmark, avx2_fixture, xs):
+    benchmark.group = "gbdt_batch/fixture"
+    info(benchmark, "kinred_rs TreeEnsemble.with_isa(\"avx2+fma\").predict (10 000 × 6) × 3 axes", "kinred_rs AVX2",
+         len(xs))
+    time_batch(benchmark, lambda x: [m.predict(x) for m in avx2_fixture], xs)
+
+
+def test_kinred_avx2_batch_shuffled(benchmark, avx2_fixture, xs):
+    benchmark.group = "gbdt_batch_shuffled/fixture"
+    info(benchmark, "kinred_rs TreeEnsemble.with_isa(\"avx2+fma\").predict, shuffled rows", "kinred_rs AVX2", len(xs))
+    time_batch(benchmark, lambda x: [m.predict(x) for m in avx2_fixture], shuffled(xs))
 
 
 def test_lightgbm_batch_shuffled(benchmark, fixture_pair, xs):

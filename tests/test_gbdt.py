@@ -36,27 +36,50 @@ def assert_parity(booster, model, x):
     # one sample at a time as well
     for row, w in zip(x[:50], want[:50], strict=True):
         assert model.predict_one(row) == pytest.approx(w, rel=1e-9, abs=0)
-    # the portable walk and the AVX-512 kernels give the same bits
+    # every kernel this CPU runs (the portable walk always) gives the same bits
     portable = model.portable()
-    assert not portable.uses_avx512
-    np.testing.assert_array_equal(portable.predict(np.ascontiguousarray(x, dtype=np.float64)).view(np.int64),
-                                  got.view(np.int64))
-    for row in x[:50]:
-        assert portable.predict_one(row) == model.predict_one(row)
+    assert not portable.uses_avx512 and portable.isa == "baseline"
+    xc = np.ascontiguousarray(x, dtype=np.float64)
+    for isa in available_isas():
+        forced = model.with_isa(isa)
+        assert forced.isa == (isa if model.num_features <= 16 else "baseline")
+        np.testing.assert_array_equal(forced.predict(xc).view(np.int64), got.view(np.int64), err_msg=isa)
+        for row in x[:50]:
+            assert forced.predict_one(row) == model.predict_one(row), isa
     return float(np.mean(got == want))
 
 
-def _cpu_has_avx512() -> bool:
+def _cpu_flags() -> list[str]:
     with open("/proc/cpuinfo") as f:
-        flags = next((line.split() for line in f if line.startswith("flags")), [])
-    return "avx512f" in flags and "avx512bw" in flags
+        return next((line.split() for line in f if line.startswith("flags")), [])
 
 
-def test_avx512_kernels_run_where_the_cpu_has_them(force_data):
+def available_isas() -> list[str]:
+    """The instruction sets this CPU runs, read from /proc/cpuinfo (not from kinred)."""
+    flags = _cpu_flags()
+    isas = ["baseline"]
+    if "avx2" in flags and "fma" in flags:
+        isas.append("avx2+fma")
+        if "avx512f" in flags and "avx512bw" in flags:
+            isas.append("avx512")
+    return isas
+
+
+def test_the_widest_kernels_run_by_default_and_narrower_ones_when_asked(force_data):
     x, f, _, _ = force_data
     m = ours(train(x, f[:, 2], rounds=20))
-    assert m.uses_avx512 == _cpu_has_avx512()
+    assert m.isa == available_isas()[-1]
+    assert m.uses_avx512 == (m.isa == "avx512")
     assert m.portable() == m  # equality is about the trees
+    for isa in available_isas():
+        assert m.with_isa(isa).isa == isa
+        assert m.with_isa(isa) == m
+    with pytest.raises(kr.ConfigError, match="isa"):
+        m.with_isa("sse9")
+    missing = [i for i in ("avx2+fma", "avx512") if i not in available_isas()]
+    for isa in missing:
+        with pytest.raises(kr.ConfigError, match="cannot run"):
+            m.with_isa(isa)
 
 
 @pytest.fixture(scope="module")

@@ -151,6 +151,11 @@ class TreeEnsemble:
     @property
     def uses_avx512(self) -> bool:
         """Whether predictions run the AVX-512 kernels (else the portable walk; same results)."""
+    @property
+    def isa(self) -> str:
+        """The kernels' instruction set: "avx512", "avx2+fma" or "baseline" (the portable walk)."""
+    def with_isa(self, isa: str) -> TreeEnsemble:
+        """The same model on the kernels of `isa` (same bits); ConfigError if this CPU lacks it."""
     def portable(self) -> TreeEnsemble:
         """The same model evaluated by the portable walk only (bit-identical results)."""
     def predict_one(self, sample: _Sample) -> float:

@@ -70,6 +70,23 @@ impl TreeEnsemble {
         self.inner.uses_avx512()
     }
 
+    /// The instruction set of the kernels its predictions run: "avx512", "avx2+fma", or
+    /// "baseline" for the portable walk (CPUs without AVX2, models beyond the compact layout's
+    /// 16 features, `portable()`).
+    #[getter]
+    fn isa(&self) -> &'static str {
+        self.inner.isa().name()
+    }
+
+    /// The same model evaluated with the kernels of `isa` ("baseline" is the portable walk;
+    /// every kernel gives the same bits; for comparisons and benchmarks). ConfigError for a name
+    /// that is not an instruction set or one this CPU cannot run.
+    fn with_isa(&self, isa: &str) -> PyResult<Self> {
+        let isa: kinred_core::isa::Isa = isa.parse().py_err()?;
+        let inner = (*self.inner).clone().with_isa(isa).py_err()?;
+        Ok(TreeEnsemble { inner: Arc::new(inner), info: self.info.clone() })
+    }
+
     /// The same model evaluated by the portable walk only (bit-identical results; for
     /// comparisons and benchmarks).
     fn portable(&self) -> Self {

@@ -194,12 +194,15 @@ impl Fast {
                 for (offset, &w) in slots[base..end].iter().enumerate() {
                     if w & LEAF == 0 {
                         let (child, feature, j) = (w & 0xFFF, w >> 12 & 0xF, w >> 16);
-                        splits.push(offset as u64 | u64::from(child) << 16 | u64::from(feature) << 32 | u64::from(j) << 48);
+                        splits.push(
+                            offset as u64 | u64::from(child) << 16 | u64::from(feature) << 32 | u64::from(j) << 48,
+                        );
                     }
                 }
                 split_starts.push(u32::try_from(splits.len()).ok()?);
             }
-            slot_values = slots.iter().map(|&w| if w & LEAF != 0 { values[(w & !LEAF) as usize] } else { 0.0 }).collect();
+            slot_values =
+                slots.iter().map(|&w| if w & LEAF != 0 { values[(w & !LEAF) as usize] } else { 0.0 }).collect();
         }
         Some(Fast {
             isa,
@@ -341,9 +344,7 @@ fn sum_one_avx2<const WIDE: bool>(m: &Fast, ranks: &Ranks) -> f64 {
             let word = |j: usize| {
                 // SAFETY: `top` holds TOP·16 words for every 16 trees up to the count padded to
                 // a multiple of W·G, which W2·G2 divides, so these 8 words exist.
-                unsafe {
-                    _mm256_loadu_si256(m.top.as_ptr().add((TOP * (first / W) + j) * W + first % W) as *const _)
-                }
+                unsafe { _mm256_loadu_si256(m.top.as_ptr().add((TOP * (first / W) + j) * W + first % W) as *const _) }
             };
             let w0 = word(0);
             let r0 = right_of(w0);
@@ -366,10 +367,8 @@ fn sum_one_avx2<const WIDE: bool>(m: &Fast, ranks: &Ranks) -> f64 {
             }
             for g in 0..G2 {
                 // right: all ones, so subtracting it adds 1 (the right child follows the left)
-                let child = _mm256_sub_epi32(
-                    _mm256_add_epi32(base[g], _mm256_and_si256(w[g], offset_mask)),
-                    right_of(w[g]),
-                );
+                let child =
+                    _mm256_sub_epi32(_mm256_add_epi32(base[g], _mm256_and_si256(w[g], offset_mask)), right_of(w[g]));
                 // gather where the sign bit of the mask is set: the splits (bit 31 clear)
                 let inner = _mm256_xor_si256(w[g], ones);
                 // SAFETY: a split's child offset stays inside its tree (`build` wrote it so);
