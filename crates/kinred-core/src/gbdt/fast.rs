@@ -1,7 +1,7 @@
-//! The AVX-512 evaluation of a [`super::TreeEnsemble`]: a compact copy of the trees and two
-//! kernels, one for a single sample (trees in vector lanes) and one for blocks of 128 samples
-//! (samples in vector lanes). Both give exactly the portable walk's results, bit for bit: the
-//! same leaves, added in tree order.
+//! The vector evaluation of a [`super::TreeEnsemble`] on AVX-512 and on AVX2 + FMA: a compact
+//! copy of the trees and two kernels per instruction set, one for a single sample (trees in
+//! vector lanes) and one for blocks of 128 samples (samples in vector lanes). All give exactly
+//! the portable walk's results, bit for bit: the same leaves, added in tree order.
 //!
 //! **Thresholds as ranks.** Per feature, the distinct thresholds of all splits, sorted:
 //! t₀ < t₁ < … < t_{m−1}. A value v gets the rank r(v) = #{j : t_j < v}; then v ≤ t_j ⟺ r(v) ≤ j
@@ -21,7 +21,7 @@
 //! order. Limits of this layout (else the portable walk runs): at most 16 features, 32 767
 //! distinct thresholds per feature, 4 096 slots per tree.
 //!
-//! **Single sample** ([`Fast::sum_one`]): 6 vectors of 16 trees. The top three levels of each
+//! **AVX-512, single sample** ([`sum_one_avx512`]): 6 vectors of 16 trees. The top three levels of each
 //! tree are also stored completed and side by side (`top`), so they cost 7 contiguous loads and
 //! 3 blends instead of 3 gathers; below, each iteration steps every unfinished lane down one
 //! level with a gather, until all 96 trees reached a leaf; the leaf values are then added in
@@ -31,7 +31,7 @@
 //! and four; refilling finished lanes with new trees (compress/expand), laying trees out
 //! breadth first, aligning them to cache lines and prefetching the next trees were all slower.
 //!
-//! **Blocks of 128 samples** ([`Fast::sum_block`]): each tree is walked once per block by
+//! **AVX-512, blocks of 128 samples** ([`sum_block_avx512`]): each tree is walked once per block by
 //! scalar code carrying a 128-bit mask of the samples at the node; four vector comparisons of
 //! the samples' ranks (u16) split the mask, and each non-empty side is visited (a small stack).
 //! Consecutive 1 kHz samples mostly stay together, so a block costs little more than one walk
@@ -39,11 +39,25 @@
 //! once per block. 128 samples beat 16, 32 and 64 in both orders. A sample's leaf values are
 //! added lane-wise, in tree order: exactly the single-sample sum.
 //!
-//! The kernels are `std::arch` code for AVX-512, run through `crate::isa::dispatch!` like the
-//! crate's other kernels; a layout is built only where [`Isa::detect`] found AVX-512. Their
-//! loads and gathers are the crate's only `unsafe` outside [`crate::isa`]: every index they use
-//! is a slot or value index checked when the layout was built (the layout is immutable
-//! afterwards). Other architectures run the portable walk.
+//! **AVX2 + FMA** (8 lanes of 32 bits, no masks in registers, no u16 compare to a mask, no
+//! compress). Single sample ([`sum_one_avx2`]): 6 vectors of 8 trees (48 trees in flight) read
+//! the same completed top levels, then step down with masked gathers (the mask is the words'
+//! own sign bit, so finished lanes keep their leaf); the rank of each lane's feature is one
+//! `vpermd` up to 8 features, two and a blend up to 16. Blocks of 128 ([`sum_block_avx2`]): no
+//! data-dependent branch at all. Every sample carries its slot offset in the tree in a u16 lane
+//! (8 vectors of 16); the tree's splits are visited in slot order, parents before children, and
+//! at each split the lanes standing there move to its left child or the next slot (its right)
+//! by one compare, one equality and one blend. Slots a block never reaches cost the same as the
+//! others, so time order and shuffled order cost about the same. The samples' leaf values are
+//! then gathered from a per-slot value array into four-lane f64 sums, tree after tree: the
+//! same additions, in the same order, as the single sample's scalar sum.
+//!
+//! The kernels are `std::arch` code, run through `crate::isa::dispatch!` like the crate's
+//! other kernels; a layout is built only for an instruction set [`Isa::detect`] found (the
+//! widest by default, a narrower one through `TreeEnsemble::with_isa`). Their loads and gathers
+//! are the crate's only `unsafe` outside [`crate::isa`]: every index they use is a slot or
+//! value index checked when the layout was built (the layout is immutable afterwards). Other
+//! architectures and the baseline run the portable walk.
 
 #![allow(unsafe_code)]
 
