@@ -49,6 +49,12 @@ SECTIONS = {
     "sessions_pd/100k": "100 000 PD + ZOH force sessions, one thread: one session tick (streams per core = "
     "sessions one core keeps at 1 kHz)",
     "sessions_lstm/2x64": "300 streaming LSTM 2 × 64 force sessions, one thread: one session tick",
+    "sessions_lstm_window/2x64_t100": "8 window-mode LSTM 2 × 64 force sessions (timestep 100), one thread: "
+    "one session tick",
+    "lstm_batch/2x64_b8": "LSTM 2 × 64, streaming, 8 streams stepped together (`step_batch`): one stream's step",
+    "lstm_batch/2x64_b16": "LSTM 2 × 64, streaming, 16 streams stepped together: one stream's step",
+    "lstm_batch/2x64_b32": "LSTM 2 × 64, streaming, 32 streams stepped together: one stream's step",
+    "lstm_batch/2x64_b64": "LSTM 2 × 64, streaming, 64 streams stepped together: one stream's step",
 }
 
 #: Criterion variants that name an evaluation rather than a forced instruction set.
@@ -68,6 +74,9 @@ CORE_LABELS = {
     "packet_parse": "kinred-core `packet::read_packet`",
     "closed_loop": "kinred-core `teleop::run_loop`",
     "sessions_pd": "kinred-core `teleop::sessions::run_sessions`",
+    "sessions_lstm": "kinred-core `teleop::sessions::run_sessions`",
+    "sessions_lstm_window": "kinred-core `teleop::sessions::run_sessions`",
+    "lstm_batch": "kinred-core `LstmNet::step_batch`",
     "lstm_streaming": "kinred-core `LstmEncoder::push_unchecked`, streaming",
     "lstm_window": "kinred-core `LstmEncoder::push_unchecked`, window (full)",
     "gbdt_single": "kinred-core `TreeEnsemble::predict_unchecked` × 3",

@@ -90,8 +90,8 @@ fn window(c: &mut Criterion) {
     }
 }
 
-/// `LstmNet::step_batch` alone: B streams of the streaming model stepped together, per
-/// element = one stream's step (no normalisation, head included, no decision).
+/// `LstmNet::step_batch`: B streams of the streaming model stepped together, per element = one
+/// stream's step (its normalisation and the head included; no decision, no packets).
 fn batch(c: &mut Criterion) {
     let rows = velocity_rows();
     for b in [8usize, 16, 32, 64] {

@@ -135,8 +135,8 @@ impl TreeEnsemble {
         self.inner.to_lightgbm_json(&self.info)
     }
 
-    /// Pickles as `TreeEnsemble.from_lightgbm_json(to_lightgbm_json())` (a `portable()` copy
-    /// unpickles with the default kernels: the same predictions).
+    /// Pickles as `TreeEnsemble.from_lightgbm_json(to_lightgbm_json())` (a `portable()` or
+    /// `with_isa` copy unpickles with the loading CPU's default kernels: the same predictions).
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<FromDocument<'py>> {
         Ok((slf.get_type().getattr("from_lightgbm_json")?, (slf.get().to_lightgbm_json(),)))
     }
