@@ -372,22 +372,25 @@ fn sum_one_avx2<const WIDE: bool>(m: &Fast, ranks: &Ranks) -> f64 {
             base[g] = unsafe { _mm256_loadu_si256(m.bases.as_ptr().add(first) as *const _) };
         }
         loop {
-            let mut leaves = ones;
-            for wg in &w {
-                leaves = _mm256_and_si256(leaves, *wg);
-            }
-            if _mm256_movemask_ps(_mm256_castsi256_ps(leaves)) == 0xFF {
-                break;
-            }
+            let mut stepped = false;
             for g in 0..G2 {
+                // the splits' lanes (bit 31 clear) have the sign bit of `inner` set; a vector
+                // whose 8 trees all reached a leaf is not gathered again (a masked-off gather
+                // still costs its full time on some CPUs)
+                let inner = _mm256_xor_si256(w[g], ones);
+                if _mm256_movemask_ps(_mm256_castsi256_ps(inner)) == 0 {
+                    continue;
+                }
+                stepped = true;
                 // right: all ones, so subtracting it adds 1 (the right child follows the left)
                 let child =
                     _mm256_sub_epi32(_mm256_add_epi32(base[g], _mm256_and_si256(w[g], offset_mask)), right_of(w[g]));
-                // gather where the sign bit of the mask is set: the splits (bit 31 clear)
-                let inner = _mm256_xor_si256(w[g], ones);
                 // SAFETY: a split's child offset stays inside its tree (`build` wrote it so);
                 // the leaves' lanes are masked off and not read.
                 w[g] = unsafe { _mm256_mask_i32gather_epi32::<4>(w[g], sp, child, inner) };
+            }
+            if !stepped {
+                break;
             }
         }
         for (g, wg) in w.iter().enumerate() {
