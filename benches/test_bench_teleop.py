@@ -37,6 +37,8 @@ from kinred_rs import teleop as tp
 FIXTURES = Path(__file__).parent / "fixtures"
 PD_SESSIONS, PD_TICKS = 100_000, 300
 LSTM_SESSIONS, LSTM_TICKS = 300, 100
+#: rounds of the LSTM sessions benches (a round is 0.1-0.2 s; this VM is noisy, so more than 3)
+LSTM_ROUNDS = 9
 PACKETS = 2_000
 
 
@@ -115,7 +117,7 @@ def test_kinred_sessions_lstm(benchmark, force):
     info(benchmark, "kinred_rs teleop.run_sessions, streaming LSTM 2 × 64 with packets, 1 thread", "kinred_rs",
          LSTM_SESSIONS * LSTM_TICKS, reference=True)
     model = kr.LstmModel.load(FIXTURES / "lstm_2x64_streaming.json")
-    r = once(benchmark, lambda: tp.run_sessions("lstm", force, LSTM_SESSIONS, LSTM_TICKS, model=model), 3)
+    r = once(benchmark, lambda: tp.run_sessions("lstm", force, LSTM_SESSIONS, LSTM_TICKS, model=model), LSTM_ROUNDS)
     benchmark.extra_info["sessions_per_core"] = r["sessions_per_core"]
     two = tp.run_sessions("lstm", force, LSTM_SESSIONS, LSTM_TICKS, threads=2, model=model)
     benchmark.extra_info["sessions_per_core_2_threads"] = two["sessions_per_core"]
@@ -146,7 +148,7 @@ def test_torch_sessions_lstm(benchmark, force, lstm_doc, dtype):
         finally:
             torch.set_num_threads(old)
 
-    sent = once(benchmark, run, 3)
+    sent = once(benchmark, run, LSTM_ROUNDS)
     assert sent > 0
 
 
