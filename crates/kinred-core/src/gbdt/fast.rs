@@ -346,7 +346,10 @@ fn sum_one_avx2<const WIDE: bool>(m: &Fast, ranks: &Ranks) -> f64 {
     let offset_mask = _mm256_set1_epi32(0xFFF);
     let ones = _mm256_set1_epi32(-1);
     let mut sum = 0.0;
+    // the previous group's leaves: their values are added, in tree order, while this group's
+    // gathers run (the additions are one dependent chain; interleaved, they overlap the walk)
     let mut words = [0u32; W2 * G2];
+    let (mut added, mut pending) = (0, 0);
     let mut t = 0;
     while t < m.num_trees {
         let n = (m.num_trees - t).min(W2 * G2);
@@ -372,6 +375,11 @@ fn sum_one_avx2<const WIDE: bool>(m: &Fast, ranks: &Ranks) -> f64 {
             base[g] = unsafe { _mm256_loadu_si256(m.bases.as_ptr().add(first) as *const _) };
         }
         loop {
+            let upto = (added + W2).min(pending);
+            while added < upto {
+                sum += m.values[(words[added] & !LEAF) as usize];
+                added += 1;
+            }
             let mut stepped = false;
             for g in 0..G2 {
                 // the splits' lanes (bit 31 clear) have the sign bit of `inner` set; a vector
@@ -393,14 +401,18 @@ fn sum_one_avx2<const WIDE: bool>(m: &Fast, ranks: &Ranks) -> f64 {
                 break;
             }
         }
+        for &leaf in &words[added..pending] {
+            sum += m.values[(leaf & !LEAF) as usize];
+        }
         for (g, wg) in w.iter().enumerate() {
             // SAFETY: `words` holds W2·G2 u32.
             unsafe { _mm256_storeu_si256(words.as_mut_ptr().add(W2 * g) as *mut _, *wg) };
         }
-        for &leaf in &words[..n] {
-            sum += m.values[(leaf & !LEAF) as usize];
-        }
+        (added, pending) = (0, n);
         t += W2 * G2;
+    }
+    for &leaf in &words[added..pending] {
+        sum += m.values[(leaf & !LEAF) as usize];
     }
     sum
 }
