@@ -754,24 +754,7 @@ fn pipeline_kernel<const S: usize, M: MulAdd>(net: &LstmNet, pl: &mut WindowPipe
         let from = if l == 0 { 0 } else { (l - 1) * h };
         let width = cols - first;
         let vector = |slot: usize| &hs[slot * per_slot + from..slot * per_slot + from + width];
-        let (panels, _) = gates.as_chunks_mut::<PANEL>();
-        let per_row = rows / PANEL;
-        for p in 0..per_row {
-            let start = (p * cols + first) * PANEL;
-            let columns = layer.weights[start..start + width * PANEL].as_chunks::<PANEL>().0;
-            let wide = active / S * S;
-            let mut slot = 0;
-            while slot < wide {
-                let (v, out) = pick_states::<S>(panels, per_row, p, slot, &vector);
-                panel_states::<S, M>(columns, v, out);
-                slot += S;
-            }
-            while slot < active {
-                let (v, out) = pick_states::<1>(panels, per_row, p, slot, &vector);
-                panel_states::<1, M>(columns, v, out);
-                slot += 1;
-            }
-        }
+        panels_times_states::<S, M>(layer, cols, first, gates, active, &vector);
         for (slot, g) in gates.chunks_exact(rows).enumerate() {
             let at = slot * per_slot + l * h;
             cell::<M>(g, &mut cs[at..at + h], &mut hs[at..at + h]);
@@ -782,6 +765,39 @@ fn pipeline_kernel<const S: usize, M: MulAdd>(net: &LstmNet, pl: &mut WindowPipe
     pl.tick += 1;
     let at = oldest * per_slot + (layers - 1) * h;
     net.head(&pl.h[at..at + h])
+}
+
+/// For each of the `n` states (gates `gates[s · rows ..]`, vector `vector(s)`): every panel's
+/// columns `first ..` of `layer` times the vector, added to the state's gates; S states per
+/// pass ([`panel_states`]), the rest one by one.
+#[inline(always)]
+fn panels_times_states<'v, const S: usize, M: MulAdd>(
+    layer: &PackedLayer,
+    cols: usize,
+    first: usize,
+    gates: &mut [f32],
+    n: usize,
+    vector: &impl Fn(usize) -> &'v [f32],
+) {
+    let width = cols - first;
+    let (panels, _) = gates.as_chunks_mut::<PANEL>();
+    let per_row = layer.bias.len() / PANEL;
+    let wide = n / S * S;
+    for p in 0..per_row {
+        let start = (p * cols + first) * PANEL;
+        let columns = layer.weights[start..start + width * PANEL].as_chunks::<PANEL>().0;
+        let mut s = 0;
+        while s < wide {
+            let (v, out) = pick_states::<S>(panels, per_row, p, s, vector);
+            panel_states::<S, M>(columns, v, out);
+            s += S;
+        }
+        while s < n {
+            let (v, out) = pick_states::<1>(panels, per_row, p, s, vector);
+            panel_states::<1, M>(columns, v, out);
+            s += 1;
+        }
+    }
 }
 
 /// The vectors and the gate panels `p` of the `S` slots from `slot` on (distinct slots, so the
@@ -830,24 +846,7 @@ fn batch_kernel<const S: usize, M: MulAdd>(net: &LstmNet, batch: &mut LstmBatch,
         // layer 0: [x | h_0]; layer l ≥ 1: [h_{l−1} (new) | h_l], one run in a stream's memory
         let from = if l == 0 { 0 } else { d + (l - 1) * h };
         let vector = |s: usize| &xh[s * stride + from..s * stride + from + cols];
-        let (panels, _) = gates.as_chunks_mut::<PANEL>();
-        let per_row = rows / PANEL;
-        let wide = n / S * S;
-        for p in 0..per_row {
-            let start = p * cols * PANEL;
-            let columns = layer.weights[start..start + cols * PANEL].as_chunks::<PANEL>().0;
-            let mut s = 0;
-            while s < wide {
-                let (v, out) = pick_states::<S>(panels, per_row, p, s, &vector);
-                panel_states::<S, M>(columns, v, out);
-                s += S;
-            }
-            while s < n {
-                let (v, out) = pick_states::<1>(panels, per_row, p, s, &vector);
-                panel_states::<1, M>(columns, v, out);
-                s += 1;
-            }
-        }
+        panels_times_states::<S, M>(layer, cols, 0, gates, n, &vector);
         for (s, g) in gates.chunks_exact(rows).enumerate() {
             let at = s * stride + d + l * h;
             cell::<M>(g, &mut c[(s * layers + l) * h..(s * layers + l + 1) * h], &mut xh[at..at + h]);
