@@ -43,7 +43,10 @@
 //! compress). Single sample ([`sum_one_avx2`]): 6 vectors of 8 trees (48 trees in flight) read
 //! the same completed top levels, then step down with masked gathers (the mask is the words'
 //! own sign bit, so finished lanes keep their leaf); the rank of each lane's feature is one
-//! `vpermd` up to 8 features, two and a blend up to 16. Blocks of 128 ([`sum_block_avx2`]): no
+//! `vpermd` up to 8 features, two and a blend up to 16. On Zen 3 (no AVX-512) scalar lanes
+//! refilled with the next tree, vectors repacked with the unfinished trees after each level,
+//! scalar loads in place of the gather and 3, 4 or 12 vectors in flight were each slower or no
+//! faster than this (benches/README.md, issue 18). Blocks of 128 ([`sum_block_avx2`]): no
 //! data-dependent branch at all. Every sample carries its slot offset in the tree in a u16 lane
 //! (8 vectors of 16); the tree's splits are visited in slot order, parents before children, and
 //! at each split the lanes standing there move to its left child or the next slot (its right)
